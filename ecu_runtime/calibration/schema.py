@@ -1,0 +1,326 @@
+"""Pydantic v2 models of an engine calibration.
+
+Section and key names are a public contract: other tools address parameters as ``section.key``
+(e.g. ``references.open_loop_lambda``). Every model is frozen and forbids unknown keys, so a typo in a
+calibration file is an error rather than a silently ignored parameter, and a loaded calibration
+cannot drift while the controller runs. Matrices and lists are tuples for the same reason.
+
+Rules that involve a single field are pydantic constraints; rules that relate several fields raise
+:data:`CROSS_FIELD_ERROR` with one line per problem (``field = value: rule``), which
+:mod:`ecu_runtime.calibration.loading` prefixes with the section name.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator, model_validator
+from pydantic_core import PydanticCustomError
+
+__all__ = [
+    "CROSS_FIELD_ERROR",
+    "FIELD_RULE_ERROR",
+    "STATE_DIM",
+    "SYMMETRY_RTOL",
+    "AdaptationScheme",
+    "AdaptationSection",
+    "Calibration",
+    "InjectorSection",
+    "LqgSection",
+    "PlantSection",
+    "ReferencesSection",
+]
+
+CROSS_FIELD_ERROR = "calibration_cross_field"
+"""Pydantic error type of a rule relating several fields; its message lines start with a field name."""
+
+FIELD_RULE_ERROR = "calibration_field_rule"
+"""Pydantic error type of a custom single-field rule; its message is the rule alone."""
+
+STATE_DIM = 4
+"""Order of the augmented LQ-integral state (three plant lags + tracking integrator), Table 3-2."""
+
+SYMMETRY_RTOL = 1e-12
+"""Q is symmetric if |Q - Qᵀ| <= SYMMETRY_RTOL * max(1, max|Q|) element-wise."""
+
+# Strict: TOML is typed, so "0.08" (a string) or true (a bool) for a number is a mistake, not a value.
+Real = Annotated[float, Strict()]
+NonNegativeReal = Annotated[Real, Field(ge=0)]
+Count = Annotated[int, Strict()]
+MatrixRow = Annotated[tuple[Real, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
+Matrix = Annotated[tuple[MatrixRow, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
+AdaptationScheme = Literal["regular", "semi-active", "dual-gain", "scheduled"]
+
+
+def _field_rule(detail: str) -> PydanticCustomError:
+    """Error for a single-field rule; ``detail`` is passed as context so braces in it are not a template."""
+    return PydanticCustomError(FIELD_RULE_ERROR, "{detail}", {"detail": detail})
+
+
+def _raise_cross_field(problems: list[str]) -> None:
+    """Raise all cross-field problems of one section at once (one line each), if there are any."""
+    if problems:
+        raise PydanticCustomError(CROSS_FIELD_ERROR, "{detail}", {"detail": "\n".join(problems)})
+
+
+def _less_than(model: BaseModel, low: str, high: str) -> str | None:
+    """Problem line if ``model.low < model.high`` does not hold."""
+    low_value, high_value = getattr(model, low), getattr(model, high)
+    if low_value < high_value:
+        return None
+    return f"{low} = {low_value!r}, {high} = {high_value!r}: {low} must be < {high}"
+
+
+def _within(model: BaseModel, name: str, low: str, high: str) -> str | None:
+    """Problem line if ``model.name`` lies outside the closed interval [model.low, model.high]."""
+    value, low_value, high_value = getattr(model, name), getattr(model, low), getattr(model, high)
+    if low_value <= value <= high_value:
+        return None
+    return f"{name} = {value!r}: must be within [{low}, {high}] = [{low_value!r}, {high_value!r}]"
+
+
+class _Section(BaseModel):
+    """Common configuration: immutable, unknown keys rejected, NaN/inf rejected everywhere."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class PlantSection(_Section):
+    """Air-fuel-ratio plant of Table 3-1 and the speed range the gains are scheduled over.
+
+    τ1 and τ2 are given at ``reference_speed_rpm`` and scale as τ·reference_speed/N (eqs 3.60-3.61).
+    """
+
+    tau1_s: Real = Field(
+        gt=0, description="Transport-delay time constant τ1 at reference_speed_rpm, s (Table 3-1: 0.08)."
+    )
+    tau2_s: Real = Field(
+        gt=0, description="Exhaust-manifold filling time constant τ2 at reference_speed_rpm, s (Table 3-1)."
+    )
+    tau3_s: Real = Field(gt=0, description="Oxygen-sensor time constant τ3, s (Table 3-1).")
+    reference_speed_rpm: Real = Field(
+        gt=0,
+        description="Engine speed at which tau1_s and tau2_s are given, rpm; they scale as "
+        "τ·reference_speed/N (eqs 3.60-3.61). Must lie in [speed_min_rpm, speed_max_rpm].",
+    )
+    sample_time_s: Real = Field(gt=0, description="Controller sample time used for discretisation, s.")
+    stoich_afr_base: Real = Field(
+        gt=0, description="σ_DS: stoichiometric air-fuel ratio of the petroleum fuel (gasoline), kg/kg."
+    )
+    stoich_afr_blend: Real = Field(
+        gt=0, description="σ_BD: stoichiometric air-fuel ratio of the heaviest blend (E85), kg/kg."
+    )
+    blend_ethanol_percent: Real = Field(
+        gt=0,
+        le=100,
+        description="Ethanol content of the heaviest blend, % (E85: 85); anchors the ethanol-content "
+        "estimate, which is linear in α between gasoline (α = 1) and this blend.",
+    )
+    cylinders: Count = Field(ge=1, description="Number of cylinders, dimensionless.")
+    speed_min_rpm: Real = Field(gt=0, description="Lowest engine speed of the operating range, rpm.")
+    speed_max_rpm: Real = Field(
+        gt=0, description="Highest engine speed of the operating range, rpm; must be > speed_min_rpm."
+    )
+    speed_table_step_rpm: Real = Field(
+        gt=0,
+        description="Spacing of the gain-scheduling table over engine speed, rpm; "
+        "must be <= speed_max_rpm - speed_min_rpm.",
+    )
+
+    @model_validator(mode="after")
+    def _check_speed_range(self) -> PlantSection:
+        """The speed range must be non-empty and contain the reference speed and one table step."""
+        range_problem = _less_than(self, "speed_min_rpm", "speed_max_rpm")
+        if range_problem:
+            _raise_cross_field([range_problem])
+        problems = [_within(self, "reference_speed_rpm", "speed_min_rpm", "speed_max_rpm")]
+        span = self.speed_max_rpm - self.speed_min_rpm
+        if self.speed_table_step_rpm > span:
+            problems.append(
+                f"speed_table_step_rpm = {self.speed_table_step_rpm!r}: must be <= "
+                f"speed_max_rpm - speed_min_rpm = {span!r}"
+            )
+        _raise_cross_field([p for p in problems if p])
+        return self
+
+
+class LqgSection(_Section):
+    """LQ-integral tracker and Kalman-filter weights of Table 3-2, plus the Φ command limits."""
+
+    Q: Matrix = Field(
+        description=f"{STATE_DIM}×{STATE_DIM} state weighting matrix of the augmented LQ-integral state, "
+        "dimensionless (Table 3-2). Must be symmetric; deliberately allowed to be indefinite because "
+        "the paper's Q is."
+    )
+    R: Real = Field(gt=0, description="Control weighting on the Φ command, dimensionless (Table 3-2).")
+    W: Real = Field(
+        gt=0, description="Process-noise intensity of the Kalman filter, dimensionless (Table 3-2)."
+    )
+    V: Real = Field(
+        gt=0, description="Measurement-noise variance of the λ sensor for the Kalman filter, λ² (Table 3-2)."
+    )
+    Kr: Real = Field(
+        description="Reference feed-forward gain, dimensionless. This is the paper's printed value; it "
+        "could not be reproduced from the paper's formula, so it is a calibration value, not derived."
+    )
+    u_min: Real = Field(
+        gt=0,
+        description="Lower limit of the Φ (equivalence-ratio) command for saturation and anti-windup, "
+        "dimensionless; must be < u_max.",
+    )
+    u_max: Real = Field(
+        gt=0,
+        description="Upper limit of the Φ (equivalence-ratio) command for saturation and anti-windup, "
+        "dimensionless.",
+    )
+
+    @field_validator("Q", mode="before")
+    @classmethod
+    def _check_q_shape(cls, value: Any) -> Any:
+        """Report the shape as a whole; pydantic's per-tuple length errors are confusing for a matrix."""
+        if not isinstance(value, list | tuple):
+            return value
+        if len(value) != STATE_DIM:
+            raise _field_rule(f"must be a {STATE_DIM}×{STATE_DIM} matrix (has {len(value)} rows)")
+        for index, row in enumerate(value):
+            if isinstance(row, list | tuple) and len(row) != STATE_DIM:
+                raise _field_rule(
+                    f"must be a {STATE_DIM}×{STATE_DIM} matrix (row {index} has {len(row)} entries)"
+                )
+        return value
+
+    @field_validator("Q")
+    @classmethod
+    def _check_q_symmetric(cls, q: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, ...], ...]:
+        """Riccati solvers assume a symmetric Q; definiteness is not required (the paper's Q is not)."""
+        tolerance = SYMMETRY_RTOL * max(1.0, *(abs(x) for row in q for x in row))
+        for i in range(STATE_DIM):
+            for j in range(i + 1, STATE_DIM):
+                if abs(q[i][j] - q[j][i]) > tolerance:
+                    raise _field_rule(
+                        f"must be symmetric (Q[{i}][{j}]={q[i][j]!r} but Q[{j}][{i}]={q[j][i]!r})"
+                    )
+        return q
+
+    @model_validator(mode="after")
+    def _check_command_limits(self) -> LqgSection:
+        """Saturation needs a non-empty command interval."""
+        _raise_cross_field([p for p in [_less_than(self, "u_min", "u_max")] if p])
+        return self
+
+
+class AdaptationSection(_Section):
+    """Adaptive estimation of the fuel parameter α: gains of Section 3.5.3 and the schedule of Table 3-3."""
+
+    scheme: AdaptationScheme = Field(
+        description="Adaptation scheme: 'regular' (fixed gain), 'semi-active', 'dual-gain' or 'scheduled' "
+        "(gain from the Table 3-3 schedule)."
+    )
+    gain_regular: NonNegativeReal = Field(
+        description="Adaptation gain Γs in regular closed-loop operation, dimensionless (Section 3.5.3)."
+    )
+    gain_open_loop: NonNegativeReal = Field(
+        description="Adaptation gain Γs during lean open-loop operation, dimensionless (Section 3.5.3)."
+    )
+    gain_regen: NonNegativeReal = Field(
+        description="Adaptation gain Γs during regeneration (stoichiometric) operation, dimensionless "
+        "(Section 3.5.3)."
+    )
+    schedule_lambda_error: tuple[NonNegativeReal, ...] = Field(
+        min_length=1,
+        description="Breakpoints of |λ error| for the scheduled gain, dimensionless, strictly increasing "
+        "(Table 3-3).",
+    )
+    schedule_gain: tuple[NonNegativeReal, ...] = Field(
+        min_length=2,
+        description="Scheduled adaptation gains, dimensionless (Table 3-3); one more entry than "
+        "schedule_lambda_error: entry i applies between breakpoints i-1 and i (piecewise constant).",
+    )
+    alpha_min: Real = Field(
+        gt=0, description="Lower bound of the α estimate, dimensionless; must be < alpha_max."
+    )
+    alpha_max: Real = Field(gt=0, description="Upper bound of the α estimate, dimensionless.")
+    alpha_initial: Real = Field(
+        description="Initial α estimate, dimensionless; 1.0 is gasoline. Must lie in [alpha_min, alpha_max]."
+    )
+    normalisation: NonNegativeReal = Field(
+        description="Constant c of the adaptive-law normalisation m_s² = 1 + c·zᵀz, dimensionless (0.01)."
+    )
+    inhibit_after_transition_s: NonNegativeReal = Field(
+        description="Time adaptation stays frozen after an operating-mode transition, s."
+    )
+
+    @field_validator("schedule_lambda_error")
+    @classmethod
+    def _check_breakpoints_increasing(cls, breakpoints: tuple[float, ...]) -> tuple[float, ...]:
+        """A piecewise-constant lookup is ambiguous unless breakpoints strictly increase."""
+        for previous, current in itertools.pairwise(breakpoints):
+            if current <= previous:
+                raise _field_rule(f"breakpoints must be strictly increasing ({previous!r} then {current!r})")
+        return breakpoints
+
+    @model_validator(mode="after")
+    def _check_consistency(self) -> AdaptationSection:
+        """Schedule lengths must match and the α interval must be non-empty and contain alpha_initial."""
+        problems: list[str | None] = []
+        needed = len(self.schedule_lambda_error) + 1
+        if len(self.schedule_gain) != needed:
+            problems.append(
+                f"schedule_gain: needs {needed} entries (one more than schedule_lambda_error's "
+                f"{needed - 1}), has {len(self.schedule_gain)}"
+            )
+        alpha_problem = _less_than(self, "alpha_min", "alpha_max")
+        problems.append(alpha_problem)
+        if alpha_problem is None:
+            problems.append(_within(self, "alpha_initial", "alpha_min", "alpha_max"))
+        _raise_cross_field([p for p in problems if p])
+        return self
+
+
+class ReferencesSection(_Section):
+    """λ set-points of the operating modes (lean-burn open loop and stoichiometric regeneration)."""
+
+    open_loop_lambda: Real = Field(
+        gt=0.5, lt=3.0, description="λ reference during lean-burn operation, dimensionless (1.3)."
+    )
+    regen_lambda: Real = Field(
+        gt=0.5, lt=3.0, description="λ reference during regeneration operation, dimensionless (1.0)."
+    )
+
+
+class InjectorSection(_Section):
+    """Injector characteristics (engineering values, not from the paper).
+
+    pulse_ms = dead_time_ms + fuel_mg / static_flow_g_per_s, because mg ÷ (g/s) = ms.
+    """
+
+    static_flow_g_per_s: Real = Field(gt=0, description="Static fuel flow of the fully open injector, g/s.")
+    dead_time_ms: NonNegativeReal = Field(description="Opening delay added to every pulse, ms.")
+    min_pulse_ms: NonNegativeReal = Field(
+        description="Shortest commanded pulse (linear-region limit), ms; must be < max_pulse_ms."
+    )
+    max_pulse_ms: Real = Field(gt=0, description="Longest commanded pulse, ms.")
+
+    @model_validator(mode="after")
+    def _check_pulse_limits(self) -> InjectorSection:
+        """Pulse clamping needs a non-empty interval."""
+        _raise_cross_field([p for p in [_less_than(self, "min_pulse_ms", "max_pulse_ms")] if p])
+        return self
+
+
+class Calibration(_Section):
+    """A complete engine calibration: one required field per TOML section.
+
+    To add an optional section later (e.g. ``knock``), declare
+    ``knock: KnockSection | None = Field(default=None, description=...)``; the loading helpers walk
+    ``model_fields`` and unwrap ``X | None``, so dotted paths like ``knock.key`` then work unchanged.
+    """
+
+    plant: PlantSection = Field(description="Plant model and speed range (Table 3-1, eqs 3.60-3.61).")
+    lqg: LqgSection = Field(description="LQG weights and command limits (Table 3-2).")
+    adaptation: AdaptationSection = Field(
+        description="Adaptive α estimation (Section 3.5.3 gains, Table 3-3 schedule)."
+    )
+    references: ReferencesSection = Field(description="λ references of the operating modes.")
+    injector: InjectorSection = Field(description="Injector characteristics (engineering values).")
