@@ -1,0 +1,60 @@
+"""The 3-state exhaust/sensor model of the dissertation's Chapter 3 and its discretisation.
+
+The Φ command u passes three first-order lags in series before the oxygen sensor sees it:
+transport delay (τ1), exhaust-manifold filling (τ2) and the sensor itself (τ3), eqs (3.4)–(3.9).
+τ1 and τ2 scale inversely with engine speed, eqs (3.60)–(3.61); τ3 does not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import cont2discrete
+
+N_STATES = 3
+
+
+@dataclass(frozen=True)
+class TimeConstants:
+    """τ1, τ2, τ3 in seconds at one engine speed."""
+
+    tau1_s: float
+    tau2_s: float
+    tau3_s: float
+
+
+@dataclass(frozen=True)
+class DiscretePlant:
+    """x(k+1) = A x(k) + B u(k), y(k) = C x(k), sampled with a zero-order hold, eq (3.10)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    sample_time_s: float
+
+
+def scale_with_speed(
+    tau1_ref_s: float, tau2_ref_s: float, tau3_s: float, speed_rpm: float, reference_speed_rpm: float
+) -> TimeConstants:
+    """Time constants at `speed_rpm` from those at the reference speed, eqs (3.60)–(3.61)."""
+    if speed_rpm <= 0:
+        raise ValueError(f"engine speed must be > 0 rpm, got {speed_rpm}")
+    ratio = reference_speed_rpm / speed_rpm
+    return TimeConstants(tau1_ref_s * ratio, tau2_ref_s * ratio, tau3_s)
+
+
+def continuous_model(taus: TimeConstants) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ac, Bc, Cc) of eq (3.9): three unit-gain first-order lags in series."""
+    a1, a2, a3 = 1.0 / taus.tau1_s, 1.0 / taus.tau2_s, 1.0 / taus.tau3_s
+    Ac = np.array([[-a1, 0.0, 0.0], [a2, -a2, 0.0], [0.0, a3, -a3]])
+    Bc = np.array([[a1], [0.0], [0.0]])
+    Cc = np.array([[0.0, 0.0, 1.0]])
+    return Ac, Bc, Cc
+
+
+def discretise(taus: TimeConstants, sample_time_s: float) -> DiscretePlant:
+    """Zero-order-hold discretisation at `sample_time_s` (the paper's T = 0.025 s), eq (3.10)."""
+    Ac, Bc, Cc = continuous_model(taus)
+    A, B, C, _, _ = cont2discrete((Ac, Bc, Cc, np.zeros((1, 1))), sample_time_s, method="zoh")
+    return DiscretePlant(A=A, B=B, C=C, sample_time_s=sample_time_s)
