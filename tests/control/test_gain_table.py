@@ -1,0 +1,56 @@
+"""The speed-scheduled gain table: exact at breakpoints, close in between, clamped outside."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecu_runtime.control.from_calibration import speed_design_parameters
+from ecu_runtime.control.gain_table import GainTable, design_row
+
+
+@pytest.fixture(scope="module")
+def params(calibration):
+    return speed_design_parameters(calibration)
+
+
+@pytest.fixture(scope="module")
+def table(params):
+    return GainTable(params)
+
+
+def test_table_spans_calibrated_speed_range(table):
+    assert table.speeds_rpm[0] == 600.0
+    assert table.speeds_rpm[-1] == 5500.0
+    assert len(table.speeds_rpm) == 50
+
+
+def test_lookup_at_breakpoint_is_the_exact_design(table, params):
+    np.testing.assert_allclose(table.lookup(1500.0).row, design_row(params, 1500.0), rtol=1e-12)
+
+
+def test_interpolation_within_one_percent_of_exact_design_at_midpoints(table, params):
+    worst = 0.0
+    for speed in np.arange(650.0, 5500.0, 100.0):
+        exact = design_row(params, speed)
+        error = np.abs(table.lookup(speed).row - exact) / np.maximum(np.abs(exact), 1e-3)
+        worst = max(worst, float(np.max(error)))
+    assert worst < 0.01
+
+
+def test_interpolation_is_continuous_across_a_breakpoint(table):
+    below, above = table.lookup(1499.999).row, table.lookup(1500.001).row
+    assert np.max(np.abs(below - above)) < 1e-5
+
+
+def test_speeds_outside_table_are_clamped(table):
+    np.testing.assert_array_equal(table.lookup(100.0).row, table.lookup(600.0).row)
+    np.testing.assert_array_equal(table.lookup(9000.0).row, table.lookup(5500.0).row)
+
+
+def test_lookup_into_reuses_the_object(table):
+    gains = table.lookup(1000.0)
+    same = table.lookup_into(2000.0, gains)
+    assert same is gains
+    np.testing.assert_allclose(gains.Kx, table.lookup(2000.0).Kx)
+    assert gains.Ke == pytest.approx(table.lookup(2000.0).Ke)
