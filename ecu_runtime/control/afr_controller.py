@@ -1,0 +1,116 @@
+"""One 25 ms AFR step: estimator, tracker or feed-forward, α adaptation and fuel, in that order.
+
+Everything is in Φ = 1/λ, the state of the plant model: y is the sensor's Φ, r the reference Φ.
+Open loop (lean operation) commands u = r, which (3.3) turns into the fuel that gives Φ = r when
+α̂ = α; closed loop (LNT regeneration) runs the LQ-integral tracker. Transitions are bumpless and
+start the adaptation's inhibit window. Without a valid λ the loop cannot close, so a closed-loop
+request then runs open loop (the executive reports it as LIMP), and the estimator coasts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ecu_runtime.control.adaptation import AdaptationGains, FuelGainAdapter
+from ecu_runtime.control.estimator import StateEstimator
+from ecu_runtime.control.fueling import FuelCommand, InjectorModel, fuel_command
+from ecu_runtime.control.gain_table import GainTable, ScheduledGains
+from ecu_runtime.control.tracker import LqIntegralTracker
+
+
+@dataclass(frozen=True)
+class AfrStepResult:
+    """What a step decided; all values are those applied to the engine."""
+
+    u: float
+    fuel: FuelCommand
+    alpha_hat: float
+    lambda_estimate: float
+    closed_loop: bool
+    adaptation_gain: float
+    adaptation_inhibited: bool
+
+
+class AfrController:
+    """The per-step objects wired together; owns no I/O and no clock."""
+
+    def __init__(
+        self,
+        table: GainTable,
+        estimator: StateEstimator,
+        tracker: LqIntegralTracker,
+        adapter: FuelGainAdapter,
+        gains: AdaptationGains,
+        injector: InjectorModel,
+        Kr: float,
+    ) -> None:
+        self.table = table
+        self.estimator = estimator
+        self.tracker = tracker
+        self.adapter = adapter
+        self.adaptation_gains = gains
+        self.injector = injector
+        self.Kr = Kr
+        self._scheduled: ScheduledGains = table.lookup(float(table.speeds_rpm[0]))
+        self._u_prev = 0.0
+        self._fuel_air_prev = 0.0
+        self._started = False
+
+    @property
+    def u_prev(self) -> float:
+        return self._u_prev
+
+    def step(
+        self,
+        speed_rpm: float,
+        air_g_per_s: float,
+        lambda_measured: float | None,
+        lambda_reference: float,
+        closed_loop_request: bool,
+    ) -> AfrStepResult:
+        """Run one sample. `lambda_measured` is None when the sensor is not valid."""
+        g = self.table.lookup_into(speed_rpm, self._scheduled)
+        if lambda_measured is not None and not lambda_measured > 0.0:
+            lambda_measured = None
+        y = None if lambda_measured is None else 1.0 / lambda_measured
+        r = 1.0 / lambda_reference
+        if not self._started:
+            self._start(y if y is not None else r)
+        x_hat = self.estimator.step(y, self._u_prev, g.A, g.B, g.Kf)
+        closed_loop = closed_loop_request and y is not None
+        if closed_loop != self.tracker.engaged:
+            self._transition(closed_loop, x_hat, r, g)
+        lambda_error = 0.0 if lambda_measured is None else lambda_measured - lambda_reference
+        gain = self.adaptation_gains.gain_for(closed_loop, lambda_error)
+        alpha_hat = self.adapter.step(y, self._fuel_air_prev, gain, g.A, g.B)
+        u = self.tracker.step(x_hat, y, r, g.Kx, g.Ke, self.Kr) if closed_loop else r
+        fuel = fuel_command(u, alpha_hat, self.adapter.sigma_base, air_g_per_s, speed_rpm, self.injector)
+        self._u_prev = fuel.phi_applied
+        self._fuel_air_prev = fuel.fuel_air_ratio
+        return AfrStepResult(
+            u=fuel.phi_applied,
+            fuel=fuel,
+            alpha_hat=alpha_hat,
+            lambda_estimate=1.0 / self.estimator.phi_sensor,
+            closed_loop=closed_loop,
+            adaptation_gain=gain,
+            adaptation_inhibited=self.adapter.inhibited,
+        )
+
+    def _start(self, phi: float) -> None:
+        """First sample: estimator and regressor settled at the measured Φ (or the reference)."""
+        self.estimator.reset(phi)
+        fuel_air = phi / (self.adapter.alpha_hat * self.adapter.sigma_base)
+        self.adapter.reset_regressor(fuel_air)
+        self._u_prev = phi
+        self._fuel_air_prev = fuel_air
+        self._started = True
+
+    def _transition(self, closed_loop: bool, x_hat: np.ndarray, r: float, g: ScheduledGains) -> None:
+        if closed_loop:
+            self.tracker.engage(x_hat, r, self._u_prev, g.Kx, g.Ke, self.Kr)
+        else:
+            self.tracker.disengage()
+        self.adapter.notify_transition()
