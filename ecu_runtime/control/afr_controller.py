@@ -15,7 +15,7 @@ import numpy as np
 
 from ecu_runtime.control.adaptation import AdaptationGains, FuelGainAdapter
 from ecu_runtime.control.estimator import StateEstimator
-from ecu_runtime.control.fueling import FuelCommand, InjectorModel, fuel_command
+from ecu_runtime.control.fueling import FuelCommand, InjectorModel, ethanol_content_percent, fuel_command
 from ecu_runtime.control.gain_table import GainTable, ScheduledGains
 from ecu_runtime.control.tracker import LqIntegralTracker
 
@@ -27,6 +27,7 @@ class AfrStepResult:
     u: float
     fuel: FuelCommand
     alpha_hat: float
+    ethanol_percent: float
     lambda_estimate: float
     closed_loop: bool
     adaptation_gain: float
@@ -45,6 +46,8 @@ class AfrController:
         gains: AdaptationGains,
         injector: InjectorModel,
         Kr: float,
+        alpha_blend: float,
+        blend_ethanol_percent: float,
     ) -> None:
         self.table = table
         self.estimator = estimator
@@ -53,6 +56,8 @@ class AfrController:
         self.adaptation_gains = gains
         self.injector = injector
         self.Kr = Kr
+        self.alpha_blend = alpha_blend
+        self.blend_ethanol_percent = blend_ethanol_percent
         self._scheduled: ScheduledGains = table.lookup(float(table.speeds_rpm[0]))
         self._u_prev = 0.0
         self._fuel_air_prev = 0.0
@@ -93,6 +98,7 @@ class AfrController:
             u=fuel.phi_applied,
             fuel=fuel,
             alpha_hat=alpha_hat,
+            ethanol_percent=ethanol_content_percent(alpha_hat, self.alpha_blend, self.blend_ethanol_percent),
             lambda_estimate=1.0 / self.estimator.phi_sensor,
             closed_loop=closed_loop,
             adaptation_gain=gain,

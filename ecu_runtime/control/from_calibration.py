@@ -78,4 +78,6 @@ def build_controller(cal: Calibration, table: GainTable | None = None) -> AfrCon
         gains=adaptation_gains(cal),
         injector=injector,
         Kr=cal.lqg.Kr,
+        alpha_blend=p.stoich_afr_blend / p.stoich_afr_base,
+        blend_ethanol_percent=p.blend_ethanol_percent,
     )

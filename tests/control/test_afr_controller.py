@@ -40,6 +40,7 @@ def test_identifies_e85_and_restores_lean_lambda_in_open_loop(controller, plant)
     drive(controller, plant, 1.0, 40)
     result = drive(controller, plant, 9.7 / 14.6, 800)[-1]
     assert result.alpha_hat == pytest.approx(9.7 / 14.6, rel=2e-3)
+    assert result.ethanol_percent == pytest.approx(85.0, abs=1.0)
     assert 1.0 / plant.phi_sensor == pytest.approx(1.3, rel=2e-3)
 
 
