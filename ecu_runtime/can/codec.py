@@ -1,0 +1,124 @@
+"""TX encoding with E2E protection, and decoding with SNA recognised.
+
+"SNA" (signal not available) is the value-table name the contract gives the raw code a sender
+uses when it has no value (e.g. EngineSpeed raw 0xFFFF).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import can
+from cantools.database.can import Message, Signal
+from cantools.database.namedsignalvalue import NamedSignalValue
+
+from ecu_runtime.can.contract import ContractError
+from ecu_runtime.can.e2e import COUNTER_MODULO, protect
+
+SNA = "SNA"
+CHECKSUM = "Checksum"
+COUNTER = "Counter"
+E2E_SIGNALS = (CHECKSUM, COUNTER)
+
+
+def sna_raw(signal: Signal) -> int | None:
+    """The raw code named SNA in the signal's value table, if it has one."""
+    for raw, name in (signal.choices or {}).items():
+        if str(name) == SNA:
+            return int(raw)
+    return None
+
+
+def is_sna(value: object) -> bool:
+    return isinstance(value, NamedSignalValue) and value.name == SNA
+
+
+def decode(message: Message, data: bytes) -> dict[str, Any]:
+    """Physical values, value-table entries as cantools `NamedSignalValue` (test `is_sna` for SNA)."""
+    return message.decode(data, decode_choices=True, scaling=True)
+
+
+def require_e2e_layout(message: Message) -> None:
+    """The contract's E2E layout: Checksum at bit 0 (8 bits), Counter at bit 8 (4 bits)."""
+    for name, start, length in ((CHECKSUM, 0, 8), (COUNTER, 8, 4)):
+        try:
+            sig = message.get_signal_by_name(name)
+        except KeyError:
+            raise ContractError(f"{message.name}: no {name} signal") from None
+        if (sig.start, sig.length, sig.byte_order) != (start, length, "little_endian"):
+            raise ContractError(f"{message.name}.{name}: expected start bit {start}, length {length}, Intel")
+
+
+class TxMessage:
+    """One transmitted message: encodes signal values and fills Checksum and its own rolling Counter.
+
+    `encode` is the hot path (cantools with strict=False); values outside the DBC range are
+    saturated to it, because a raw field that wraps (or lands on the SNA code) is worse on the
+    bus than a clipped value. `check_ranges` reports what would have been saturated.
+    """
+
+    def __init__(self, message: Message) -> None:
+        require_e2e_layout(message)
+        self.message = message
+        self.frame_id: int = message.frame_id
+        self.is_fd: bool = message.is_fd
+        self.counter = 0
+        self._encode = message.encode
+        self._limits: dict[str, tuple[float, float, str | None]] = {
+            s.name: (
+                s.minimum if s.minimum is not None else -math.inf,
+                s.maximum if s.maximum is not None else math.inf,
+                SNA if sna_raw(s) is not None else None,
+            )
+            for s in message.signals
+            if s.name not in E2E_SIGNALS
+        }
+
+    def encode(self, values: Mapping[str, float | str]) -> bytes:
+        """Payload with Checksum and Counter; every non-E2E signal must be given (KeyError otherwise).
+
+        NaN encodes as SNA where the signal has one; elsewhere it is the caller's bug (ValueError).
+        """
+        out: dict[str, float | str] = {CHECKSUM: 0, COUNTER: 0}
+        for name, (lo, hi, sna) in self._limits.items():
+            value = values[name]
+            if not isinstance(value, str):
+                if math.isnan(value):
+                    if sna is None:
+                        raise ValueError(f"{self.message.name}.{name}: NaN and no SNA code")
+                    value = sna
+                elif value < lo:
+                    value = lo
+                elif value > hi:
+                    value = hi
+            out[name] = value
+        data = bytearray(self._encode(out, scaling=True, padding=False, strict=False))
+        protect(self.frame_id, data, self.counter)
+        self.counter = (self.counter + 1) % COUNTER_MODULO
+        return bytes(data)
+
+    def frame(self, values: Mapping[str, float | str]) -> can.Message:
+        return can.Message(
+            arbitration_id=self.frame_id,
+            data=self.encode(values),
+            is_extended_id=False,
+            is_fd=self.is_fd,
+        )
+
+    def check_ranges(self, values: Mapping[str, float | str]) -> list[str]:
+        """Problems of `values` against the DBC (missing, unknown, outside min/max, unknown choice)."""
+        problems = [f"{name}: unknown signal" for name in values if name not in self._limits]
+        for name, (lo, hi, _) in self._limits.items():
+            if name not in values:
+                problems.append(f"{name}: missing")
+                continue
+            value = values[name]
+            if isinstance(value, str):
+                choices = self.message.get_signal_by_name(name).choices or {}
+                if value not in {str(c) for c in choices.values()}:
+                    problems.append(f"{name}: {value!r} is not in the value table")
+            elif not lo <= value <= hi:
+                problems.append(f"{name}: {value} outside [{lo}, {hi}]")
+        return problems

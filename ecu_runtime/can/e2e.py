@@ -1,0 +1,75 @@
+"""E2E protection of the contract (see the DBC's file comment).
+
+Checksum (byte 0) is CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over data bytes 1..n-1
+followed by the low byte of the frame id, so a frame routed to the wrong id fails; Counter is the
+low nibble of byte 1, +1 mod 16 per frame, so a frozen sender is seen as stale.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import anycrc
+
+_CRC8 = anycrc.Model("CRC8-SAE-J1850")
+COUNTER_MODULO = 16
+
+
+def crc8_j1850(data: bytes) -> int:
+    """CRC-8 SAE J1850 in C (anycrc): ~10x faster than a pure-Python table on the RX hot path."""
+    return _CRC8.calc(data)
+
+
+def e2e_checksum(frame_id: int, data: bytes) -> int:
+    return _CRC8.calc(data[1:] + bytes((frame_id & 0xFF,)))
+
+
+def protect(frame_id: int, data: bytearray, counter: int) -> None:
+    """Write the counter nibble (keeping the high nibble of byte 1), then the checksum over it."""
+    data[1] = (data[1] & 0xF0) | (counter & 0x0F)
+    data[0] = e2e_checksum(frame_id, data)
+
+
+def checksum_ok(frame_id: int, data: bytes) -> bool:
+    """False also for frames too short to carry checksum and counter."""
+    return len(data) >= 2 and data[0] == e2e_checksum(frame_id, data)
+
+
+def counter_of(data: bytes) -> int:
+    return data[1] & 0x0F
+
+
+class CounterResult(enum.Enum):
+    FIRST = enum.auto()
+    OK = enum.auto()
+    REPEATED = enum.auto()
+    JUMP = enum.auto()
+
+
+class CounterCheck:
+    """Alive-counter supervision of one message: repeated → stale sender, jump → lost frames."""
+
+    __slots__ = ("_last", "lost")
+
+    def __init__(self) -> None:
+        self._last: int | None = None
+        self.lost = 0
+        """Counters missing before the last update's frame: (new - last - 1) mod 16 on a JUMP, else 0."""
+
+    def reset(self) -> None:
+        """Forget the last counter, e.g. after a timeout, when the gap mod 16 says nothing."""
+        self._last = None
+        self.lost = 0
+
+    def update(self, counter: int) -> CounterResult:
+        last, self._last = self._last, counter
+        if last is None:
+            self.lost = 0
+            return CounterResult.FIRST
+        self.lost = (counter - last - 1) % COUNTER_MODULO
+        if self.lost == 0:
+            return CounterResult.OK
+        if counter == last:
+            self.lost = 0
+            return CounterResult.REPEATED
+        return CounterResult.JUMP

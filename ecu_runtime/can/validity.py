@@ -1,0 +1,295 @@
+"""Per-signal validity of received messages, debounced (opendbc style), with the reason it is invalid.
+
+A frame is dropped (and counted) if its length, checksum or counter is wrong; each signal of an
+accepted frame is then good or bad (SNA, implausible). A signal turns valid only after a streak of
+good frames and invalid only after a streak of bad ones, so one corrupted frame neither takes a
+sensor away nor one lucky frame gives it back. A timeout, and a sensor that reports its own state
+as not OK, invalidate at once: they are already certain.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import can
+from cantools.database.can import Message
+
+from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
+from ecu_runtime.can.contract import cycle_time_s
+from ecu_runtime.can.e2e import CounterCheck, CounterResult, crc8_j1850
+
+
+class Reason(enum.Enum):
+    OK = "ok"
+    NEVER_RECEIVED = "never received"
+    TIMEOUT = "timeout"
+    CHECKSUM = "checksum"
+    STALE_COUNTER = "stale counter"
+    MALFORMED = "malformed"
+    OUT_OF_RANGE = "out of range"
+    SNA = "signal not available"
+    SENSOR_STATE = "sensor state"
+
+
+@dataclass(frozen=True)
+class ValidityConfig:
+    timeout_cycles: float = 3.0
+    """Invalid once no frame was accepted for this many cycle times (GenMsgCycleTime)."""
+    good_frames_to_valid: int = 3
+    bad_frames_to_invalid: int = 3
+
+    def __post_init__(self) -> None:
+        if self.timeout_cycles <= 0 or self.good_frames_to_valid < 1 or self.bad_frames_to_invalid < 1:
+            raise ValueError(f"invalid {self}: need timeout_cycles > 0 and frame counts >= 1")
+
+
+@dataclass(slots=True)
+class SignalState:
+    value: float | None
+    """Last good value (None before the first); held while the signal is still valid."""
+    valid: bool
+    reason: Reason
+    """OK while valid; otherwise why not (the latest cause)."""
+    last_good_s: float | None
+
+
+@dataclass(slots=True)
+class RxCounters:
+    """Cumulative counts of one message, for status and run summaries."""
+
+    frames: int = 0
+    accepted: int = 0
+    checksum_errors: int = 0
+    stale: int = 0
+    lost: int = 0
+    malformed: int = 0
+    out_of_range: int = 0
+    sna: int = 0
+    timeouts: int = 0
+
+
+class _Track:
+    """Debounce state of one signal; mutated in place on the hot path."""
+
+    __slots__ = (
+        "bad_streak",
+        "good_streak",
+        "hi",
+        "last_good_s",
+        "lo",
+        "name",
+        "offset",
+        "reason",
+        "scale",
+        "sna_raw",
+        "valid",
+        "value",
+    )
+
+    def __init__(
+        self, name: str, scale: float, offset: float, bounds: tuple[float, float], sna: int | None
+    ) -> None:
+        self.name = name
+        self.scale = float(scale)
+        self.offset = float(offset)
+        self.lo, self.hi = bounds
+        self.sna_raw = sna
+        self.value: float | None = None
+        self.valid = False
+        self.reason = Reason.NEVER_RECEIVED
+        self.last_good_s: float | None = None
+        self.good_streak = 0
+        self.bad_streak = 0
+
+    def good(self, value: float, t_s: float, needed: int) -> None:
+        self.bad_streak = 0
+        self.good_streak += 1
+        self.value = value
+        self.last_good_s = t_s
+        if not self.valid and self.good_streak >= needed:
+            self.valid = True
+            self.reason = Reason.OK
+
+    def bad(self, reason: Reason, needed: int) -> None:
+        self.good_streak = 0
+        self.bad_streak += 1
+        if self.valid:
+            if self.bad_streak >= needed:
+                self.valid = False
+                self.reason = reason
+        else:
+            self.reason = reason
+
+    def invalidate(self, reason: Reason) -> None:
+        self.valid = False
+        self.reason = reason
+        self.good_streak = 0
+
+
+class RxMessageMonitor:
+    """Validity of every signal of one received message (Checksum and Counter excluded).
+
+    `plausible` narrows the DBC min/max of named signals. If `state_signal` is given (LAMBDA's
+    SensorState), every other signal is invalid while it decodes to something else than `state_ok`.
+    `on_frame` and `poll` never raise on any input: a bad frame is a count, not a crash.
+    """
+
+    def __init__(
+        self,
+        message: Message,
+        config: ValidityConfig,
+        plausible: Mapping[str, tuple[float, float]] | None = None,
+        state_signal: str | None = None,
+        state_ok: str = "OK",
+    ) -> None:
+        require_e2e_layout(message)
+        self.message = message
+        self.config = config
+        self.frame_id: int = message.frame_id
+        self.cycle_s = cycle_time_s(message)
+        self.timeout_s = config.timeout_cycles * self.cycle_s
+        plausible = dict(plausible or {})
+        self._tracks: dict[str, _Track] = {}
+        for sig in message.signals:
+            if sig.name in E2E_SIGNALS:
+                continue
+            bounds = plausible.pop(sig.name, (sig.minimum, sig.maximum))
+            if bounds[0] is None or bounds[1] is None:
+                raise ValueError(f"{message.name}.{sig.name}: no plausible range (DBC min/max or given)")
+            self._tracks[sig.name] = _Track(sig.name, sig.scale, sig.offset, bounds, sna_raw(sig))
+        if plausible:
+            raise ValueError(f"{message.name}: plausible ranges for unknown signals {sorted(plausible)}")
+        self._state: _Track | None = None
+        self._state_ok_raw = 0
+        if state_signal is not None:
+            if state_signal not in self._tracks:
+                raise ValueError(f"{message.name}: no state signal {state_signal!r}")
+            self._state = self._tracks[state_signal]
+            choices = message.get_signal_by_name(state_signal).choices or {}
+            ok = [raw for raw, name in choices.items() if str(name) == state_ok]
+            if not ok:
+                raise ValueError(f"{message.name}.{state_signal}: no value {state_ok!r} in its value table")
+            self._state_ok_raw = int(ok[0])
+        self._track_list = tuple(self._tracks.values())
+        self._length = message.length
+        self._id_byte = bytes((self.frame_id & 0xFF,))
+        self._decode_raw = message.decode
+        self._counter = CounterCheck()
+        self._counters = RxCounters()
+        self._last_accepted_s: float | None = None
+        self._timed_out = False
+        self._good_needed = config.good_frames_to_valid
+        self._bad_needed = config.bad_frames_to_invalid
+
+    @property
+    def counters(self) -> RxCounters:
+        """A snapshot of the cumulative counts."""
+        return dataclasses.replace(self._counters)
+
+    def signal(self, name: str) -> SignalState:
+        """A snapshot of one signal's state (KeyError for a name not in the message)."""
+        t = self._tracks[name]
+        return SignalState(t.value, t.valid, t.reason, t.last_good_s)
+
+    def on_frame(self, data: bytes | bytearray, t_s: float) -> bool:
+        """Check and take one frame received at `t_s`; True if accepted (fresh and intact).
+
+        Freshness is `poll`'s alone: frames that queued up while the caller was late arrived in
+        time, so taking them does not time the message out.
+        """
+        counters = self._counters
+        counters.frames += 1
+        if len(data) != self._length:
+            counters.malformed += 1
+            return self._drop(Reason.MALFORMED)
+        if data[0] != crc8_j1850(data[1:] + self._id_byte):
+            counters.checksum_errors += 1
+            return self._drop(Reason.CHECKSUM)
+        result = self._counter.update(data[1] & 0x0F)
+        if result is CounterResult.REPEATED:
+            counters.stale += 1
+            return self._drop(Reason.STALE_COUNTER)
+        counters.lost += self._counter.lost
+        counters.accepted += 1
+        self._last_accepted_s = t_s
+        self._timed_out = False
+        self._take(self._decode_raw(data, False, False), t_s)
+        return True
+
+    def poll(self, t_s: float) -> None:
+        """Time out every signal once no frame was accepted for `timeout_s` (strictly longer)."""
+        last = self._last_accepted_s
+        if last is None or self._timed_out or t_s - last <= self.timeout_s:
+            return
+        self._timed_out = True
+        self._counters.timeouts += 1
+        self._counter.reset()
+        for track in self._track_list:
+            track.invalidate(Reason.TIMEOUT)
+
+    def _drop(self, reason: Reason) -> bool:
+        needed = self._bad_needed
+        for track in self._track_list:
+            track.bad(reason, needed)
+        return False
+
+    def _take(self, raws: Mapping[str, int], t_s: float) -> None:
+        counters = self._counters
+        good_needed, bad_needed = self._good_needed, self._bad_needed
+        state = self._state
+        state_bad = state is not None and raws[state.name] != self._state_ok_raw
+        for track in self._track_list:
+            if state_bad and track is not state:
+                track.invalidate(Reason.SENSOR_STATE)
+                continue
+            raw = raws[track.name]
+            if raw == track.sna_raw:
+                counters.sna += 1
+                track.bad(Reason.SNA, bad_needed)
+                continue
+            value = raw * track.scale + track.offset
+            if track.lo <= value <= track.hi:
+                track.good(value, t_s, good_needed)
+            else:
+                counters.out_of_range += 1
+                track.bad(Reason.OUT_OF_RANGE, bad_needed)
+
+
+@dataclass(slots=True)
+class DispatchCounters:
+    messages: int = 0
+    unknown_id: int = 0
+    extended_id: int = 0
+    error_frames: int = 0
+    remote_frames: int = 0
+
+
+class RxDispatcher:
+    """Routes received frames to their message monitor by 11-bit id; everything else is counted."""
+
+    def __init__(self, monitors: Mapping[int, RxMessageMonitor]) -> None:
+        self.monitors = dict(monitors)
+        self.counters = DispatchCounters()
+
+    def on_message(self, msg: can.Message, t_s: float) -> None:
+        counters = self.counters
+        counters.messages += 1
+        if msg.is_error_frame:
+            counters.error_frames += 1
+        elif msg.is_remote_frame:
+            counters.remote_frames += 1
+        elif msg.is_extended_id:
+            counters.extended_id += 1
+        else:
+            monitor = self.monitors.get(msg.arbitration_id)
+            if monitor is None:
+                counters.unknown_id += 1
+            else:
+                monitor.on_frame(msg.data, t_s)
+
+    def poll(self, t_s: float) -> None:
+        for monitor in self.monitors.values():
+            monitor.poll(t_s)
