@@ -19,6 +19,7 @@ from ecu_runtime.calibration.schema import (
     Calibration,
     InjectorSection,
     LqgSection,
+    ModesSection,
     PlantSection,
     ReferencesSection,
 )
@@ -30,6 +31,7 @@ __all__ = [
     "CalibrationError",
     "InjectorSection",
     "LqgSection",
+    "ModesSection",
     "PlantSection",
     "ReferencesSection",
     "calibration_json_schema",

@@ -29,6 +29,7 @@ __all__ = [
     "InjectorSection",
     "LqgSection",
     "PlantSection",
+    "ModesSection",
     "ReferencesSection",
 ]
 
@@ -309,6 +310,24 @@ class InjectorSection(_Section):
         return self
 
 
+class ModesSection(_Section):
+    """Mode management and fallbacks of the AFR task (see ecu_runtime/runtime/modes.py)."""
+
+    lambda_warmup_timeout_s: Real = Field(
+        gt=0,
+        description="Longest time after start the λ sensor may stay not valid (warm-up) before the "
+        "task declares LIMP, s.",
+    )
+    nominal_air_g_per_s_per_krpm: Real = Field(
+        gt=0,
+        description="Speed-density air estimate used when MAF is invalid before any ratio was learned "
+        "from valid MAF and speed, g/s per 1000 rpm.",
+    )
+    air_ratio_time_constant_s: Real = Field(
+        gt=0, description="Time constant of the learned air-per-rpm ratio (speed-density fallback), s."
+    )
+
+
 class Calibration(_Section):
     """A complete engine calibration: one required field per TOML section.
 
@@ -324,3 +343,4 @@ class Calibration(_Section):
     )
     references: ReferencesSection = Field(description="λ references of the operating modes.")
     injector: InjectorSection = Field(description="Injector characteristics (engineering values).")
+    modes: ModesSection = Field(description="Mode management and signal-failure fallbacks.")

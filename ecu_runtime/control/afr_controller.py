@@ -74,8 +74,10 @@ class AfrController:
         lambda_measured: float | None,
         lambda_reference: float,
         closed_loop_request: bool,
+        adapt: bool = True,
     ) -> AfrStepResult:
-        """Run one sample. `lambda_measured` is None when the sensor is not valid."""
+        """Run one sample. `lambda_measured` is None when the sensor is not valid; with
+        `adapt` False α̂ is frozen (the regressor keeps running)."""
         g = self.table.lookup_into(speed_rpm, self._scheduled)
         if lambda_measured is not None and not lambda_measured > 0.0:
             lambda_measured = None
@@ -88,7 +90,7 @@ class AfrController:
         if closed_loop != self.tracker.engaged:
             self._transition(closed_loop, x_hat, r, g)
         lambda_error = 0.0 if lambda_measured is None else lambda_measured - lambda_reference
-        gain = self.adaptation_gains.gain_for(closed_loop, lambda_error)
+        gain = self.adaptation_gains.gain_for(closed_loop, lambda_error) if adapt else 0.0
         alpha_hat = self.adapter.step(y, self._fuel_air_prev, gain, g.A, g.B)
         u = self.tracker.step(x_hat, y, r, g.Kx, g.Ke, self.Kr) if closed_loop else r
         fuel = fuel_command(u, alpha_hat, self.adapter.sigma_base, air_g_per_s, speed_rpm, self.injector)
@@ -98,12 +100,15 @@ class AfrController:
             u=fuel.phi_applied,
             fuel=fuel,
             alpha_hat=alpha_hat,
-            ethanol_percent=ethanol_content_percent(alpha_hat, self.alpha_blend, self.blend_ethanol_percent),
+            ethanol_percent=self.ethanol_percent(alpha_hat),
             lambda_estimate=1.0 / self.estimator.phi_sensor,
             closed_loop=closed_loop,
             adaptation_gain=gain,
             adaptation_inhibited=self.adapter.inhibited,
         )
+
+    def ethanol_percent(self, alpha_hat: float) -> float:
+        return ethanol_content_percent(alpha_hat, self.alpha_blend, self.blend_ethanol_percent)
 
     def _start(self, phi: float) -> None:
         """First sample: estimator and regressor settled at the measured Φ (or the reference)."""

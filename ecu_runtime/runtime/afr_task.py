@@ -1,0 +1,148 @@
+"""The 25 ms AFR task: validated CAN inputs → mode → controller step → INJECTOR_CMD.
+
+It owns no timing (the executive calls `on_step`) and no bus (it is handed a send function), so
+the same task runs in real time on SocketCAN and in lockstep on the virtual bus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from ecu_runtime.can.codec import TxMessage
+from ecu_runtime.can.validity import RxMessageMonitor, SignalState
+from ecu_runtime.control.afr_controller import AfrController
+from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, SensorInputs
+
+
+@dataclass(frozen=True, slots=True)
+class AfrStatus:
+    """What the last step decided, for ECU_STATUS, the run recorder and XCP measurements."""
+
+    t_s: float
+    mode: Mode
+    lambda_reference: float
+    lambda_measured: float | None
+    lambda_estimate: float
+    alpha_hat: float
+    ethanol_percent: float
+    phi_command: float
+    pulse_ms: float
+    fuel_mg: float
+    speed_valid: bool
+    maf_valid: bool
+    lambda_valid: bool
+    adaptation_active: bool
+
+
+def _valid_value(state: SignalState) -> float | None:
+    return state.value if state.valid else None
+
+
+class SensorReader:
+    """Turns the RX monitors of the four consumed messages into one step's `SensorInputs`."""
+
+    def __init__(
+        self,
+        speed: RxMessageMonitor,
+        maf: RxMessageMonitor,
+        lambda_: RxMessageMonitor,
+        regen: RxMessageMonitor,
+    ) -> None:
+        self.speed, self.maf, self.lambda_, self.regen = speed, maf, lambda_, regen
+
+    def read(self) -> SensorInputs:
+        request = self.regen.signal("RegenRequest")
+        return SensorInputs(
+            speed_rpm=_valid_value(self.speed.signal("EngineSpeed")),
+            air_g_per_s=_valid_value(self.maf.signal("AirMassFlow")),
+            lambda_measured=_valid_value(self.lambda_.signal("Lambda")),
+            regen_requested=request.valid and request.value == 1,
+            target_lambda=_valid_value(self.regen.signal("TargetLambda")),
+        )
+
+
+class AfrTask:
+    period_steps = 1
+
+    def __init__(
+        self,
+        controller: AfrController,
+        modes: ModeManager,
+        sensors: SensorReader,
+        injector_cmd: TxMessage,
+        send: Callable[[can.Message], bool],
+    ) -> None:
+        self.controller = controller
+        self.modes = modes
+        self.sensors = sensors
+        self.injector_cmd = injector_cmd
+        self.send = send
+        self.status: AfrStatus | None = None
+
+    def on_step(self, now_s: float) -> None:
+        inputs = self.sensors.read()
+        decision = self.modes.decide(inputs, now_s)
+        if decision.fuel_enabled:
+            self.status = self._run_controller(inputs, decision, now_s)
+        else:
+            self.status = self._no_fuel(inputs, decision, now_s)
+        s = self.status
+        self.send(
+            self.injector_cmd.frame(
+                {
+                    "Mode": int(s.mode),
+                    "InjectorPulse": s.pulse_ms,
+                    "FuelMass": s.fuel_mg,
+                    "PhiCommand": s.phi_command,
+                }
+            )
+        )
+
+    def _run_controller(self, inputs: SensorInputs, decision: ModeDecision, now_s: float) -> AfrStatus:
+        result = self.controller.step(
+            decision.speed_rpm,
+            decision.air_g_per_s,
+            inputs.lambda_measured,
+            decision.lambda_reference,
+            decision.closed_loop,
+            adapt=decision.adapt,
+        )
+        return AfrStatus(
+            t_s=now_s,
+            mode=decision.mode,
+            lambda_reference=decision.lambda_reference,
+            lambda_measured=inputs.lambda_measured,
+            lambda_estimate=result.lambda_estimate,
+            alpha_hat=result.alpha_hat,
+            ethanol_percent=result.ethanol_percent,
+            phi_command=result.u,
+            pulse_ms=result.fuel.pulse_ms,
+            fuel_mg=result.fuel.fuel_mg,
+            speed_valid=inputs.speed_rpm is not None,
+            maf_valid=inputs.air_g_per_s is not None,
+            lambda_valid=inputs.lambda_measured is not None,
+            adaptation_active=result.adaptation_gain > 0.0 and not result.adaptation_inhibited,
+        )
+
+    def _no_fuel(self, inputs: SensorInputs, decision: ModeDecision, now_s: float) -> AfrStatus:
+        """No speed has ever been seen: the engine is not known to turn, so nothing is injected."""
+        adapter = self.controller.adapter
+        return AfrStatus(
+            t_s=now_s,
+            mode=decision.mode,
+            lambda_reference=decision.lambda_reference,
+            lambda_measured=inputs.lambda_measured,
+            lambda_estimate=inputs.lambda_measured or decision.lambda_reference,
+            alpha_hat=adapter.alpha_hat,
+            ethanol_percent=self.controller.ethanol_percent(adapter.alpha_hat),
+            phi_command=0.0,
+            pulse_ms=0.0,
+            fuel_mg=0.0,
+            speed_valid=False,
+            maf_valid=inputs.air_g_per_s is not None,
+            lambda_valid=inputs.lambda_measured is not None,
+            adaptation_active=False,
+        )

@@ -1,0 +1,59 @@
+"""Injectable clocks: the executive runs the same code in real time and in simulated time.
+
+`RealTimeClock` waits for absolute deadlines on the monotonic clock: it sleeps until shortly
+before the release and spins the rest, because `time.sleep` overshoots by the scheduler's
+granularity. `SimulatedClock` never sleeps: waiting for a release advances simulated time and
+lets a co-simulation (the virtual engine) run up to it, so a run is as fast as the machine allows
+and gives the same numbers every time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+
+class Clock(Protocol):
+    def now(self) -> float:
+        """Seconds on this clock's monotonic time base."""
+        ...
+
+    def wait_until(self, t_s: float) -> None:
+        """Return at (not before) time `t_s`; immediately if it has passed."""
+        ...
+
+
+class RealTimeClock:
+    """Monotonic wall time with absolute-deadline waits: sleep, then a short spin."""
+
+    def __init__(self, spin_s: float = 0.0005) -> None:
+        self.spin_s = spin_s
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def wait_until(self, t_s: float) -> None:
+        remaining = t_s - time.monotonic()
+        if remaining > self.spin_s:
+            time.sleep(remaining - self.spin_s)
+        while time.monotonic() < t_s:
+            pass
+
+
+class SimulatedClock:
+    """Simulated time that moves only when waited on; `on_advance(t)` runs the co-simulation to t."""
+
+    def __init__(self, start_s: float = 0.0, on_advance: Callable[[float], None] | None = None) -> None:
+        self._now = start_s
+        self.on_advance = on_advance
+
+    def now(self) -> float:
+        return self._now
+
+    def wait_until(self, t_s: float) -> None:
+        if t_s <= self._now:
+            return
+        if self.on_advance is not None:
+            self.on_advance(t_s)
+        self._now = t_s

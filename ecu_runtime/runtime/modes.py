@@ -1,0 +1,122 @@
+"""Operating modes of the AFR task and what each sensor failure does.
+
+- INIT: λ not yet valid since start (warm-up), before `lambda_warmup_timeout_s`. Open loop at
+  open_loop_lambda, α frozen; air from MAF (else speed-density), speed as measured.
+- OPEN_LOOP: speed, MAF and λ valid, no regeneration request. Open loop at open_loop_lambda,
+  α adapting as the scheme says.
+- REGEN: the same with a valid LNT_REGEN_REQUEST = REQUEST. LQ-integral closed loop on
+  TargetLambda (regen_lambda if SNA), α adapting as the scheme says.
+- LIMP, λ invalid (timeout, E2E, range, SNA, FAULT) or the warm-up timed out: open loop at
+  open_loop_lambda with α frozen and the estimator coasting.
+- LIMP, MAF invalid: the same, with air from the learned speed-density ratio (MAF/N learned
+  while both were valid, else `nominal_air_g_per_s_per_krpm`) times N.
+- LIMP, speed invalid: the same, with the last valid speed held.
+- Speed never valid (INIT or LIMP): no fuel; the engine is not known to turn.
+
+Regeneration is refused in LIMP (it needs the loop closed on a valid λ) and when the request
+message itself is invalid. Recovery is automatic: a signal counts as valid again after the
+validity layer's good-frame streak, and the mode follows on the next step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+
+class Mode(IntEnum):
+    """Values of the DBC's Mode value table."""
+
+    INIT = 0
+    OPEN_LOOP = 1
+    REGEN = 2
+    LIMP = 3
+
+
+@dataclass(frozen=True, slots=True)
+class SensorInputs:
+    """The validated inputs of one step; None means the signal is not valid now."""
+
+    speed_rpm: float | None
+    air_g_per_s: float | None
+    lambda_measured: float | None
+    regen_requested: bool
+    target_lambda: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class ModeDecision:
+    mode: Mode
+    closed_loop: bool
+    adapt: bool
+    fuel_enabled: bool
+    lambda_reference: float
+    speed_rpm: float
+    air_g_per_s: float
+    air_estimated: bool
+
+
+@dataclass(frozen=True)
+class ModeSettings:
+    open_loop_lambda: float
+    regen_lambda: float
+    lambda_warmup_timeout_s: float
+    nominal_air_g_per_s_per_krpm: float
+    air_ratio_time_constant_s: float
+    sample_time_s: float
+
+
+class ModeManager:
+    """Decides the mode each step and supplies fallback air and speed values."""
+
+    def __init__(self, settings: ModeSettings) -> None:
+        self.settings = settings
+        self._started_s: float | None = None
+        self._lambda_seen = False
+        self._last_speed: float | None = None
+        self._air_per_rpm = settings.nominal_air_g_per_s_per_krpm / 1000.0
+        self._air_ratio_gain = min(1.0, settings.sample_time_s / settings.air_ratio_time_constant_s)
+
+    def decide(self, inputs: SensorInputs, now_s: float) -> ModeDecision:
+        s = self.settings
+        if self._started_s is None:
+            self._started_s = now_s
+        if inputs.lambda_measured is not None:
+            self._lambda_seen = True
+        speed = inputs.speed_rpm if inputs.speed_rpm is not None else self._last_speed
+        if inputs.speed_rpm is not None:
+            self._last_speed = inputs.speed_rpm
+        air, air_estimated = self._air(inputs, speed)
+        healthy = None not in (inputs.speed_rpm, inputs.air_g_per_s, inputs.lambda_measured)
+        warming_up = not self._lambda_seen and now_s - self._started_s < s.lambda_warmup_timeout_s
+        if warming_up:
+            mode = Mode.INIT
+        elif not healthy:
+            mode = Mode.LIMP
+        elif inputs.regen_requested:
+            mode = Mode.REGEN
+        else:
+            mode = Mode.OPEN_LOOP
+        regen = mode is Mode.REGEN
+        target = inputs.target_lambda if inputs.target_lambda is not None else s.regen_lambda
+        return ModeDecision(
+            mode=mode,
+            closed_loop=regen,
+            adapt=mode in (Mode.OPEN_LOOP, Mode.REGEN),
+            fuel_enabled=speed is not None and speed > 0.0 and air > 0.0,
+            lambda_reference=target if regen else s.open_loop_lambda,
+            speed_rpm=speed if speed is not None else 0.0,
+            air_g_per_s=air,
+            air_estimated=air_estimated,
+        )
+
+    def _air(self, inputs: SensorInputs, speed: float | None) -> tuple[float, bool]:
+        """Measured air, learning the air-per-rpm ratio; else the speed-density estimate from it."""
+        if inputs.air_g_per_s is not None:
+            if inputs.speed_rpm is not None and inputs.speed_rpm > 0.0:
+                ratio = inputs.air_g_per_s / inputs.speed_rpm
+                self._air_per_rpm += self._air_ratio_gain * (ratio - self._air_per_rpm)
+            return inputs.air_g_per_s, False
+        if speed is None:
+            return 0.0, True
+        return self._air_per_rpm * speed, True

@@ -1,0 +1,85 @@
+"""Deadline accounting: release lateness, execution time and overruns, in bounded memory.
+
+A deployed runtime runs for days, so latencies go into a fixed histogram (10 µs bins up to
+100 ms, one overflow bin) rather than a growing list; percentiles come from the histogram.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+BIN_S = 10e-6
+N_BINS = 10_000  # up to 100 ms
+
+
+class LatencyHistogram:
+    """Counts of durations in 10 µs bins; exact max, percentile to one bin."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(N_BINS + 1, dtype=np.int64)
+        self.count = 0
+        self.max_s = 0.0
+        self.total_s = 0.0
+
+    def add(self, duration_s: float) -> None:
+        index = int(duration_s / BIN_S) if duration_s > 0.0 else 0
+        self.counts[index if index < N_BINS else N_BINS] += 1
+        self.count += 1
+        self.total_s += duration_s
+        self.max_s = max(self.max_s, duration_s)
+
+    def percentile(self, q: float) -> float:
+        """Upper edge of the bin holding the q-th percentile (0 when empty, the max past 100 ms)."""
+        if self.count == 0:
+            return 0.0
+        rank = q / 100.0 * self.count
+        index = int(np.searchsorted(np.cumsum(self.counts), rank, side="left"))
+        if index >= N_BINS:
+            return self.max_s
+        return min((index + 1) * BIN_S, self.max_s)
+
+
+@dataclass(frozen=True)
+class TimingSummary:
+    steps: int
+    overruns: int
+    skipped_releases: int
+    lateness_p50_ms: float
+    lateness_p99_ms: float
+    lateness_max_ms: float
+    execution_p50_us: float
+    execution_p99_us: float
+    execution_max_us: float
+
+
+class DeadlineMonitor:
+    """What the executive measures about each release of the 25 ms task."""
+
+    def __init__(self) -> None:
+        self.lateness = LatencyHistogram()
+        self.execution = LatencyHistogram()
+        self.overruns = 0
+        self.skipped_releases = 0
+
+    def record(self, lateness_s: float, execution_s: float) -> None:
+        self.lateness.add(max(lateness_s, 0.0))
+        self.execution.add(execution_s)
+
+    def record_overrun(self, skipped: int) -> None:
+        self.overruns += 1
+        self.skipped_releases += skipped
+
+    def summary(self) -> TimingSummary:
+        return TimingSummary(
+            steps=self.execution.count,
+            overruns=self.overruns,
+            skipped_releases=self.skipped_releases,
+            lateness_p50_ms=self.lateness.percentile(50) * 1e3,
+            lateness_p99_ms=self.lateness.percentile(99) * 1e3,
+            lateness_max_ms=self.lateness.max_s * 1e3,
+            execution_p50_us=self.execution.percentile(50) * 1e6,
+            execution_p99_us=self.execution.percentile(99) * 1e6,
+            execution_max_us=self.execution.max_s * 1e6,
+        )
