@@ -28,8 +28,8 @@ __all__ = [
     "Calibration",
     "InjectorSection",
     "LqgSection",
-    "PlantSection",
     "ModesSection",
+    "PlantSection",
     "ReferencesSection",
 ]
 
