@@ -1,0 +1,136 @@
+"""`ecu-runtime analyze`: the LMI robust-stability test of Section 3.4 on a calibration's design."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ecu_runtime.analysis.closed_loop import FORMS, delta_range
+from ecu_runtime.analysis.lmi import LmiResult
+from ecu_runtime.analysis.robust import (
+    check,
+    fuel_gain_polytope,
+    max_rate_bound,
+    spectral_radii,
+    speed_fuel_polytope,
+)
+from ecu_runtime.calibration import Calibration, load_calibration
+from ecu_runtime.cli.output import format_vector, print_json
+from ecu_runtime.control.design import kalman_gain, lq_integral_gain
+from ecu_runtime.control.from_calibration import plant_at
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("analyze", help="LMI robust-stability test (3.55)-(3.56) of the design")
+    parser.add_argument("--calibration", required=True, help="calibration TOML file")
+    bound = parser.add_mutually_exclusive_group(required=True)
+    bound.add_argument("--rate-bound", type=float, metavar="B", help="test at rate bound b in [0, 1]")
+    bound.add_argument("--max-rate-bound", action="store_true", help="largest feasible b by bisection")
+    parser.add_argument(
+        "--speed-varying", action="store_true", help="τ1, τ2 over the calibrated speed range × δ (4 vertices)"
+    )
+    parser.add_argument(
+        "--form",
+        choices=FORMS,
+        default="predict-update",
+        help="closed loop: the runtime's estimator (default) or (3.35)-(3.36) as printed",
+    )
+    parser.add_argument("--air-error", type=float, default=0.0, metavar="E", help="ε_air of (3.40)")
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    parser.set_defaults(run=run)
+
+
+def vertices_for(cal: Calibration, speed_varying: bool, form: str, air_error: float) -> list[np.ndarray]:
+    """The polytope vertices A_CL of (3.41)–(3.42), or of Figure 3-5 with the speed range."""
+    p = cal.plant
+    plant = plant_at(cal, p.reference_speed_rpm)
+    kalman = kalman_gain(plant, cal.lqg.W, cal.lqg.V)
+    tracker = lq_integral_gain(plant, np.array(cal.lqg.Q, dtype=float), cal.lqg.R)
+    sigmas = (p.stoich_afr_base, p.stoich_afr_blend)
+    if not speed_varying:
+        return list(fuel_gain_polytope(plant, kalman, tracker, *sigmas, air_error=air_error, form=form))
+    return list(
+        speed_fuel_polytope(
+            p.tau1_s,
+            p.tau2_s,
+            p.tau3_s,
+            p.reference_speed_rpm,
+            p.speed_min_rpm,
+            p.speed_max_rpm,
+            p.sample_time_s,
+            kalman.Kf,
+            tracker.Kx,
+            tracker.Ke,
+            *sigmas,
+            air_error=air_error,
+            form=form,
+        )
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.rate_bound is not None and not 0.0 <= args.rate_bound <= 1.0:
+        raise ValueError(f"--rate-bound must be in [0, 1], got {args.rate_bound}")
+    cal = load_calibration(args.calibration)
+    vertices = vertices_for(cal, args.speed_varying, args.form, args.air_error)
+    summary = {
+        "case": "speed-varying" if args.speed_varying else "fuel-gain",
+        "form": args.form,
+        "air_error": args.air_error,
+        "delta_range": delta_range(cal.plant.stoich_afr_base, cal.plant.stoich_afr_blend, args.air_error),
+        "vertex_spectral_radius": spectral_radii(vertices),
+    }
+    if args.max_rate_bound:
+        search = max_rate_bound(vertices)
+        result = search.result
+        summary |= {
+            "feasible": search.b_max is not None,
+            "rate_bound": search.b_max,
+            "rate_bound_refuted": search.b_infeasible,
+            "evaluations": search.evaluations,
+        }
+    else:
+        result = check(vertices, args.rate_bound)
+        summary |= {"feasible": result.feasible, "rate_bound": args.rate_bound}
+    summary |= result_fields(result)
+    if args.json:
+        print_json(summary)
+    else:
+        print(as_text(summary))
+    return 0
+
+
+def result_fields(result: LmiResult) -> dict:
+    return {
+        "solver_status": result.status,
+        "verified_margin": result.verified_margin,
+        "n_lmis": result.n_lmis,
+        "solve_time_s": result.solve_time_s,
+        "P": list(result.P) if result.P is not None else None,
+    }
+
+
+def as_text(s: dict) -> str:
+    verdict = "FEASIBLE (robustly stable)" if s["feasible"] else "INFEASIBLE (stability not proven)"
+    lines = [
+        f"LMI test (3.55)-(3.56), {s['case']} polytope, {s['form']} closed loop, ε_air = {s['air_error']:g}",
+        f"δ range (3.40): [{s['delta_range'][0]:.4f}, {s['delta_range'][1]:.4f}]",
+        f"vertex spectral radii: {format_vector(s['vertex_spectral_radius'])}",
+    ]
+    if "evaluations" in s:
+        refuted = s["rate_bound_refuted"]
+        lines.append(
+            f"largest feasible rate bound b = {s['rate_bound']}"
+            + (
+                f" (b = {refuted:.4f} refuted)"
+                if refuted is not None
+                else " (b = 1: arbitrarily fast variation)"
+            )
+            + f", {s['evaluations']} LMI solves"
+        )
+    lines.append(
+        f"{verdict} at b = {s['rate_bound']}; {s['n_lmis']} LMIs, "
+        f"verified margin {s['verified_margin']:.2e}, solver {s['solver_status']}, {s['solve_time_s']:.2f} s"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,35 @@
+"""Shared output helpers: numpy to JSON, and matrix printing."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+
+def to_jsonable(value: Any) -> Any:
+    """Numpy arrays and scalars to lists and floats, recursively."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {key: to_jsonable(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(item) for item in value]
+    return value
+
+
+def print_json(payload: dict[str, Any]) -> None:
+    print(json.dumps(to_jsonable(payload), indent=2))
+
+
+def format_matrix(name: str, matrix: np.ndarray, digits: int = 6) -> str:
+    rows = np.atleast_2d(matrix)
+    body = "\n".join("  [" + ", ".join(f"{v:{digits + 4}.{digits}f}" for v in row) + "]" for row in rows)
+    return f"{name} =\n{body}"
+
+
+def format_vector(values: np.ndarray, digits: int = 4) -> str:
+    return "[" + ", ".join(f"{v:.{digits}f}" for v in np.ravel(values)) + "]"

@@ -1,0 +1,49 @@
+"""`ecu-runtime analyze`: the acceptance verdicts on the shipped calibration and a destabilised case."""
+
+from __future__ import annotations
+
+import json
+
+from ecu_runtime.cli.main import main
+from tests.conftest import SHIPPED
+
+
+def analyze(capsys, *extra: str) -> dict:
+    assert main(["analyze", "--calibration", str(SHIPPED), "--json", *extra]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_shipped_design_is_feasible_at_rate_bound_one(capsys):
+    out = analyze(capsys, "--rate-bound", "1")
+    assert out["feasible"] is True
+    assert out["rate_bound"] == 1.0
+    assert out["form"] == "predict-update"
+    assert out["P"] is not None and len(out["P"]) == 2
+
+
+def test_printed_closed_loop_is_feasible_at_rate_bound_one(capsys):
+    assert analyze(capsys, "--rate-bound", "1", "--form", "printed")["feasible"] is True
+
+
+def test_delta_range_widened_until_a_vertex_is_unstable_is_infeasible(capsys, tmp_path):
+    # σ_BD = 1.2 stretches δ_max to 11.2: the delivered Φ is up to 12× the command the estimator
+    # assumes, and the loop at that vertex diverges (ρ ≈ 1.13).
+    widened = tmp_path / "widened.toml"
+    widened.write_text(SHIPPED.read_text().replace("stoich_afr_blend = 9.7", "stoich_afr_blend = 1.2"))
+    assert main(["analyze", "--calibration", str(widened), "--json", "--rate-bound", "0"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["delta_range"][1] > 11.0
+    assert out["feasible"] is False
+    assert max(out["vertex_spectral_radius"]) > 1.0
+    assert out["P"] is None
+
+
+def test_max_rate_bound_reports_one_for_the_shipped_design(capsys):
+    out = analyze(capsys, "--max-rate-bound")
+    assert out["feasible"] is True
+    assert out["rate_bound"] == 1.0
+
+
+def test_rate_bound_outside_unit_interval_is_an_error(capsys):
+    assert main(["analyze", "--calibration", str(SHIPPED), "--rate-bound", "1.5"]) == 2
+    assert "--rate-bound" in capsys.readouterr().err
