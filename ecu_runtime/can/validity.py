@@ -1,10 +1,13 @@
 """Per-signal validity of received messages, debounced (opendbc style), with the reason it is invalid.
 
-A frame is dropped (and counted) if its length, checksum or counter is wrong; each signal of an
-accepted frame is then good or bad (SNA, implausible). A signal turns valid only after a streak of
-good frames and invalid only after a streak of bad ones, so one corrupted frame neither takes a
-sensor away nor one lucky frame gives it back. A timeout, and a sensor that reports its own state
-as not OK, invalidate at once: they are already certain.
+A frame is dropped (and counted) if its length, checksum or counter is wrong. A dropped frame
+carries nothing, so it changes no signal: a burst of corrupted frames from a faulty or hostile
+node between good ones changes nothing, and if no good frame comes any more the timeout
+(3 cycle times) invalidates, naming the drop reason. Each signal of an accepted frame is good or
+bad (SNA, implausible): a signal turns valid only after a streak of good frames and invalid only
+after a streak of bad ones, so one implausible value neither takes a sensor away nor one lucky
+frame gives it back. A timeout, and a sensor that reports its own state as not OK, invalidate at
+once: they are already certain.
 """
 
 from __future__ import annotations
@@ -216,6 +219,7 @@ class RxMessageMonitor:
         counters.accepted += 1
         self._last_accepted_s = t_s
         self._timed_out = False
+        self._drop_reason = None
         self._take(self._decode_raw(data, False, False), t_s)
         return True
 
@@ -227,13 +231,17 @@ class RxMessageMonitor:
         self._timed_out = True
         self._counters.timeouts += 1
         self._counter.reset()
+        reason = self._drop_reason or Reason.TIMEOUT
         for track in self._track_list:
-            track.invalidate(Reason.TIMEOUT)
+            track.invalidate(reason)
 
     def _drop(self, reason: Reason) -> bool:
-        needed = self._bad_needed
+        """Remember why frames were dropped: the timeout reports it if no good frame follows, and a
+        signal that is not valid anyway shows it at once. Valid signals are not touched."""
+        self._drop_reason = reason
         for track in self._track_list:
-            track.bad(reason, needed)
+            if not track.valid:
+                track.reason = reason
         return False
 
     def _take(self, raws: Mapping[str, int], t_s: float) -> None:

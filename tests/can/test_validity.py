@@ -79,14 +79,29 @@ def test_bad_checksum_is_dropped_and_counted(speed: Sender) -> None:
     assert speed.monitor.counters.checksum_errors == 1
 
 
-def test_three_bad_checksums_in_a_row_invalidate(speed: Sender) -> None:
+def test_burst_of_bad_checksums_between_good_frames_changes_nothing(speed: Sender) -> None:
+    t = make_valid(speed, {"EngineSpeed": 1000})
+    for k in range(20):
+        data = bytearray(speed.tx.encode({"EngineSpeed": 4000}))
+        data[0] ^= 0xFF
+        speed.send_raw(bytes(data), t + 0.0001 * k)
+    assert speed.send({"EngineSpeed": 1000}, t + CYCLE_S)
+    speed.monitor.poll(t + CYCLE_S)
+    state = speed.monitor.signal("EngineSpeed")
+    assert (state.valid, state.value) == (True, 1000.0)
+    assert speed.monitor.counters.checksum_errors == 20
+
+
+def test_only_bad_checksums_time_out_with_checksum_as_reason(speed: Sender) -> None:
     t = make_valid(speed, {"EngineSpeed": 1000})
     for k in range(1, 4):
         data = bytearray(speed.tx.encode({"EngineSpeed": 1000}))
         data[0] ^= 0xFF
         speed.send_raw(bytes(data), t + k * CYCLE_S)
-        assert speed.monitor.signal("EngineSpeed").valid is (k < 3)
-    assert speed.monitor.signal("EngineSpeed").reason is Reason.CHECKSUM
+    assert speed.monitor.signal("EngineSpeed").valid
+    speed.monitor.poll(t + 3 * CYCLE_S + 0.0001)
+    state = speed.monitor.signal("EngineSpeed")
+    assert (state.valid, state.reason) == (False, Reason.CHECKSUM)
 
 
 def test_good_frame_breaks_the_bad_streak(speed: Sender) -> None:
@@ -104,13 +119,14 @@ def test_repeated_counter_is_stale_dropped_and_not_fresh(speed: Sender) -> None:
     assert speed.monitor.counters.stale == 2
     assert speed.monitor.signal("EngineSpeed").valid
     speed.monitor.poll(t + 0.0301)
-    assert speed.monitor.signal("EngineSpeed").reason is Reason.TIMEOUT
+    assert speed.monitor.signal("EngineSpeed").reason is Reason.STALE_COUNTER  # why no frame was fresh
 
 
-def test_three_stale_frames_invalidate(speed: Sender) -> None:
+def test_frozen_counter_times_out_with_stale_counter_as_reason(speed: Sender) -> None:
     t = make_valid(speed, {"EngineSpeed": 1000})
     for k in range(1, 4):
-        speed.send_raw(speed.last, t + k * 0.001)
+        speed.send_raw(speed.last, t + k * CYCLE_S)
+    speed.monitor.poll(t + 3 * CYCLE_S + 0.0001)
     state = speed.monitor.signal("EngineSpeed")
     assert (state.valid, state.reason) == (False, Reason.STALE_COUNTER)
 
