@@ -7,10 +7,10 @@ import sys
 from collections.abc import Sequence
 
 from ecu_runtime.calibration import CalibrationError
-from ecu_runtime.cli import analyze_cmd, design_cmd, schema_cmd
+from ecu_runtime.cli import analyze_cmd, design_cmd, schema_cmd, sim_cmd
 from ecu_runtime.control.design import DesignError
 
-COMMANDS = (design_cmd, analyze_cmd, schema_cmd)
+COMMANDS = (sim_cmd, design_cmd, analyze_cmd, schema_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,84 @@
+"""Closed loop on the embedded virtual engine, in lockstep over python-can's virtual bus.
+
+The runtime and `hil_sim` meet only on the bus: the engine sends sensor frames and reads
+INJECTOR_CMD, the runtime does the reverse, exactly as two processes on vcan0 would. The
+simulated clock hands control to the engine before each release (`advance_to`), so the run is
+deterministic and as fast as the machine allows. Ground truth for the metrics comes from the
+engine's `truth` snapshot (the same values it puts on HIL_TRUTH), read by the recorder only.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import asdict, dataclass
+
+import can
+
+import hil_sim
+from ecu_runtime.calibration import Calibration
+from ecu_runtime.can.bus import BusConfig, open_bus
+from ecu_runtime.can.contract import load_contract
+from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
+from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.runtime.timing import TimingSummary
+from ecu_runtime.simulation.metrics import Metrics, compute_metrics
+from ecu_runtime.simulation.recorder import Recorder, Trace, TruthSample
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    scenario: str
+    scheme: str
+    duration_s: float
+    wall_time_s: float
+    trace: Trace
+    metrics: Metrics
+    timing: TimingSummary
+    task_faults: int
+    rx_counters: dict[str, dict[str, int]]
+
+
+def run_scenario(cal: Calibration, scenario_name: str, seed: int | None = None) -> SimulationResult:
+    """Run one scenario to its end and return the trace, the metrics and the timing."""
+    scenario = hil_sim.load_scenario(scenario_name)
+    db = load_contract()
+    channel = f"lockstep-{uuid.uuid4().hex}"
+    engine_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    ecu_bus = open_bus(BusConfig(interface="virtual", channel=channel, receive_ids=receive_ids(db)))
+    try:
+        engine = hil_sim.VirtualEngine(engine_bus, scenario, seed=seed)
+        clock = SimulatedClock(on_advance=engine.advance_to)
+        runtime = build_runtime(cal, ecu_bus, clock, db)
+        period = cal.plant.sample_time_s
+        steps = round(scenario.duration_s / period) + 1
+
+        def truth() -> TruthSample:
+            s = engine.truth
+            return TruthSample(s.alpha, s.lambda_exhaust, s.speed_rpm, s.regen_active)
+
+        recorder = Recorder(runtime.afr, truth, steps, period)
+        runtime.executive.tasks.append(recorder)
+        started = time.perf_counter()
+        timing = runtime.executive.run(duration_s=scenario.duration_s)
+        wall = time.perf_counter() - started
+    finally:
+        engine_bus.shutdown()
+        ecu_bus.shutdown()
+    trace = recorder.trace()
+    speed_x = scenario.duration_s / wall if wall > 0 else None
+    return SimulationResult(
+        scenario=scenario_name,
+        scheme=cal.adaptation.scheme,
+        duration_s=scenario.duration_s,
+        wall_time_s=wall,
+        trace=trace,
+        metrics=compute_metrics(trace, cal.adaptation.inhibit_after_transition_s, timing.overruns, speed_x),
+        timing=timing,
+        task_faults=runtime.executive.faults.count,
+        rx_counters=rx_counters(runtime),
+    )
+
+
+def rx_counters(runtime: Runtime) -> dict[str, dict[str, int]]:
+    return {name: asdict(monitor.counters) for name, monitor in runtime.monitors.items()}

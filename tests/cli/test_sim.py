@@ -1,0 +1,41 @@
+"""`ecu-runtime sim`: the main job's JSON metrics, files and errors."""
+
+from __future__ import annotations
+
+import json
+
+from ecu_runtime.cli.main import main
+
+REQUIRED = (
+    "alpha_settle_time_s",
+    "alpha_error_mad",
+    "lambda_mad",
+    "lambda_mad_regen",
+    "deadline_misses",
+    "sim_speed_x",
+)
+
+
+def test_sim_json_has_the_required_metrics(capsys):
+    assert main(["sim", "--scenario", "steady-gasoline", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(REQUIRED) <= set(out)
+    assert out["scenario"] == "steady-gasoline"
+    assert out["deadline_misses"] == 0
+    assert out["sim_speed_x"] > 1.0
+
+
+def test_sim_writes_plots_and_metrics(tmp_path, capsys):
+    assert (
+        main(["sim", "--scenario", "steady-gasoline", "--scheme", "dual-gain", "--out", str(tmp_path)]) == 0
+    )
+    assert "lambda MAD" in capsys.readouterr().out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["scheme"] == "dual-gain"
+    assert (tmp_path / "afr.png").stat().st_size > 10_000
+
+
+def test_unknown_scenario_is_a_clear_error(capsys):
+    assert main(["sim", "--scenario", "no-such-scenario"]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-scenario" in err and len(err.strip().splitlines()) == 1
