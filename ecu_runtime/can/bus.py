@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import can
-
-from ecu_runtime.can.validity import RxDispatcher
 
 STANDARD_ID_MASK = 0x7FF
 
@@ -75,7 +73,13 @@ def open_bus(config: BusConfig) -> can.BusABC:
         ) from exc
 
 
-def drain(bus: can.BusABC, dispatcher: RxDispatcher, t_s: float) -> int:
+class FrameSink(Protocol):
+    """Where drained frames go: an `RxDispatcher`, or a router in front of it."""
+
+    def on_message(self, msg: can.Message, t_s: float) -> None: ...
+
+
+def drain(bus: can.BusABC, dispatcher: FrameSink, t_s: float) -> int:
     """Dispatch every frame already queued, each stamped `t_s`; return how many. Never blocks.
 
     Relies on the bus having no software filters (see `open_bus`), so that `recv(timeout=0)`

@@ -6,8 +6,10 @@ others. The same wiring serves `ecu-runtime run` (real time) and `ecu-runtime si
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import can
 import cantools
@@ -25,20 +27,55 @@ from ecu_runtime.runtime.modes import ModeManager, ModeSettings
 from ecu_runtime.runtime.status_task import StatusTask
 from ecu_runtime.runtime.timing import DeadlineMonitor
 
+log = logging.getLogger(__name__)
+
 CONSUMED = ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST")
 STATE_SIGNALS = {"LAMBDA": "SensorState"}
+
+
+class EventTask(Protocol):
+    """A task driven by frames rather than by the 25 ms clock (the knock task): it gets every
+    frame of its ids, in arrival order, stamped with the drain time."""
+
+    frame_ids: tuple[int, ...]
+
+    def on_frame(self, msg: can.Message, now_s: float) -> None: ...
+
+
+class FrameRouter:
+    """Routes drained frames to the event task that owns their id, else to the RX monitors.
+
+    A failing event task is counted and never stops the drain (nor the 25 ms step after it).
+    """
+
+    def __init__(self, dispatcher: RxDispatcher, event_tasks: Sequence[EventTask] = ()) -> None:
+        self.dispatcher = dispatcher
+        self.handlers = {frame_id: task for task in event_tasks for frame_id in task.frame_ids}
+        self.event_faults = 0
+
+    def on_message(self, msg: can.Message, t_s: float) -> None:
+        task = self.handlers.get(msg.arbitration_id)
+        if task is None:
+            self.dispatcher.on_message(msg, t_s)
+            return
+        try:
+            task.on_frame(msg, t_s)
+        except Exception:  # an event task must not take the AFR loop down with it
+            self.event_faults += 1
+            if self.event_faults <= 3:
+                log.exception("event task %s failed", type(task).__name__)
 
 
 class CanInputStage:
     """Before every step: drain what arrived up to now (stamped now), then age validity."""
 
-    def __init__(self, bus: can.BusABC, dispatcher: RxDispatcher) -> None:
+    def __init__(self, bus: can.BusABC, router: FrameRouter) -> None:
         self.bus = bus
-        self.dispatcher = dispatcher
+        self.router = router
 
     def before_step(self, now_s: float) -> None:
-        drain(self.bus, self.dispatcher, now_s)
-        self.dispatcher.poll(now_s)
+        drain(self.bus, self.router, now_s)
+        self.router.dispatcher.poll(now_s)
 
 
 @dataclass
@@ -74,6 +111,7 @@ def build_runtime(
     db: cantools.database.Database | None = None,
     validity: ValidityConfig | None = None,
     extra_tasks: Sequence[StepTask] = (),
+    event_tasks: Sequence[EventTask] = (),
 ) -> Runtime:
     db = db if db is not None else load_contract()
     config = validity if validity is not None else ValidityConfig()
@@ -100,7 +138,7 @@ def build_runtime(
     executive = Executive(
         clock,
         cal.plant.sample_time_s,
-        CanInputStage(bus, dispatcher),
+        CanInputStage(bus, FrameRouter(dispatcher, event_tasks)),
         [afr, status, *extra_tasks],
         deadlines,
     )

@@ -206,3 +206,54 @@ def test_maf_silence_keeps_fuelling_on_speed_density(rig):
     run(runtime, 0.5)
     assert mode(runtime) is Mode.LIMP
     assert runtime.afr.status.fuel_mg == pytest.approx(before, rel=0.02)
+
+
+class KnockLike:
+    """An event task on a frame id the 25 ms task does not consume."""
+
+    frame_ids = (0x111,)
+
+    def __init__(self, fail: bool = False) -> None:
+        self.seen: list[tuple[int, float]] = []
+        self.fail = fail
+
+    def on_frame(self, msg: can.Message, now_s: float) -> None:
+        self.seen.append((msg.data[0], now_s))
+        if self.fail:
+            raise RuntimeError("bad window")
+
+
+def event_rig(calibration, task: KnockLike):
+    channel = f"rt-ev-{next(_channels)}"
+    ecu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    feed_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    feed = SensorFeed(feed_bus)
+    clock = SimulatedClock(on_advance=feed.advance_to)
+    runtime = build_runtime(calibration, ecu_bus, clock, DB, event_tasks=[task])
+    return runtime, feed_bus, (ecu_bus, feed_bus)
+
+
+def test_event_task_gets_its_frames_in_order_at_the_drain(calibration):
+    task = KnockLike()
+    runtime, feed_bus, buses = event_rig(calibration, task)
+    run(runtime, 0.5)
+    for index in range(5):
+        feed_bus.send(can.Message(arbitration_id=0x111, data=bytes([index] * 8), is_extended_id=False))
+    run(runtime, 0.025)
+    assert task.seen == [(index, 0.5) for index in range(5)]
+    assert mode(runtime) is Mode.OPEN_LOOP
+    for bus in buses:
+        bus.shutdown()
+
+
+def test_failing_event_task_does_not_stop_the_afr_task(calibration):
+    task = KnockLike(fail=True)
+    runtime, feed_bus, buses = event_rig(calibration, task)
+    for _ in range(3):
+        feed_bus.send(can.Message(arbitration_id=0x111, data=bytes(8), is_extended_id=False))
+    run(runtime, 1.0)
+    assert len(task.seen) == 3
+    assert runtime.executive.inputs.router.event_faults == 3
+    assert mode(runtime) is Mode.OPEN_LOOP
+    for bus in buses:
+        bus.shutdown()
