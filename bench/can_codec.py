@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import time
-from collections.abc import Callable
 
 import can
-import numpy as np
+from bench_timing import report, time_calls
 from crccheck.crc import Crc8SaeJ1850
 
 from ecu_runtime.can.bus import BusConfig, drain, open_bus, send
@@ -36,24 +34,6 @@ STATUS = {
     "AdaptationActive": 0,
     "DeadlineMisses": 0,
 }
-
-
-def time_calls(call: Callable[[int], object], count: int) -> list[int]:
-    samples = []
-    clock = time.perf_counter_ns
-    for k in range(count):
-        start = clock()
-        call(k)
-        samples.append(clock() - start)
-    return samples
-
-
-def report(name: str, samples_ns: list[int]) -> None:
-    us = np.asarray(samples_ns) / 1000.0
-    print(
-        f"{name:<52} median {np.percentile(us, 50):7.2f} µs   p99 {np.percentile(us, 99):7.2f} µs"
-        f"   max {us.max():8.2f} µs   (n={len(us)})"
-    )
 
 
 def main() -> None:

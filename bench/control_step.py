@@ -11,38 +11,16 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from bench_timing import report, time_calls
 
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.control.from_calibration import build_controller, speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable, design_row
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def percentile_us(samples_ns: list[int], q: float) -> float:
-    return float(np.percentile(samples_ns, q)) / 1000.0
-
-
-def time_calls(call: Callable[[int], object], count: int) -> list[int]:
-    samples = []
-    clock = time.perf_counter_ns
-    for k in range(count):
-        start = clock()
-        call(k)
-        samples.append(clock() - start)
-    return samples
-
-
-def report(name: str, samples_ns: list[int]) -> None:
-    print(
-        f"{name:<38} median {percentile_us(samples_ns, 50):8.2f} µs"
-        f"   p99 {percentile_us(samples_ns, 99):8.2f} µs"
-        f"   max {max(samples_ns) / 1000:9.2f} µs   (n={len(samples_ns)})"
-    )
 
 
 def main() -> None:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import can
 import numpy as np
+from bench_timing import report
 
 from hil_sim import VirtualEngine, load_scenario
 from hil_sim.codec import SimFrame, load_dbc
@@ -120,11 +121,6 @@ def run_send_baseline(frames_per_period: list[int]) -> list[int]:
         sender.shutdown()
         receiver.shutdown()
     return samples
-
-
-def report(name: str, samples_ns: list[int]) -> None:
-    median, p99 = np.percentile(samples_ns, [50, 99]) / 1000.0
-    print(f"{name:<34} median {median:7.2f} µs   p99 {p99:7.2f} µs")
 
 
 def main() -> None:
