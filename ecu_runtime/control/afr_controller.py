@@ -63,10 +63,6 @@ class AfrController:
         self._fuel_air_prev = 0.0
         self._started = False
 
-    @property
-    def u_prev(self) -> float:
-        return self._u_prev
-
     def step(
         self,
         speed_rpm: float,

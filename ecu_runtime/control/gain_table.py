@@ -78,6 +78,7 @@ class GainTable:
     def __init__(self, params: SpeedDesignParameters) -> None:
         span = params.speed_max_rpm - params.speed_min_rpm
         count = int(np.ceil(span / params.speed_step_rpm - 1e-9)) + 1
+        self.sample_time_s = params.sample_time_s
         self.speeds_rpm = np.linspace(params.speed_min_rpm, params.speed_max_rpm, count)
         self.rows = np.array([design_row(params, speed) for speed in self.speeds_rpm])
         self._speed_min = float(self.speeds_rpm[0])

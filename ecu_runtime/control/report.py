@@ -9,6 +9,7 @@ import numpy as np
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.control.design import (
+    augment,
     closed_loop_eigenvalues,
     control_riccati_residual,
     filter_riccati_residual,
@@ -18,6 +19,7 @@ from ecu_runtime.control.design import (
 )
 from ecu_runtime.control.from_calibration import plant_at, speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
+from ecu_runtime.control.plant import DiscretePlant
 
 
 @dataclass(frozen=True)
@@ -84,12 +86,13 @@ class TableRow:
 def table_rows(table: GainTable) -> list[TableRow]:
     """Each breakpoint's gains and the spectral radii of its tracker loop and estimator."""
     rows = []
+    C = np.array([[0.0, 0.0, 1.0]])
     for speed in table.speeds_rpm:
         g = table.lookup(float(speed))
-        A_aug = np.block([[g.A, np.zeros((3, 1))], [np.array([[0.0, 0.0, 1.0, 1.0]])]])
-        B_aug = np.concatenate([g.B, [0.0]])[:, np.newaxis]
+        A_aug, B_aug = augment(
+            DiscretePlant(A=g.A, B=g.B[:, np.newaxis], C=C, sample_time_s=table.sample_time_s)
+        )
         K = np.concatenate([g.Kx, [g.Ke]])[np.newaxis, :]
-        C = np.array([[0.0, 0.0, 1.0]])
         rows.append(
             TableRow(
                 speed_rpm=float(speed),

@@ -47,9 +47,6 @@ class Trace:
     speed_rpm: np.ndarray
     regen_true: np.ndarray
 
-    def as_columns(self) -> dict[str, list]:
-        return {name: getattr(self, name).tolist() for name in FIELDS}
-
 
 class Recorder:
     """A step task (after the AFR task) that fills preallocated arrays; no allocation per step."""
