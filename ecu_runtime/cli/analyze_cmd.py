@@ -16,7 +16,7 @@ from ecu_runtime.analysis.robust import (
     speed_fuel_polytope,
 )
 from ecu_runtime.calibration import Calibration, load_calibration
-from ecu_runtime.cli.output import format_vector, print_json
+from ecu_runtime.cli.output import emit, format_vector
 from ecu_runtime.control.design import kalman_gain, lq_integral_gain
 from ecu_runtime.control.from_calibration import plant_at
 
@@ -94,11 +94,7 @@ def run(args: argparse.Namespace) -> int:
         result = check(vertices, args.rate_bound)
         summary |= {"feasible": result.feasible, "rate_bound": args.rate_bound}
     summary |= result_fields(result)
-    if args.json:
-        print_json(summary)
-    else:
-        print(as_text(summary))
-    return 0
+    return emit(summary, args.json, as_text)
 
 
 def result_fields(result: LmiResult) -> dict:

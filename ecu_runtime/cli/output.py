@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,15 @@ def to_jsonable(value: Any) -> Any:
 
 def print_json(payload: dict[str, Any]) -> None:
     print(json.dumps(to_jsonable(payload), indent=2))
+
+
+def emit(summary: dict[str, Any], as_json: bool, render: Callable[[dict[str, Any]], str]) -> int:
+    """A command's result: one JSON object with --json, else the human-readable rendering."""
+    if as_json:
+        print_json(summary)
+    else:
+        print(render(summary))
+    return 0
 
 
 def format_matrix(name: str, matrix: np.ndarray, digits: int = 6) -> str:

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ecu_runtime.calibration import load_calibration, with_updates
-from ecu_runtime.cli.output import print_json, to_jsonable
+from ecu_runtime.cli.output import emit, to_jsonable
 from ecu_runtime.control.adaptation import Scheme
 from ecu_runtime.simulation.lockstep import SimulationResult, run_scenario
 from ecu_runtime.simulation.plots import plot_run
@@ -36,11 +36,7 @@ def run(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
         plot_run(result.trace, f"{result.scenario}, {result.scheme} scheme", args.out)
-    if args.json:
-        print_json(summary)
-    else:
-        print(as_table(summary))
-    return 0
+    return emit(summary, args.json, as_table)
 
 
 def summary_of(result: SimulationResult) -> dict:
