@@ -58,7 +58,7 @@ def test_applies_commands_received_while_running(
     )
     data[0] = reference_checksum(data, message.frame_id)
     command = can.Message(arbitration_id=message.frame_id, is_extended_id=False, data=data)
-    timer = threading.Timer(0.1, listener.send, (command,))  # once the engine's bus exists
+    timer = threading.Timer(0.2, listener.send, (command,))  # once the engine's bus exists (0.5 s run)
     timer.start()
     argv = ["--interface", "virtual", "--channel", "hil-cli-test", "--scenario", "steady-gasoline"]
     try:
