@@ -73,6 +73,13 @@ def _less_than(model: BaseModel, low: str, high: str) -> str | None:
     return f"{low} = {low_value!r}, {high} = {high_value!r}: {low} must be < {high}"
 
 
+def _require_less_than(model: BaseModel, low: str, high: str) -> None:
+    """Raise the cross-field error at once if ``model.low < model.high`` does not hold."""
+    problem = _less_than(model, low, high)
+    if problem:
+        _raise_cross_field([problem])
+
+
 def _within(model: BaseModel, name: str, low: str, high: str) -> str | None:
     """Problem line if ``model.name`` lies outside the closed interval [model.low, model.high]."""
     value, low_value, high_value = getattr(model, name), getattr(model, low), getattr(model, high)
@@ -132,9 +139,7 @@ class PlantSection(_Section):
     @model_validator(mode="after")
     def _check_speed_range(self) -> PlantSection:
         """The speed range must be non-empty and contain the reference speed and one table step."""
-        range_problem = _less_than(self, "speed_min_rpm", "speed_max_rpm")
-        if range_problem:
-            _raise_cross_field([range_problem])
+        _require_less_than(self, "speed_min_rpm", "speed_max_rpm")
         problems = [_within(self, "reference_speed_rpm", "speed_min_rpm", "speed_max_rpm")]
         span = self.speed_max_rpm - self.speed_min_rpm
         if self.speed_table_step_rpm > span:
@@ -207,7 +212,7 @@ class LqgSection(_Section):
     @model_validator(mode="after")
     def _check_command_limits(self) -> LqgSection:
         """Saturation needs a non-empty command interval."""
-        _raise_cross_field([p for p in [_less_than(self, "u_min", "u_max")] if p])
+        _require_less_than(self, "u_min", "u_max")
         return self
 
 
@@ -306,7 +311,7 @@ class InjectorSection(_Section):
     @model_validator(mode="after")
     def _check_pulse_limits(self) -> InjectorSection:
         """Pulse clamping needs a non-empty interval."""
-        _raise_cross_field([p for p in [_less_than(self, "min_pulse_ms", "max_pulse_ms")] if p])
+        _require_less_than(self, "min_pulse_ms", "max_pulse_ms")
         return self
 
 

@@ -21,13 +21,11 @@ class LatencyHistogram:
         self.counts = np.zeros(N_BINS + 1, dtype=np.int64)
         self.count = 0
         self.max_s = 0.0
-        self.total_s = 0.0
 
     def add(self, duration_s: float) -> None:
         index = int(duration_s / BIN_S) if duration_s > 0.0 else 0
         self.counts[index if index < N_BINS else N_BINS] += 1
         self.count += 1
-        self.total_s += duration_s
         self.max_s = max(self.max_s, duration_s)
 
     def percentile(self, q: float) -> float:
