@@ -13,6 +13,8 @@ from typing import Any, Protocol
 import can
 
 STANDARD_ID_MASK = 0x7FF
+FILTERING_INTERFACES = ("socketcan", "lockstep")
+"""Interfaces that filter below `recv`, so a rejected frame never ends a non-blocking drain."""
 
 
 class BusOpenError(RuntimeError):
@@ -47,10 +49,11 @@ def bus_counters(bus: can.BusABC) -> BusCounters:
 
 
 def open_bus(config: BusConfig) -> can.BusABC:
-    """Open a python-can bus; on socketcan it receives only `config.receive_ids`.
+    """Open a python-can bus; on socketcan and lockstep it receives only `config.receive_ids`.
 
     On socketcan python-can installs the filters in the kernel (setsockopt CAN_RAW_FILTER), so
-    frames of other ids never wake the process. Other interfaces get no filters: python-can would
+    frames of other ids never wake the process; the in-process `lockstep` bus applies them the same
+    way, before `recv` sees a frame. Other interfaces get no filters: python-can would
     filter them in software, and its `recv(timeout=0)` then returns None at the first rejected
     frame even with wanted frames queued behind it (hardbyte/python-can PR #1686), which would
     break `drain`. There the dispatcher ignores (and counts) the ids it has no monitor for.
@@ -59,7 +62,7 @@ def open_bus(config: BusConfig) -> can.BusABC:
     kwargs: dict[str, Any] = {"interface": config.interface, "channel": config.channel, "fd": config.fd}
     if config.bitrate is not None:
         kwargs["bitrate"] = config.bitrate
-    if config.receive_ids and config.interface == "socketcan":
+    if config.receive_ids and config.interface in FILTERING_INTERFACES:
         kwargs["can_filters"] = [
             {"can_id": i, "can_mask": STANDARD_ID_MASK, "extended": False} for i in config.receive_ids
         ]

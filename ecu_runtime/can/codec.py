@@ -7,12 +7,13 @@ uses when it has no value (e.g. EngineSpeed raw 0xFFFF).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
 from cantools.database.can import Message, Signal
 from cantools.database.namedsignalvalue import NamedSignalValue
+from cantools.database.utils import create_encode_decode_formats
 
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import COUNTER_MODULO, protect
@@ -38,6 +39,25 @@ def is_sna(value: object) -> bool:
 def decode(message: Message, data: bytes) -> dict[str, Any]:
     """Physical values, value-table entries as cantools `NamedSignalValue` (test `is_sna` for SNA)."""
     return message.decode(data, decode_choices=True, scaling=True)
+
+
+def raw_decoder(message: Message) -> Callable[[bytes | bytearray], dict[str, int]]:
+    """Raw (unscaled) signal values of a full-length frame, for the receive hot path.
+
+    Equal to ``message.decode(data, decode_choices=False, scaling=False)`` (the tests compare them
+    over every message) but without its per-signal rebuild of the dict: it unpacks with the bit
+    layout cantools compiles from the DBC signals, in one call, because every signal of the
+    contract is Intel (cantools unpacks those from the reversed payload). The caller checks the
+    length first.
+    """
+    if any(signal.byte_order != "little_endian" for signal in message.signals):
+        raise ContractError(f"{message.name}: the receive path expects Intel (little-endian) signals only")
+    unpack = create_encode_decode_formats(message.signals, message.length).little_endian.unpack
+
+    def decode_raw(data: bytes | bytearray) -> dict[str, int]:
+        return unpack(data[::-1])
+
+    return decode_raw
 
 
 def require_e2e_layout(message: Message) -> None:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import can
 from cantools.database.can import Message
 
-from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
+from ecu_runtime.can.codec import E2E_SIGNALS, raw_decoder, require_e2e_layout, sna_raw
 from ecu_runtime.can.contract import cycle_time_s
 from ecu_runtime.can.e2e import CounterCheck, CounterResult, crc8_j1850
 
@@ -179,7 +179,7 @@ class RxMessageMonitor:
         self._track_list = tuple(self._tracks.values())
         self._length = message.length
         self._id_byte = bytes((self.frame_id & 0xFF,))
-        self._decode_raw = message.decode
+        self._decode_raw = raw_decoder(message)
         self._counter = CounterCheck()
         self._counters = RxCounters()
         self._last_accepted_s: float | None = None
@@ -220,7 +220,7 @@ class RxMessageMonitor:
         self._last_accepted_s = t_s
         self._timed_out = False
         self._drop_reason = None
-        self._take(self._decode_raw(data, False, False), t_s)
+        self._take(self._decode_raw(data), t_s)
         return True
 
     def poll(self, t_s: float) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 from ecu_runtime.calibration import load_calibration, with_updates
 from ecu_runtime.cli.output import emit, to_jsonable
 from ecu_runtime.control.adaptation import Scheme
-from ecu_runtime.simulation.lockstep import SimulationResult, run_scenario
+from ecu_runtime.simulation.lockstep import TRANSPORTS, SimulationResult, run_scenario
 from ecu_runtime.simulation.plots import plot_run
 
 DEFAULT_CALIBRATION = Path(__file__).resolve().parents[2] / "calibrations" / "lean_burn_e85.toml"
@@ -22,6 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--calibration", default=str(DEFAULT_CALIBRATION), help="calibration TOML file")
     parser.add_argument("--seed", type=int, help="override the scenario's random seed")
     parser.add_argument("--out", type=Path, help="write plots and metrics.json to this directory")
+    parser.add_argument(
+        "--transport",
+        choices=TRANSPORTS,
+        default="lockstep",
+        help="in-process bus: lockstep (single-threaded, fast) or python-can's virtual (same numbers)",
+    )
     parser.add_argument("--json", action="store_true", help="metrics as one JSON object on stdout")
     parser.set_defaults(run=run)
 
@@ -30,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration)
     if args.scheme:
         cal = with_updates(cal, {"adaptation.scheme": args.scheme})
-    result = run_scenario(cal, args.scenario, seed=args.seed)
+    result = run_scenario(cal, args.scenario, seed=args.seed, transport=args.transport)
     summary = summary_of(result)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -43,6 +49,7 @@ def summary_of(result: SimulationResult) -> dict:
     return {
         "scenario": result.scenario,
         "scheme": result.scheme,
+        "transport": result.transport,
         "simulated_s": result.duration_s,
         "wall_time_s": result.wall_time_s,
         **result.metrics.as_dict(),

@@ -1,7 +1,9 @@
-"""Closed loop on the embedded virtual engine, in lockstep over python-can's virtual bus.
+"""Closed loop on the embedded virtual engine, in lockstep over an in-process python-can bus.
 
 The runtime and `hil_sim` meet only on the bus: the engine sends sensor frames and reads
-INJECTOR_CMD, the runtime does the reverse, exactly as two processes on vcan0 would. The
+INJECTOR_CMD, the runtime does the reverse, exactly as two processes on vcan0 would. The bus is
+the single-threaded `lockstep` interface by default (`lockstep_bus`) or python-can's `virtual`;
+both carry the same frames in the same order, so they give the same numbers. The
 simulated clock hands control to the engine before each release (`advance_to`), so the run is
 deterministic and as fast as the machine allows. Ground truth for the metrics comes from the
 engine's `truth` snapshot (the same values it puts on HIL_TRUTH), read by the recorder only.
@@ -30,6 +32,7 @@ from ecu_runtime.simulation.recorder import Recorder, Trace, TruthSample
 class SimulationResult:
     scenario: str
     scheme: str
+    transport: str
     duration_s: float
     wall_time_s: float
     trace: Trace
@@ -39,13 +42,20 @@ class SimulationResult:
     rx_counters: dict[str, dict[str, int]]
 
 
-def run_scenario(cal: Calibration, scenario_name: str, seed: int | None = None) -> SimulationResult:
+TRANSPORTS = ("lockstep", "virtual")
+
+
+def run_scenario(
+    cal: Calibration, scenario_name: str, seed: int | None = None, transport: str = "lockstep"
+) -> SimulationResult:
     """Run one scenario to its end and return the trace, the metrics and the timing."""
+    if transport not in TRANSPORTS:
+        raise ValueError(f"transport {transport!r} is not one of {', '.join(TRANSPORTS)}")
     scenario = hil_sim.load_scenario(scenario_name)
     db = load_contract()
     channel = f"lockstep-{uuid.uuid4().hex}"
-    engine_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    ecu_bus = open_bus(BusConfig(interface="virtual", channel=channel, receive_ids=receive_ids(db)))
+    engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
+    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db)))
     try:
         engine = hil_sim.VirtualEngine(engine_bus, scenario, seed=seed)
         clock = SimulatedClock(on_advance=engine.advance_to)
@@ -70,6 +80,7 @@ def run_scenario(cal: Calibration, scenario_name: str, seed: int | None = None) 
     return SimulationResult(
         scenario=scenario_name,
         scheme=cal.adaptation.scheme,
+        transport=transport,
         duration_s=scenario.duration_s,
         wall_time_s=wall,
         trace=trace,

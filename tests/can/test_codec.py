@@ -1,13 +1,14 @@
-"""TX encoding: E2E filled in, rolling counter, saturation, range report, SNA."""
+"""TX encoding: E2E filled in, rolling counter, saturation, range report, SNA; the raw RX decoder."""
 
 from __future__ import annotations
 
 import math
+import random
 
 import cantools
 import pytest
 
-from ecu_runtime.can.codec import TxMessage, decode, is_sna
+from ecu_runtime.can.codec import TxMessage, decode, is_sna, raw_decoder
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import checksum_ok, counter_of
 
@@ -86,3 +87,12 @@ def test_message_without_e2e_is_a_contract_error() -> None:
     )
     with pytest.raises(ContractError, match="no Checksum"):
         TxMessage(bare)
+
+
+def test_raw_decoder_equals_cantools_raw_decode_on_every_message(db: cantools.database.Database) -> None:
+    rng = random.Random(7)
+    for message in db.messages:
+        decode_raw = raw_decoder(message)
+        for _ in range(100):
+            data = bytearray(rng.randbytes(message.length))
+            assert decode_raw(data) == message.decode(bytes(data), decode_choices=False, scaling=False)
