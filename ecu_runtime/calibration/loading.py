@@ -24,6 +24,7 @@ __all__ = [
     "calibration_json_schema",
     "get_parameter",
     "load_calibration",
+    "parse_assignment",
     "parse_calibration",
     "to_toml_dict",
     "with_updates",
@@ -122,6 +123,22 @@ def with_updates(cal: Calibration, updates: Mapping[str, Any]) -> Calibration:
     if problems:
         raise CalibrationError(problems)
     return _validate(data, source=None)
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"section.key=VALUE"`` (VALUE a TOML value: ``0.0025``, ``"dual-gain"``, ``[1, 2]``) as a
+    (path, value) pair for :func:`with_updates`; the path itself is checked there."""
+    path, sep, literal = text.partition("=")
+    path, literal = path.strip(), literal.strip()
+    if not sep or not path or not literal:
+        raise CalibrationError(f"{text!r}: expected section.key=VALUE")
+    try:
+        return path, tomllib.loads(f"value = {literal}")["value"]
+    except tomllib.TOMLDecodeError:
+        pass
+    if literal.replace("-", "").replace("_", "").isalnum() and not literal[0].isdigit():
+        return path, literal  # a bare word such as dual-gain: a string
+    raise CalibrationError(f"{text!r}: {literal!r} is not a TOML value (number, string, boolean or list)")
 
 
 def _validate(data: Mapping[str, Any], source: str | None) -> Calibration:

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ecu_runtime.calibration import load_calibration, with_updates
+from ecu_runtime.calibration import load_calibration, parse_assignment, with_updates
 from ecu_runtime.cli.output import emit, to_jsonable
 from ecu_runtime.control.adaptation import Scheme
 from ecu_runtime.simulation.lockstep import TRANSPORTS, SimulationResult, run_scenario
@@ -20,6 +20,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--scenario", default="fuel-switch-step", help="hil_sim scenario name or file")
     parser.add_argument("--scheme", choices=[s.value for s in Scheme], help="override adaptation.scheme")
     parser.add_argument("--calibration", default=str(DEFAULT_CALIBRATION), help="calibration TOML file")
+    parser.add_argument(
+        "--set",
+        dest="updates",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override one calibration parameter (repeatable), e.g. adaptation.gain_regular=0.0025",
+    )
     parser.add_argument("--seed", type=int, help="override the scenario's random seed")
     parser.add_argument("--out", type=Path, help="write plots and metrics.json to this directory")
     parser.add_argument(
@@ -34,8 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration)
+    updates = dict(parse_assignment(text) for text in args.updates)
     if args.scheme:
-        cal = with_updates(cal, {"adaptation.scheme": args.scheme})
+        updates["adaptation.scheme"] = args.scheme
+    if updates:
+        cal = with_updates(cal, updates)
     result = run_scenario(cal, args.scenario, seed=args.seed, transport=args.transport)
     summary = summary_of(result)
     if args.out is not None:

@@ -18,6 +18,7 @@ from ecu_runtime.calibration import (
     calibration_json_schema,
     get_parameter,
     load_calibration,
+    parse_assignment,
     parse_calibration,
     to_toml_dict,
     with_updates,
@@ -226,3 +227,28 @@ def test_json_schema_describes_every_field() -> None:
         if not prop.get("description")
     ]
     assert undocumented == []
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("adaptation.gain_regular=0.0025", ("adaptation.gain_regular", 0.0025)),
+        ("adaptation.scheme = dual-gain", ("adaptation.scheme", "dual-gain")),
+        ('adaptation.scheme="scheduled"', ("adaptation.scheme", "scheduled")),
+        ("adaptation.schedule_lambda_error=[0.01, 0.02]", ("adaptation.schedule_lambda_error", [0.01, 0.02])),
+        ("plant.cylinders=4", ("plant.cylinders", 4)),
+    ],
+)
+def test_assignment_values_are_toml_values(text: str, expected: tuple[str, Any]) -> None:
+    assert parse_assignment(text) == expected
+
+
+@pytest.mark.parametrize("text", ["adaptation.gain_regular", "=1", "adaptation.gain_regular=", "a.b=1.2.3"])
+def test_malformed_assignment_is_rejected(text: str) -> None:
+    with pytest.raises(CalibrationError, match=r"section\.key=VALUE|not a TOML value"):
+        parse_assignment(text)
+
+
+def test_assigned_values_apply_through_with_updates(shipped: Calibration) -> None:
+    updated = with_updates(shipped, dict([parse_assignment("lqg.V=0.01")]))
+    assert updated.lqg.V == 0.01

@@ -39,3 +39,20 @@ def test_unknown_scenario_is_a_clear_error(capsys):
     assert main(["sim", "--scenario", "no-such-scenario"]) == 2
     err = capsys.readouterr().err
     assert "no-such-scenario" in err and len(err.strip().splitlines()) == 1
+
+
+def test_set_overrides_a_calibration_parameter(capsys):
+    args = ["sim", "--scenario", "steady-gasoline", "--json", "--transport", "virtual"]
+    assert (
+        main([*args, "--set", "references.open_loop_lambda=1.25", "--set", "adaptation.scheme=scheduled"])
+        == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert out["scheme"] == "scheduled"
+    assert out["transport"] == "virtual"
+
+
+def test_set_with_an_invalid_value_is_a_one_line_error(capsys):
+    assert main(["sim", "--scenario", "steady-gasoline", "--set", "adaptation.gain_regular=-1"]) == 2
+    err = capsys.readouterr().err
+    assert "adaptation.gain_regular = -1: must be >= 0" in err and len(err.strip().splitlines()) == 1

@@ -1,4 +1,4 @@
-"""The closed loop on the virtual engine over the virtual bus, in simulated time (deterministic seeds).
+"""The closed loop on the virtual engine over the lockstep bus, in simulated time (deterministic seeds).
 
 These pin what the loop does today; the paper's figures it does not reach are in the issue notes.
 """
@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ecu_runtime.calibration import with_updates
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.simulation.lockstep import run_scenario
 
@@ -66,3 +67,21 @@ def test_faults_go_limp_freeze_alpha_and_recover(calibration):
     assert np.ptp(frozen) == 0.0
     assert result.task_faults == 0
     assert result.rx_counters["LAMBDA"]["checksum_errors"] >= 20
+
+
+DYNO_GAINS = {  # Section 3.6: the gains the dynamometer runs of Table 3-4 used
+    "adaptation.gain_regular": 0.0025,
+    "adaptation.gain_open_loop": 0.005,
+    "adaptation.gain_regen": 0.0025,
+}
+
+
+@pytest.mark.slow
+def test_slow_transition_orders_the_schemes_as_table_3_4_with_the_dyno_gains(calibration):
+    mad = {
+        scheme: run_scenario(
+            with_updates(calibration, {**DYNO_GAINS, "adaptation.scheme": scheme}), "slow-transition-e85"
+        ).metrics.lambda_mad
+        for scheme in ("regular", "dual-gain", "scheduled")
+    }
+    assert mad["scheduled"] < mad["dual-gain"] < mad["regular"]
