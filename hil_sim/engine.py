@@ -18,6 +18,7 @@ import os
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
@@ -52,8 +53,7 @@ MAX_AIR_G_PER_S = 600.0  # MAF range
 NEVER = 1 << 62  # a tick no run reaches
 
 
-@dataclass(frozen=True, slots=True)
-class Truth:
+class Truth(NamedTuple):
     """What the engine really does at ``t_s``; the ECU never sees this (HIL_TRUTH is for tests)."""
 
     t_s: float

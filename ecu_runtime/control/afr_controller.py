@@ -9,7 +9,7 @@ request then runs open loop (the executive reports it as LIMP), and the estimato
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,8 +20,7 @@ from ecu_runtime.control.gain_table import GainTable, ScheduledGains
 from ecu_runtime.control.tracker import LqIntegralTracker
 
 
-@dataclass(frozen=True)
-class AfrStepResult:
+class AfrStepResult(NamedTuple):
     """What a step decided; all values are those applied to the engine."""
 
     u: float

@@ -11,6 +11,7 @@ are actually delivered are reported so the estimator and the regressor see what 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 
 @dataclass(frozen=True)
@@ -22,8 +23,7 @@ class InjectorModel:
     cylinders: int
 
 
-@dataclass(frozen=True)
-class FuelCommand:
+class FuelCommand(NamedTuple):
     """What one 25 ms step sends: the applied values after the injector's pulse limits."""
 
     fuel_mg: float

@@ -7,7 +7,7 @@ the same task runs in real time on SocketCAN and in lockstep on the virtual bus.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
@@ -17,8 +17,7 @@ from ecu_runtime.control.afr_controller import AfrController
 from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, SensorInputs
 
 
-@dataclass(frozen=True, slots=True)
-class AfrStatus:
+class AfrStatus(NamedTuple):
     """What the last step decided, for ECU_STATUS, the run recorder and XCP measurements."""
 
     t_s: float

@@ -85,7 +85,10 @@ class Executive:
         k = self.release_index
         for task in self.tasks:
             if k % task.period_steps == 0:
-                self._guarded(type(task).__name__, task.on_step, started)
+                try:
+                    task.on_step(started)
+                except Exception as exc:  # the loop must outlive any fault in one task
+                    self._fault(type(task).__name__, exc, started)
         self.deadlines.record(started - release_s, self.stopwatch() - wall)
         finished = self.clock.now()
         next_release = release_s + self.period_s
@@ -100,8 +103,11 @@ class Executive:
         try:
             call(now_s)
         except Exception as exc:  # the loop must outlive any fault in one task
-            self.faults.count += 1
-            self.faults.by_task[name] = self.faults.by_task.get(name, 0) + 1
-            self.faults.last = f"{name}: {type(exc).__name__}: {exc}"
-            if self.faults.by_task[name] <= 3:
-                log.exception("task %s failed at t=%.3f s; continuing", name, now_s)
+            self._fault(name, exc, now_s)
+
+    def _fault(self, name: str, exc: Exception, now_s: float) -> None:
+        self.faults.count += 1
+        self.faults.by_task[name] = self.faults.by_task.get(name, 0) + 1
+        self.faults.last = f"{name}: {type(exc).__name__}: {exc}"
+        if self.faults.by_task[name] <= 3:
+            log.error("task %s failed at t=%.3f s; continuing", name, now_s, exc_info=exc)

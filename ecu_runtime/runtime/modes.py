@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 
 class Mode(IntEnum):
@@ -33,8 +34,7 @@ class Mode(IntEnum):
     LIMP = 3
 
 
-@dataclass(frozen=True, slots=True)
-class SensorInputs:
+class SensorInputs(NamedTuple):
     """The validated inputs of one step; None means the signal is not valid now."""
 
     speed_rpm: float | None
@@ -44,8 +44,7 @@ class SensorInputs:
     target_lambda: float | None
 
 
-@dataclass(frozen=True, slots=True)
-class ModeDecision:
+class ModeDecision(NamedTuple):
     mode: Mode
     closed_loop: bool
     adapt: bool
