@@ -81,15 +81,24 @@ class SignalPacker:
     compare them), at a quarter of the cost: cantools' per-call validation and dict building
     would take ~25 µs of the engine's 45 µs budget per 25 ms. The DBC stays the only source of the
     layout. The E2E fields (Checksum, Counter) are left 0 for the caller. Intel (little-endian)
-    unsigned integer signals only, which is what the contract uses.
+    unsigned integer signals only, which is what the contract uses. A multiplexed message packs
+    one ``page``: its multiplexer set to the page, the signals of that page and the common ones.
     """
 
-    __slots__ = ("_fields",)
+    __slots__ = ("_constant", "_fields")
 
-    def __init__(self, message: Message) -> None:
+    def __init__(self, message: Message, page: int | None = None) -> None:
+        if message.is_multiplexed() == (page is None):
+            raise ValueError(f"{message.name}: a page is needed exactly when the message is multiplexed")
         fields = []
+        self._constant = 0
         for signal in message.signals:
             if signal.name in E2E_FIELDS:
+                continue
+            if signal.is_multiplexer:
+                self._constant = page << signal.start
+                continue
+            if signal.multiplexer_ids is not None and page not in signal.multiplexer_ids:
                 continue
             if signal.byte_order != "little_endian" or signal.is_signed or signal.is_float:
                 raise ValueError(
@@ -103,7 +112,7 @@ class SignalPacker:
 
     def pack(self, values: dict[str, float | int | str]) -> int:
         """The payload as a little-endian integer (byte 0 = 0)."""
-        word = 0
+        word = self._constant
         for name, shift, scale, offset, top, choices in self._fields:
             value = values[name]
             raw = choices[value] if value.__class__ is str else round((value - offset) / scale)
@@ -118,6 +127,7 @@ class TxMessage:
         "_id_byte",
         "_is_fd",
         "_pack",
+        "_pages",
         "counter",
         "frame_id",
         "name",
@@ -127,7 +137,8 @@ class TxMessage:
         "values",
     )
 
-    def __init__(self, message: Message, tick_s: float, is_fd: bool) -> None:
+    def __init__(self, message: Message, tick_s: float, is_fd: bool, pages: tuple[int, ...] = ()) -> None:
+        """``pages``: the multiplexer values this sender uses, the first one on its cycle."""
         if not message.cycle_time:
             raise ValueError(f"{message.name}: the DBC gives no GenMsgCycleTime")
         layout = {signal.name: (signal.start, signal.length) for signal in message.signals}
@@ -142,19 +153,29 @@ class TxMessage:
         self.counter = COUNTER_MODULUS - 1  # the first frame carries counter 0
         self.sent = 0
         self.values: dict[str, float | int | str] = {
-            signal.name: 0 for signal in message.signals if signal.name not in E2E_FIELDS
+            signal.name: 0
+            for signal in message.signals
+            if signal.name not in E2E_FIELDS and not signal.is_multiplexer
         }
-        self._pack = SignalPacker(message).pack
+        self._pages = {page: SignalPacker(message, page).pack for page in pages}
+        self._pack = self._pages[pages[0]] if pages else SignalPacker(message).pack
         self._id_byte = (message.frame_id & 0xFF) << 56  # follows data bytes 1..7 in the CRC input
         self._is_fd = is_fd
 
     def frame(
-        self, timestamp: float, *, bad_checksum: bool = False, freeze_counter: bool = False
+        self,
+        timestamp: float,
+        *,
+        bad_checksum: bool = False,
+        freeze_counter: bool = False,
+        page: int | None = None,
     ) -> SimFrame:
-        """Encode ``values`` with the next counter and the checksum (optionally corrupted)."""
+        """Encode ``values`` (of ``page``, else the first page) with the next counter and the
+        checksum (optionally corrupted). All pages share the one alive counter of the frame id."""
         if not freeze_counter:
             self.counter = (self.counter + 1) % COUNTER_MODULUS
-        word = self._pack(self.values) | self.counter << COUNTER_SHIFT
+        pack = self._pack if page is None else self._pages[page]
+        word = pack(self.values) | self.counter << COUNTER_SHIFT
         crc = crc8((word >> 8 | self._id_byte).to_bytes(8, "little"))
         self.sent += 1
         data = bytearray((word | (crc ^ 0xFF if bad_checksum else crc)).to_bytes(8, "little"))

@@ -48,6 +48,7 @@ PHI_FLOOR = 1e-3  # a complete misfire still leaves a finite λ for the sensor t
 SENSOR_OK, SENSOR_WARMUP, SENSOR_FAULT = 0, 1, 2
 INJECTOR_CMD = "INJECTOR_CMD"
 MAX_LAMBDA_TRUTH = 6.0  # HIL_TRUTH.TrueLambda range
+TRUTH_PAGES = (0, 1)  # HIL_TRUTH.TruthPage: 0 AFR truth every 25 ms, 1 combustion truth per cycle
 MAX_SPEED_RPM = 8000.0  # ENGINE_SPEED range
 MAX_AIR_G_PER_S = 600.0  # MAF range
 NEVER = 1 << 62  # a tick no run reaches
@@ -110,10 +111,11 @@ class VirtualEngine:
         self._bus = bus
         db = load_dbc(dbc_path)
         self._cmd = db.get_message_by_name(INJECTOR_CMD)
-        self._tx_speed, self._tx_maf, self._tx_lambda, self._tx_lnt, self._tx_truth = (
+        self._tx_speed, self._tx_maf, self._tx_lambda, self._tx_lnt = (
             TxMessage(db.get_message_by_name(name), TICK_S, fd)
-            for name in ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST", "HIL_TRUTH")
+            for name in ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST")
         )
+        self._tx_truth = TxMessage(db.get_message_by_name("HIL_TRUTH"), TICK_S, fd, pages=TRUTH_PAGES)
         self._schedule: list[tuple[TxMessage, Callable[[TxMessage, int], SimFrame | None]]] = [
             (self._tx_speed, self._speed_frame),
             (self._tx_maf, self._maf_frame),

@@ -50,6 +50,8 @@ def raw_decoder(message: Message) -> Callable[[bytes | bytearray], dict[str, int
     contract is Intel (cantools unpacks those from the reversed payload). The caller checks the
     length first.
     """
+    if message.is_multiplexed():
+        raise ContractError(f"{message.name}: the receive path does not take multiplexed messages")
     if any(signal.byte_order != "little_endian" for signal in message.signals):
         raise ContractError(f"{message.name}: the receive path expects Intel (little-endian) signals only")
     unpack = create_encode_decode_formats(message.signals, message.length).little_endian.unpack

@@ -91,8 +91,13 @@ def test_message_without_e2e_is_a_contract_error() -> None:
 
 def test_raw_decoder_equals_cantools_raw_decode_on_every_message(db: cantools.database.Database) -> None:
     rng = random.Random(7)
-    for message in db.messages:
+    for message in (m for m in db.messages if not m.is_multiplexed()):
         decode_raw = raw_decoder(message)
         for _ in range(100):
             data = bytearray(rng.randbytes(message.length))
             assert decode_raw(data) == message.decode(bytes(data), decode_choices=False, scaling=False)
+
+
+def test_raw_decoder_refuses_a_multiplexed_message(db: cantools.database.Database) -> None:
+    with pytest.raises(ContractError, match="multiplexed"):
+        raw_decoder(db.get_message_by_name("HIL_TRUTH"))

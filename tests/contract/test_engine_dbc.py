@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+import re
 
 import canmatrix
 import cantools
@@ -20,9 +21,15 @@ CONTRACT_IDS = {
     "LAMBDA": 0x0C2,
     "LNT_REGEN_REQUEST": 0x0C3,
     "INJECTOR_CMD": 0x100,
+    "CRANK_SYNC": 0x110,
+    "KNOCK_SAMPLES": 0x111,
     "ECU_STATUS": 0x200,
+    "ECU_KNOCK": 0x201,
     "HIL_TRUTH": 0x7F0,
 }
+CAN_FD = {"KNOCK_SAMPLES"}
+EVENT_DRIVEN = {"CRANK_SYNC", "KNOCK_SAMPLES", "ECU_KNOCK"}  # once per combustion cycle
+MULTIPLEXED = {"HIL_TRUTH"}  # TruthPage 0: AFR truth, 1: combustion truth
 MODE_NAMES = ["INIT", "OPEN_LOOP", "REGEN", "LIMP"]
 SENSOR_STATE_NAMES = ["OK", "WARMUP", "FAULT", "SNA"]
 SNA_CODES = {
@@ -33,6 +40,11 @@ SNA_CODES = {
     ("LNT_REGEN_REQUEST", "TargetLambda"): 0xFFFF,
     ("ECU_STATUS", "AlphaHat"): 0x3FFF,
     ("ECU_STATUS", "LambdaEstimate"): 0xFFF,
+    ("CRANK_SYNC", "EngineSpeed"): 0x1FFF,
+    ("ECU_KNOCK", "Mfb75Angle"): 0xFFF,
+    ("ECU_KNOCK", "KnockIntegral"): 0xFFF,
+    ("ECU_KNOCK", "BlendEstimate"): 0xFF,
+    ("ECU_KNOCK", "BlendClass"): 3,
 }
 
 
@@ -44,9 +56,25 @@ def test_message_ids_are_the_contract_table(db: cantools.database.Database) -> N
     assert {m.name: m.frame_id for m in db.messages} == CONTRACT_IDS
 
 
-def test_all_ids_are_11_bit_classic_can(db: cantools.database.Database) -> None:
+def test_all_ids_are_11_bit_and_only_knock_samples_is_can_fd(db: cantools.database.Database) -> None:
     for m in db.messages:
-        assert not m.is_extended_frame and m.frame_id <= 0x7FF and not m.is_fd, m.name
+        assert not m.is_extended_frame and m.frame_id <= 0x7FF, m.name
+        assert m.is_fd == (m.name in CAN_FD), m.name
+        assert m.length == (64 if m.is_fd else 8), m.name
+
+
+def test_parsers_agree_on_can_fd(db: cantools.database.Database, cm: canmatrix.CanMatrix) -> None:
+    assert {f.name for f in cm.frames if f.is_fd} == CAN_FD == {m.name for m in db.messages if m.is_fd}
+
+
+def test_knock_samples_are_28_consecutive_int16_after_an_8_byte_header(
+    db: cantools.database.Database,
+) -> None:
+    samples = [s for s in db.get_message_by_name("KNOCK_SAMPLES").signals if re.fullmatch(r"Sample\d\d", s.name)]
+    assert [s.name for s in samples] == [f"Sample{i:02d}" for i in range(28)]
+    assert [(s.start, s.length, s.is_signed, s.scale) for s in samples] == [
+        (64 + 16 * i, 16, True, 1) for i in range(28)
+    ]
 
 
 def test_canmatrix_reads_it_without_errors(cm: canmatrix.CanMatrix) -> None:
@@ -68,7 +96,7 @@ def test_parsers_agree_on_messages(db: cantools.database.Database, cm: canmatrix
 def test_parsers_agree_on_signals(db: cantools.database.Database, cm: canmatrix.CanMatrix, name: str) -> None:
     message = db.get_message_by_name(name)
     frame = cm.frame_by_name(name)
-    assert [s.name for s in message.signals] == [s.name for s in frame.signals]
+    assert sorted(s.name for s in message.signals) == sorted(s.name for s in frame.signals)
     for ours in message.signals:
         theirs = frame.signal_by_name(ours.name)
         assert ours.start == theirs.start_bit, ours.name
@@ -81,12 +109,38 @@ def test_parsers_agree_on_signals(db: cantools.database.Database, cm: canmatrix.
         assert math.isclose(ours.maximum, float(theirs.max)), ours.name
         assert names_of(ours.choices) == {int(k): str(v) for k, v in theirs.values.items()}, ours.name
         assert sorted(ours.receivers) == sorted(theirs.receivers), ours.name
+        assert ours.is_multiplexer == bool(theirs.is_multiplexer), ours.name
+        assert ours.multiplexer_ids == ([theirs.mux_val] if theirs.mux_val is not None else None), ours.name
 
 
 def test_parsers_agree_on_cycle_times(db: cantools.database.Database, cm: canmatrix.CanMatrix) -> None:
     for m in db.messages:
-        assert m.cycle_time, f"{m.name}: no GenMsgCycleTime"
-        assert int(cm.frame_by_name(m.name).attributes["GenMsgCycleTime"]) == m.cycle_time
+        frame = cm.frame_by_name(m.name)
+        if m.name in EVENT_DRIVEN:
+            assert m.send_type == "Event" and not m.cycle_time, m.name
+            assert frame.attributes["GenMsgSendType"] in ("1", 1, "Event"), m.name
+        else:
+            assert m.send_type == "Cyclic" and m.cycle_time, f"{m.name}: no GenMsgCycleTime"
+            assert int(frame.attributes["GenMsgCycleTime"]) == m.cycle_time
+
+
+def test_only_hil_truth_is_multiplexed_by_truth_page(db: cantools.database.Database) -> None:
+    assert {m.name for m in db.messages if m.is_multiplexed()} == MULTIPLEXED
+    truth = db.get_message_by_name("HIL_TRUTH")
+    pages = {s.name: s.multiplexer_ids for s in truth.signals if s.multiplexer_ids}
+    assert {name for name, ids in pages.items() if ids == [0]} == {
+        "TrueAlpha",
+        "TrueLambda",
+        "TrueEthanol",
+        "TrueRegenActive",
+        "TrueSensorAged",
+    }
+    assert {name for name, ids in pages.items() if ids == [1]} == {
+        "TrueCycleCounter",
+        "TrueMfb75",
+        "TrueBlend",
+        "TrueKnockIntegral",
+    }
 
 
 @pytest.mark.parametrize("name", ["INJECTOR_CMD", "ECU_STATUS"])
@@ -134,7 +188,7 @@ def sample_values(sig: Signal, rng: random.Random) -> list[float | str]:
     return [sig.minimum, sig.maximum, (sig.minimum + sig.maximum) / 2, rng.uniform(sig.minimum, sig.maximum)]
 
 
-@pytest.mark.parametrize("name", CONTRACT_IDS)
+@pytest.mark.parametrize("name", sorted(set(CONTRACT_IDS) - MULTIPLEXED))
 def test_round_trip_within_half_a_step(
     db: cantools.database.Database, cm: canmatrix.CanMatrix, name: str
 ) -> None:
@@ -147,15 +201,37 @@ def test_round_trip_within_half_a_step(
         values = {n: v[k % len(v)] for n, v in samples.items()}
         data = tx.encode(values)
         assert checksum_ok(message.frame_id, data) and counter_of(data) == k % 16
-        decoded = decode(message, data)
-        independent = cm.frame_by_name(name).decode(data)
-        for sig in payload:
-            sent, got = values[sig.name], decoded[sig.name]
-            if isinstance(sent, str):
-                assert str(got) == sent and independent[sig.name].named_value == sent, sig.name
-            else:
-                assert abs(got - sent) <= sig.scale / 2 + 1e-12, sig.name
-                assert math.isclose(float(independent[sig.name].phys_value), got, abs_tol=1e-9), sig.name
+        assert_decodes_to(message, cm, data, values, payload)
+
+
+@pytest.mark.parametrize("page", [0, 1])
+def test_hil_truth_pages_round_trip(
+    db: cantools.database.Database, cm: canmatrix.CanMatrix, page: int
+) -> None:
+    message: Message = db.get_message_by_name("HIL_TRUTH")
+    rng = random.Random(page)
+    payload = [s for s in message.signals if s.multiplexer_ids == [page]]
+    samples = {s.name: sample_values(s, rng) for s in payload}
+    for k in range(max(len(v) for v in samples.values())):
+        values = {n: v[k % len(v)] for n, v in samples.items()}
+        data = message.encode({"Checksum": 0, "Counter": 0, "TruthPage": page, **values})
+        assert decode(message, data)["TruthPage"] == page
+        assert_decodes_to(message, cm, data, values, payload)
+
+
+def assert_decodes_to(
+    message: Message, cm: canmatrix.CanMatrix, data: bytes, values: dict, payload: list[Signal]
+) -> None:
+    """cantools and canmatrix both read back what was sent, within half a step."""
+    decoded = decode(message, data)
+    independent = cm.frame_by_name(message.name).decode(data)
+    for sig in payload:
+        sent, got = values[sig.name], decoded[sig.name]
+        if isinstance(sent, str):
+            assert str(got) == sent and independent[sig.name].named_value == sent, sig.name
+        else:
+            assert abs(got - sent) <= sig.scale / 2 + 1e-12, sig.name
+            assert math.isclose(float(independent[sig.name].phys_value), got, abs_tol=1e-9), sig.name
 
 
 def test_sna_codes_are_the_contract_table(db: cantools.database.Database) -> None:

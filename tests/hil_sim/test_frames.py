@@ -38,6 +38,8 @@ def test_every_frame_decodes_with_cantools_within_its_signal_ranges(rig: Rig) ->
         raw = message.decode(frame.data, decode_choices=False, scaling=False)
         physical = message.decode(frame.data, decode_choices=False)
         for signal in message.signals:
+            if signal.name not in raw:  # a signal of another multiplexer page
+                continue
             sna = [value for value, name in (signal.choices or {}).items() if str(name) == "SNA"]
             if raw[signal.name] not in sna:
                 assert signal.minimum <= physical[signal.name] <= signal.maximum, (message.name, signal.name)
@@ -82,10 +84,13 @@ def test_fd_option_marks_frames_as_can_fd() -> None:
         rig.close()
 
 
-@pytest.mark.parametrize("name", SENT)
-def test_signal_packer_encodes_like_cantools(name: str) -> None:
+PAGES = [(name, None) for name in SENT if name != "HIL_TRUTH"] + [("HIL_TRUTH", 0), ("HIL_TRUTH", 1)]
+
+
+@pytest.mark.parametrize(("name", "page"), PAGES)
+def test_signal_packer_encodes_like_cantools(name: str, page: int | None) -> None:
     message = DB.get_message_by_name(name)
-    packer = SignalPacker(message)
+    packer = SignalPacker(message, page)
     rng = np.random.default_rng(7)
     for _ in range(300):
         values = {
@@ -95,6 +100,22 @@ def test_signal_packer_encodes_like_cantools(name: str) -> None:
                 else float(rng.uniform(s.minimum, s.maximum))
             )
             for s in message.signals
+            if s.multiplexer_ids is None or page in s.multiplexer_ids
         }
         values["Checksum"] = values["Counter"] = 0
+        if page is not None:
+            values["TruthPage"] = page
         assert packer.pack(values) == int.from_bytes(message.encode(values, strict=False), "little")
+
+
+def test_multiplexed_message_needs_a_page_and_a_plain_one_refuses_it() -> None:
+    with pytest.raises(ValueError, match="page is needed"):
+        SignalPacker(DB.get_message_by_name("HIL_TRUTH"))
+    with pytest.raises(ValueError, match="page is needed"):
+        SignalPacker(DB.get_message_by_name("MAF"), 0)
+
+
+def test_hil_truth_is_sent_as_the_afr_page(rig: Rig) -> None:
+    truth = DB.get_message_by_name("HIL_TRUTH")
+    pages = {truth.decode(f.data)["TruthPage"] for f in rig.frames if f.arbitration_id == truth.frame_id}
+    assert pages == {0}
