@@ -7,7 +7,8 @@ others. The same wiring serves `ecu-runtime run` (real time) and `ecu-runtime si
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -15,7 +16,7 @@ import can
 import cantools
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import drain, send
+from ecu_runtime.can.bus import bus_counters, drain, send
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
@@ -67,15 +68,31 @@ class FrameRouter:
 
 
 class CanInputStage:
-    """Before every step: drain what arrived up to now (stamped now), then age validity."""
+    """Before every step: drain what arrived up to now (stamped now), then age validity.
 
-    def __init__(self, bus: can.BusABC, router: FrameRouter) -> None:
+    Between steps, `idle` (the real-time clock's wait) takes frames one by one as they arrive,
+    stamped on arrival, so an event task answers within its own execution time of its last
+    frame. A bus that fails while idle (interface down) is counted and the wait sleeps on.
+    """
+
+    def __init__(self, bus: can.BusABC, router: FrameRouter, now: Callable[[], float]) -> None:
         self.bus = bus
         self.router = router
+        self.now = now
 
     def before_step(self, now_s: float) -> None:
         drain(self.bus, self.router, now_s)
         self.router.dispatcher.poll(now_s)
+
+    def idle(self, timeout_s: float) -> None:
+        try:
+            msg = self.bus.recv(timeout=timeout_s)
+        except can.CanError:
+            bus_counters(self.bus).receive_errors += 1
+            time.sleep(timeout_s)
+            return
+        if msg is not None:
+            self.router.on_message(msg, self.now())
 
 
 @dataclass
@@ -135,11 +152,8 @@ def build_runtime(
     )
     deadlines = DeadlineMonitor()
     status = StatusTask(afr, deadlines, TxMessage(db.get_message_by_name("ECU_STATUS")), transmit)
+    inputs = CanInputStage(bus, FrameRouter(dispatcher, event_tasks), clock.now)
     executive = Executive(
-        clock,
-        cal.plant.sample_time_s,
-        CanInputStage(bus, FrameRouter(dispatcher, event_tasks)),
-        [afr, status, *extra_tasks],
-        deadlines,
+        clock, cal.plant.sample_time_s, inputs, [afr, status, *extra_tasks], deadlines, idle=inputs.idle
     )
     return Runtime(executive, afr, status, monitors, dispatcher, deadlines)

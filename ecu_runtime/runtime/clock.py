@@ -5,6 +5,12 @@ before the release and spins the rest, because `time.sleep` overshoots by the sc
 granularity. `SimulatedClock` never sleeps: waiting for a release advances simulated time and
 lets a co-simulation (the virtual engine) run up to it, so a run is as fast as the machine allows
 and gives the same numbers every time.
+
+A wait may be given an `idle` hook, `idle(timeout_s)`: block for at most `timeout_s` on input and
+handle what arrives. The real-time clock spends its sleep in it, so frames are taken (and event
+tasks such as the knock task answer) as they arrive instead of at the next release; the
+simulated clock ignores it, because in lockstep nothing arrives between releases that the drain
+at the release does not see.
 """
 
 from __future__ import annotations
@@ -13,13 +19,15 @@ import time
 from collections.abc import Callable
 from typing import Protocol
 
+Idle = Callable[[float], None]
+
 
 class Clock(Protocol):
     def now(self) -> float:
         """Seconds on this clock's monotonic time base."""
         ...
 
-    def wait_until(self, t_s: float) -> None:
+    def wait_until(self, t_s: float, idle: Idle | None = None) -> None:
         """Return at (not before) time `t_s`; immediately if it has passed."""
         ...
 
@@ -33,10 +41,12 @@ class RealTimeClock:
     def now(self) -> float:
         return time.monotonic()
 
-    def wait_until(self, t_s: float) -> None:
-        remaining = t_s - time.monotonic()
-        if remaining > self.spin_s:
-            time.sleep(remaining - self.spin_s)
+    def wait_until(self, t_s: float, idle: Idle | None = None) -> None:
+        while (remaining := t_s - time.monotonic() - self.spin_s) > 0:
+            if idle is None:
+                time.sleep(remaining)
+            else:
+                idle(remaining)
         while time.monotonic() < t_s:
             pass
 
@@ -51,7 +61,7 @@ class SimulatedClock:
     def now(self) -> float:
         return self._now
 
-    def wait_until(self, t_s: float) -> None:
+    def wait_until(self, t_s: float, idle: Idle | None = None) -> None:
         if t_s <= self._now:
             return
         if self.on_advance is not None:

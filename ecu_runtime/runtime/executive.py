@@ -1,7 +1,8 @@
 """The fixed-step executive: aligned releases, deadline accounting, overrun skipping.
 
-Each release k at t0 + k·T: wait for it on the injected clock, run the input stage (drain the
-frames received up to now, update validity), then every task whose period divides k. A step that
+Each release k at t0 + k·T: wait for it on the injected clock (spending the wait in the `idle`
+hook, if given, which takes frames as they arrive), run the input stage (drain the frames
+received up to now, update validity), then every task whose period divides k. A step that
 ends after the next release is an overrun: the executive skips to the next *aligned* release
 instead of bursting through the missed ones (a late fuel command is replaced, not queued).
 A task that raises is counted and logged, and the loop goes on: bad input never stops it.
@@ -16,7 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from ecu_runtime.runtime.clock import Clock
+from ecu_runtime.runtime.clock import Clock, Idle
 from ecu_runtime.runtime.timing import DeadlineMonitor, TimingSummary
 
 log = logging.getLogger(__name__)
@@ -48,6 +49,7 @@ class Executive:
         tasks: Sequence[StepTask],
         deadlines: DeadlineMonitor | None = None,
         stopwatch: Callable[[], float] = time.perf_counter,
+        idle: Idle | None = None,
     ) -> None:
         if period_s <= 0:
             raise ValueError(f"period must be > 0 s, got {period_s}")
@@ -57,6 +59,7 @@ class Executive:
         self.tasks = list(tasks)
         self.deadlines = deadlines if deadlines is not None else DeadlineMonitor()
         self.stopwatch = stopwatch
+        self.idle = idle
         self.faults = TaskFaults()
         self.release_index = 0
         self.start_s: float | None = None
@@ -74,7 +77,7 @@ class Executive:
             release = self.start_s + self.release_index * self.period_s
             if end_s is not None and release >= end_s - 1e-12:
                 break
-            self.clock.wait_until(release)
+            self.clock.wait_until(release, self.idle)
             self._run_release(release, self.start_s)
         return self.deadlines.summary()
 
