@@ -15,8 +15,22 @@ from __future__ import annotations
 import itertools
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator, model_validator
-from pydantic_core import PydanticCustomError
+from pydantic import Field, field_validator, model_validator
+
+from ecu_runtime.calibration.knock_section import KnockSection
+from ecu_runtime.calibration.rules import (
+    CROSS_FIELD_ERROR,
+    FIELD_RULE_ERROR,
+    Count,
+    NonNegativeReal,
+    Real,
+    Section,
+    field_rule,
+    less_than,
+    raise_cross_field,
+    require_less_than,
+    within,
+)
 
 __all__ = [
     "CROSS_FIELD_ERROR",
@@ -27,17 +41,12 @@ __all__ = [
     "AdaptationSection",
     "Calibration",
     "InjectorSection",
+    "KnockSection",
     "LqgSection",
     "ModesSection",
     "PlantSection",
     "ReferencesSection",
 ]
-
-CROSS_FIELD_ERROR = "calibration_cross_field"
-"""Pydantic error type of a rule relating several fields; its message lines start with a field name."""
-
-FIELD_RULE_ERROR = "calibration_field_rule"
-"""Pydantic error type of a custom single-field rule; its message is the rule alone."""
 
 STATE_DIM = 4
 """Order of the augmented LQ-integral state (three plant lags + tracking integrator), Table 3-2."""
@@ -45,56 +54,12 @@ STATE_DIM = 4
 SYMMETRY_RTOL = 1e-12
 """Q is symmetric if |Q - Qᵀ| <= SYMMETRY_RTOL * max(1, max|Q|) element-wise."""
 
-# Strict: TOML is typed, so "0.08" (a string) or true (a bool) for a number is a mistake, not a value.
-Real = Annotated[float, Strict()]
-NonNegativeReal = Annotated[Real, Field(ge=0)]
-Count = Annotated[int, Strict()]
 MatrixRow = Annotated[tuple[Real, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
 Matrix = Annotated[tuple[MatrixRow, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
 AdaptationScheme = Literal["regular", "semi-active", "dual-gain", "scheduled"]
 
 
-def _field_rule(detail: str) -> PydanticCustomError:
-    """Error for a single-field rule; ``detail`` is passed as context so braces in it are not a template."""
-    return PydanticCustomError(FIELD_RULE_ERROR, "{detail}", {"detail": detail})
-
-
-def _raise_cross_field(problems: list[str]) -> None:
-    """Raise all cross-field problems of one section at once (one line each), if there are any."""
-    if problems:
-        raise PydanticCustomError(CROSS_FIELD_ERROR, "{detail}", {"detail": "\n".join(problems)})
-
-
-def _less_than(model: BaseModel, low: str, high: str) -> str | None:
-    """Problem line if ``model.low < model.high`` does not hold."""
-    low_value, high_value = getattr(model, low), getattr(model, high)
-    if low_value < high_value:
-        return None
-    return f"{low} = {low_value!r}, {high} = {high_value!r}: {low} must be < {high}"
-
-
-def _require_less_than(model: BaseModel, low: str, high: str) -> None:
-    """Raise the cross-field error at once if ``model.low < model.high`` does not hold."""
-    problem = _less_than(model, low, high)
-    if problem:
-        _raise_cross_field([problem])
-
-
-def _within(model: BaseModel, name: str, low: str, high: str) -> str | None:
-    """Problem line if ``model.name`` lies outside the closed interval [model.low, model.high]."""
-    value, low_value, high_value = getattr(model, name), getattr(model, low), getattr(model, high)
-    if low_value <= value <= high_value:
-        return None
-    return f"{name} = {value!r}: must be within [{low}, {high}] = [{low_value!r}, {high_value!r}]"
-
-
-class _Section(BaseModel):
-    """Common configuration: immutable, unknown keys rejected, NaN/inf rejected everywhere."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
-
-
-class PlantSection(_Section):
+class PlantSection(Section):
     """Air-fuel-ratio plant of Table 3-1 and the speed range the gains are scheduled over.
 
     τ1 and τ2 are given at ``reference_speed_rpm`` and scale as τ·reference_speed/N (eqs 3.60-3.61).
@@ -139,19 +104,19 @@ class PlantSection(_Section):
     @model_validator(mode="after")
     def _check_speed_range(self) -> PlantSection:
         """The speed range must be non-empty and contain the reference speed and one table step."""
-        _require_less_than(self, "speed_min_rpm", "speed_max_rpm")
-        problems = [_within(self, "reference_speed_rpm", "speed_min_rpm", "speed_max_rpm")]
+        require_less_than(self, "speed_min_rpm", "speed_max_rpm")
+        problems = [within(self, "reference_speed_rpm", "speed_min_rpm", "speed_max_rpm")]
         span = self.speed_max_rpm - self.speed_min_rpm
         if self.speed_table_step_rpm > span:
             problems.append(
                 f"speed_table_step_rpm = {self.speed_table_step_rpm!r}: must be <= "
                 f"speed_max_rpm - speed_min_rpm = {span!r}"
             )
-        _raise_cross_field([p for p in problems if p])
+        raise_cross_field([p for p in problems if p])
         return self
 
 
-class LqgSection(_Section):
+class LqgSection(Section):
     """LQ-integral tracker and Kalman-filter weights of Table 3-2, plus the Φ command limits."""
 
     Q: Matrix = Field(
@@ -188,10 +153,10 @@ class LqgSection(_Section):
         if not isinstance(value, list | tuple):
             return value
         if len(value) != STATE_DIM:
-            raise _field_rule(f"must be a {STATE_DIM}×{STATE_DIM} matrix (has {len(value)} rows)")
+            raise field_rule(f"must be a {STATE_DIM}×{STATE_DIM} matrix (has {len(value)} rows)")
         for index, row in enumerate(value):
             if isinstance(row, list | tuple) and len(row) != STATE_DIM:
-                raise _field_rule(
+                raise field_rule(
                     f"must be a {STATE_DIM}×{STATE_DIM} matrix (row {index} has {len(row)} entries)"
                 )
         return value
@@ -204,7 +169,7 @@ class LqgSection(_Section):
         for i in range(STATE_DIM):
             for j in range(i + 1, STATE_DIM):
                 if abs(q[i][j] - q[j][i]) > tolerance:
-                    raise _field_rule(
+                    raise field_rule(
                         f"must be symmetric (Q[{i}][{j}]={q[i][j]!r} but Q[{j}][{i}]={q[j][i]!r})"
                     )
         return q
@@ -212,11 +177,11 @@ class LqgSection(_Section):
     @model_validator(mode="after")
     def _check_command_limits(self) -> LqgSection:
         """Saturation needs a non-empty command interval."""
-        _require_less_than(self, "u_min", "u_max")
+        require_less_than(self, "u_min", "u_max")
         return self
 
 
-class AdaptationSection(_Section):
+class AdaptationSection(Section):
     """Adaptive estimation of the fuel parameter α: gains of Section 3.5.3 and the schedule of Table 3-3."""
 
     scheme: AdaptationScheme = Field(
@@ -263,7 +228,7 @@ class AdaptationSection(_Section):
         """A piecewise-constant lookup is ambiguous unless breakpoints strictly increase."""
         for previous, current in itertools.pairwise(breakpoints):
             if current <= previous:
-                raise _field_rule(f"breakpoints must be strictly increasing ({previous!r} then {current!r})")
+                raise field_rule(f"breakpoints must be strictly increasing ({previous!r} then {current!r})")
         return breakpoints
 
     @model_validator(mode="after")
@@ -276,15 +241,15 @@ class AdaptationSection(_Section):
                 f"schedule_gain: needs {needed} entries (one more than schedule_lambda_error's "
                 f"{needed - 1}), has {len(self.schedule_gain)}"
             )
-        alpha_problem = _less_than(self, "alpha_min", "alpha_max")
+        alpha_problem = less_than(self, "alpha_min", "alpha_max")
         problems.append(alpha_problem)
         if alpha_problem is None:
-            problems.append(_within(self, "alpha_initial", "alpha_min", "alpha_max"))
-        _raise_cross_field([p for p in problems if p])
+            problems.append(within(self, "alpha_initial", "alpha_min", "alpha_max"))
+        raise_cross_field([p for p in problems if p])
         return self
 
 
-class ReferencesSection(_Section):
+class ReferencesSection(Section):
     """λ set-points of the operating modes (lean-burn open loop and stoichiometric regeneration)."""
 
     open_loop_lambda: Real = Field(
@@ -295,7 +260,7 @@ class ReferencesSection(_Section):
     )
 
 
-class InjectorSection(_Section):
+class InjectorSection(Section):
     """Injector characteristics (engineering values, not from the paper).
 
     pulse_ms = dead_time_ms + fuel_mg / static_flow_g_per_s, because mg ÷ (g/s) = ms.
@@ -311,11 +276,11 @@ class InjectorSection(_Section):
     @model_validator(mode="after")
     def _check_pulse_limits(self) -> InjectorSection:
         """Pulse clamping needs a non-empty interval."""
-        _require_less_than(self, "min_pulse_ms", "max_pulse_ms")
+        require_less_than(self, "min_pulse_ms", "max_pulse_ms")
         return self
 
 
-class ModesSection(_Section):
+class ModesSection(Section):
     """Mode management and fallbacks of the AFR task (see ecu_runtime/runtime/modes.py)."""
 
     lambda_warmup_timeout_s: Real = Field(
@@ -333,12 +298,10 @@ class ModesSection(_Section):
     )
 
 
-class Calibration(_Section):
-    """A complete engine calibration: one required field per TOML section.
-
-    To add an optional section later (e.g. ``knock``), declare
-    ``knock: KnockSection | None = Field(default=None, description=...)``; the loading helpers walk
-    ``model_fields`` and unwrap ``X | None``, so dotted paths like ``knock.key`` then work unchanged.
+class Calibration(Section):
+    """A complete engine calibration: one field per TOML section; ``knock`` is optional (engines
+    without a knock sensor). The loading helpers walk ``model_fields`` and unwrap ``X | None``, so
+    dotted paths like ``knock.ratio`` work like the others.
     """
 
     plant: PlantSection = Field(description="Plant model and speed range (Table 3-1, eqs 3.60-3.61).")
@@ -349,3 +312,7 @@ class Calibration(_Section):
     references: ReferencesSection = Field(description="λ references of the operating modes.")
     injector: InjectorSection = Field(description="Injector characteristics (engineering values).")
     modes: ModesSection = Field(description="Mode management and signal-failure fallbacks.")
+    knock: KnockSection | None = Field(
+        default=None,
+        description="Knock-sensor MFB75 and blend detection (Chapter 4); absent for engines without it.",
+    )

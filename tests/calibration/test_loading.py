@@ -124,11 +124,12 @@ def test_get_parameter_reads_whole_section(shipped: Calibration) -> None:
             "references.open_loop",
             "references.open_loop: unknown parameter (references has no key 'open_loop')",
         ),
-        ("knock.threshold", "knock.threshold: unknown parameter (calibration has no key 'knock')"),
+        ("turbo.boost", "turbo.boost: unknown parameter (calibration has no key 'turbo')"),
+        ("knock.threshold", "knock: section not present in this calibration"),
         ("plant.tau1_s.x", "plant.tau1_s.x: unknown parameter (plant.tau1_s is not a section)"),
         ("", "'': parameter path must be a non-empty string"),
     ],
-    ids=["unknown-key", "unknown-section", "through-a-value", "empty"],
+    ids=["unknown-key", "unknown-section", "absent-optional-section", "through-a-value", "empty"],
 )
 def test_get_parameter_rejects_unknown_path(shipped: Calibration, path: str, expected: str) -> None:
     with pytest.raises(CalibrationError) as info:

@@ -1,0 +1,275 @@
+"""Pydantic v2 model of the ``[knock]`` calibration section (Chapter 4: MFB75 and blend from a knock sensor).
+
+Same conventions as :mod:`ecu_runtime.calibration.schema`: frozen models, unknown keys rejected, Strict
+reals (a string or a bool for a number is a mistake), NaN/inf rejected, and rules relating several
+fields reported as one ``field = value: rule`` line each.
+
+``threshold`` and ``offset_deg`` are a number or a speed × load table: the paper used one threshold
+(0.7) and names thresholds or an offset map over speed and load as the way to bring the error within
+1° (Section 4.4, last paragraph). The blend map is a set of reference operating points rather than a
+grid, because the conditions it is fitted at (Table 4-2: pilot injections only at a 4° main timing)
+do not form one.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Annotated, Any, Literal
+
+from pydantic import Discriminator, Field, Tag, field_validator, model_validator
+
+from ecu_runtime.calibration.rules import (
+    FIELD_RULE_ERROR,
+    Count,
+    Real,
+    Section,
+    field_rule,
+    less_than,
+    raise_cross_field,
+)
+
+__all__ = [
+    "BlendMapSection",
+    "BlendPoint",
+    "BlendSmoothing",
+    "KnockSection",
+    "Mfb75Resolution",
+    "ScalarOrTable",
+    "SpeedLoadTable",
+]
+
+Mfb75Resolution = Literal["degree", "interpolated"]
+BlendSmoothing = Literal["mean", "median", "ewma"]
+PositiveReal = Annotated[Real, Field(gt=0)]
+NonNegativeReal = Annotated[Real, Field(ge=0)]
+
+
+def _strictly_increasing(name: str, values: tuple[float, ...]) -> None:
+    """Interpolation over breakpoints is ambiguous unless they strictly increase."""
+    for previous, current in itertools.pairwise(values):
+        if current <= previous:
+            raise field_rule(f"{name} must be strictly increasing ({previous!r} then {current!r})")
+
+
+class SpeedLoadTable(Section):
+    """A map over engine speed and load, interpolated bilinearly and held constant beyond its edges.
+
+    ``values[i][j]`` applies at ``speed_rpm[i]`` and ``load_imep_bar[j]``; one breakpoint on an axis
+    makes the table independent of that axis.
+    """
+
+    speed_rpm: tuple[PositiveReal, ...] = Field(
+        min_length=1, description="Engine-speed breakpoints, rpm, strictly increasing."
+    )
+    load_imep_bar: tuple[Real, ...] = Field(
+        min_length=1,
+        description="Load breakpoints as indicated mean effective pressure, bar (the paper's load "
+        "measure, Table 4-1: 5 bar IMEP), strictly increasing.",
+    )
+    values: tuple[tuple[Real, ...], ...] = Field(
+        min_length=1, description="One row per speed breakpoint, one entry per load breakpoint."
+    )
+
+    @field_validator("speed_rpm", "load_imep_bar")
+    @classmethod
+    def _check_breakpoints(cls, values: tuple[float, ...]) -> tuple[float, ...]:
+        _strictly_increasing("breakpoints", values)
+        return values
+
+    @model_validator(mode="after")
+    def _check_shape(self) -> SpeedLoadTable:
+        rows, columns = len(self.speed_rpm), len(self.load_imep_bar)
+        problems = []
+        if len(self.values) != rows:
+            problems.append(f"values: needs {rows} rows (one per speed_rpm), has {len(self.values)}")
+        problems.extend(
+            f"values[{index}]: needs {columns} entries (one per load_imep_bar), has {len(row)}"
+            for index, row in enumerate(self.values)
+            if len(row) != columns
+        )
+        raise_cross_field(problems)
+        return self
+
+
+def _number_or_table(value: Any) -> str | None:
+    """Discriminator: a TOML number is a constant, a TOML table a :class:`SpeedLoadTable`."""
+    if isinstance(value, dict | SpeedLoadTable):
+        return "table"
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return "number"
+    return None
+
+
+ScalarOrTable = Annotated[
+    Annotated[Real, Tag("number")] | Annotated[SpeedLoadTable, Tag("table")],
+    Discriminator(
+        _number_or_table,
+        custom_error_type=FIELD_RULE_ERROR,
+        custom_error_message="{detail}",
+        custom_error_context={"detail": "must be a number or a table of speed_rpm, load_imep_bar, values"},
+    ),
+]
+
+
+def _table_values(value: float | SpeedLoadTable) -> list[float]:
+    return [value] if isinstance(value, float) else [entry for row in value.values for entry in row]
+
+
+class BlendPoint(Section):
+    """Reference features of every blend class at one operating point (fitted, see knock.blend)."""
+
+    speed_rpm: PositiveReal = Field(description="Engine speed of this reference point, rpm.")
+    main_timing_deg_btdc: Real = Field(description="Main injection timing, crank degrees before TDC.")
+    pilot_pulse_ms: NonNegativeReal = Field(description="Pilot injection pulse, ms (0: no pilot).")
+    knock_int: tuple[NonNegativeReal, ...] = Field(
+        min_length=2,
+        description="Mean KnockInt (4.5) of each blend class, in the order of blend_map.classes, "
+        "signal units × crank degrees.",
+    )
+    mfb75_deg: tuple[Real, ...] = Field(
+        min_length=2,
+        description="Mean detected MFB75 of each blend class, crank degrees after TDC, in class order.",
+    )
+    knock_int_spread: PositiveReal = Field(
+        description="Cycle-to-cycle spread (pooled within-class standard deviation) of KnockInt, "
+        "signal units × crank degrees; normalises that feature."
+    )
+    mfb75_spread_deg: PositiveReal = Field(
+        description="Cycle-to-cycle spread (pooled within-class standard deviation) of the detected "
+        "MFB75, crank degrees; normalises that feature."
+    )
+
+
+class BlendMapSection(Section):
+    """Blend classes and their reference (KnockInt, MFB75) at fitted operating points.
+
+    Between points the references are interpolated by inverse squared distance in the operating
+    space scaled by the three ``*_scale`` values.
+    """
+
+    classes: tuple[Real, ...] = Field(
+        min_length=2,
+        description="Biodiesel fractions of the blend classes, 0..1, strictly increasing "
+        "(B0, B50, B100: [0.0, 0.5, 1.0]).",
+    )
+    speed_scale_rpm: PositiveReal = Field(description="Speed difference counted as one distance unit, rpm.")
+    main_timing_scale_deg: PositiveReal = Field(
+        description="Main-timing difference counted as one distance unit, crank degrees."
+    )
+    pilot_pulse_scale_ms: PositiveReal = Field(
+        description="Pilot-pulse difference counted as one distance unit, ms."
+    )
+    points: tuple[BlendPoint, ...] = Field(min_length=1, description="Reference operating points.")
+
+    @field_validator("classes")
+    @classmethod
+    def _check_classes(cls, classes: tuple[float, ...]) -> tuple[float, ...]:
+        _strictly_increasing("classes", classes)
+        if classes[0] < 0 or classes[-1] > 1:
+            raise field_rule(f"classes must lie within [0, 1] (has {classes[0]!r}..{classes[-1]!r})")
+        return classes
+
+    @model_validator(mode="after")
+    def _check_points(self) -> BlendMapSection:
+        needed = len(self.classes)
+        problems = []
+        seen: dict[tuple[float, float, float], int] = {}
+        for index, point in enumerate(self.points):
+            for name in ("knock_int", "mfb75_deg"):
+                count = len(getattr(point, name))
+                if count != needed:
+                    problems.append(
+                        f"points[{index}].{name}: needs {needed} entries (one per class), has {count}"
+                    )
+            key = (point.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms)
+            if key in seen:
+                problems.append(f"points[{index}]: same operating point {key!r} as points[{seen[key]}]")
+            seen.setdefault(key, index)
+        raise_cross_field(problems)
+        return self
+
+
+class KnockSection(Section):
+    """Knock-sensor signal processing of Chapter 4: band-pass, crank-degree integrals, MFB75, blend."""
+
+    sample_rate_hz: PositiveReal = Field(
+        description="Knock-sensor sample rate the band-pass is designed for at start-up, Hz "
+        "(Section 4.2: 60000)."
+    )
+    band_low_hz: PositiveReal = Field(description="Lower band-pass edge, Hz (Section 4.3: 3000).")
+    band_high_hz: PositiveReal = Field(
+        description="Upper band-pass edge, Hz (Section 4.3: 18000); must be < sample_rate_hz / 2."
+    )
+    filter_order: Count = Field(
+        ge=1,
+        le=8,
+        description="Butterworth order per band edge (the band-pass has twice this order), dimensionless; "
+        "applied forward and backward (zero phase), so the attenuation in dB doubles.",
+    )
+    window_start_deg: Count = Field(
+        description="First crank degree of the analysis window, whole degrees after firing TDC (negative: "
+        "before TDC); must be <= 0 because (4.5) and (4.9) start at TDC."
+    )
+    window_end_deg: Count = Field(
+        description="End of the analysis window (exclusive), whole degrees after firing TDC; KnockIntCA "
+        "is computed for the degrees window_start_deg .. window_end_deg - 1."
+    )
+    knock_int_end_deg: PositiveReal = Field(
+        description="End of the KnockInt integral (4.5) after TDC, crank degrees (20); "
+        "must be <= window_end_deg."
+    )
+    threshold: ScalarOrTable = Field(
+        description="KnockIntCA_Thresh of (4.7)-(4.8), signal units × crank degrees (0.7); a number or a "
+        "speed × load table; must be > 0."
+    )
+    ratio: PositiveReal = Field(
+        description="The paper's α of (4.9): KnockIntCA(i) must be at least ratio × the mean of "
+        "KnockIntCA(1..i), dimensionless (1.5). Not the fuel gain."
+    )
+    offset_deg: ScalarOrTable = Field(
+        description="Added to the detected MFB75, crank degrees (the paper's offset map over speed and "
+        "load, Section 4.4); a number or a speed × load table."
+    )
+    mfb75_resolution: Mfb75Resolution = Field(
+        description="'degree': the crank degree i of (4.7)-(4.9), as the paper; 'interpolated': where "
+        "KnockIntCA crosses the threshold between degrees i-1 and i (bin centres), a fraction of a degree."
+    )
+    blend_smoothing: BlendSmoothing = Field(
+        description="How per-cycle blend estimates are smoothed: 'mean' or 'median' of the last "
+        "blend_smoothing_cycles valid cycles, or 'ewma' with weight 1/blend_smoothing_cycles."
+    )
+    blend_smoothing_cycles: Count = Field(
+        ge=1, le=10_000, description="Smoothing length, cycles (the paper's statistics use 40)."
+    )
+    blend_map: BlendMapSection | None = Field(
+        default=None, description="Blend references; without it no blend is estimated."
+    )
+
+    @model_validator(mode="after")
+    def _check_consistency(self) -> KnockSection:
+        problems: list[str | None] = [less_than(self, "band_low_hz", "band_high_hz")]
+        nyquist = self.sample_rate_hz / 2
+        if self.band_high_hz >= nyquist:
+            problems.append(
+                f"band_high_hz = {self.band_high_hz!r}: must be < sample_rate_hz / 2 = {nyquist!r} (Nyquist)"
+            )
+        if self.window_start_deg > 0:
+            problems.append(
+                f"window_start_deg = {self.window_start_deg!r}: must be <= 0 (KnockInt and the running mean "
+                "of (4.9) start at TDC)"
+            )
+        if self.knock_int_end_deg > self.window_end_deg:
+            problems.append(
+                f"knock_int_end_deg = {self.knock_int_end_deg!r}, window_end_deg = {self.window_end_deg!r}: "
+                "knock_int_end_deg must be <= window_end_deg"
+            )
+        if self.window_end_deg < 4:
+            problems.append(
+                f"window_end_deg = {self.window_end_deg!r}: must be >= 4 ((4.7)-(4.8) need degrees "
+                "i-1 .. i+2 with i >= 1)"
+            )
+        problems.extend(
+            f"threshold = {value!r}: must be > 0" for value in _table_values(self.threshold) if value <= 0
+        )
+        raise_cross_field([p for p in problems if p])
+        return self

@@ -1,0 +1,159 @@
+"""The knock task's signal processing for one cycle: window → MFB75, KnockInt, blend (Chapter 4).
+
+Band-pass (Section 4.3) → rectify → KnockIntCA per crank degree (4.6) and KnockInt (4.5) →
+MFB75 by (4.7)-(4.9), plus the calibrated offset → per-cycle blend fraction from KnockInt and MFB75
+together → smoothing over cycles. No CAN and no scheduling here: the caller feeds windows from
+:class:`~ecu_runtime.knock.window.WindowAssembler` with the operating point the ECU commanded.
+
+A cycle is valid when its window is complete and covers the calibrated analysis window; a valid
+cycle may still have no MFB75 (the rule found no degree), and then it does not update the blend,
+which needs both features. Invalid cycles are counted by reason and leave the blend unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ecu_runtime.calibration.knock_section import KnockSection
+from ecu_runtime.knock.bandpass import BandPass
+from ecu_runtime.knock.blend import BlendMap, BlendSmoother, blend_class_name, nearest_class
+from ecu_runtime.knock.integrals import CrankIntegrator
+from ecu_runtime.knock.maps import SpeedLoadLookup
+from ecu_runtime.knock.mfb75 import detect_mfb75_degree, interpolate_crossing
+from ecu_runtime.knock.window import KnockWindow
+
+__all__ = ["DETECTOR_REASONS", "KnockDetector", "KnockResult", "OperatingPoint"]
+
+DETECTOR_REASONS = ("sample_rate", "window_short", "bad_samples")
+"""Reasons a complete window cannot be analysed: band above its Nyquist, not covering the calibrated
+window, or samples that are not finite (only possible for windows not made by the assembler)."""
+
+_EMPTY = np.empty(0)
+_EMPTY.setflags(write=False)
+
+
+@dataclass(frozen=True, slots=True)
+class OperatingPoint:
+    """What the ECU commanded for this cycle: the load for the threshold and offset maps, the
+    injection settings for the blend map."""
+
+    load_imep_bar: float
+    main_timing_deg_btdc: float
+    pilot_pulse_ms: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class KnockResult:
+    """One cycle's answer (what ECU_KNOCK carries, and the KnockIntCA trace for plots).
+
+    ``knock_int_ca[k]`` is KnockIntCA(first_deg + k). ``blend_fraction`` and ``blend_class`` are
+    the smoothed estimate after this cycle (None until a cycle has contributed);
+    ``cycle_blend_fraction`` is this cycle's own, before smoothing.
+    """
+
+    cycle: int
+    reason: str | None
+    mfb75_deg: float | None
+    knock_int: float | None
+    knock_int_ca: np.ndarray
+    first_deg: int
+    blend_fraction: float | None
+    blend_class: str | None
+    cycle_blend_fraction: float | None
+
+    @property
+    def valid(self) -> bool:
+        return self.reason is None
+
+
+class KnockDetector:
+    """Processes complete windows with one ``[knock]`` calibration; keeps only the blend smoothing."""
+
+    def __init__(self, section: KnockSection) -> None:
+        self.section = section
+        self.bandpass = BandPass(section.band_low_hz, section.band_high_hz, section.filter_order)
+        self.bandpass.sos(section.sample_rate_hz)  # design now, not in the first cycle
+        self._threshold = SpeedLoadLookup(section.threshold)
+        self._offset = SpeedLoadLookup(section.offset_deg)
+        self._first_deg = section.window_start_deg
+        self._bins = section.window_end_deg - section.window_start_deg
+        self._span_end = max(float(section.window_end_deg), section.knock_int_end_deg)
+        self.blend_map = None if section.blend_map is None else BlendMap(section.blend_map)
+        self.smoother = BlendSmoother(section.blend_smoothing, section.blend_smoothing_cycles)
+        self.invalid_cycles: dict[str, int] = {}
+
+    def process(self, window: KnockWindow, point: OperatingPoint) -> KnockResult:
+        """Analyse one window (valid or not); never raises for a window the assembler produced."""
+        reason = window.reason or self._unusable(window)
+        if reason is not None:
+            return self._invalid(window.cycle, reason)
+        section = self.section
+        filtered = self.bandpass.apply(window.samples, window.fs_hz)
+        integrator = CrankIntegrator(filtered, window.start_deg, window.samples_per_deg)
+        per_degree = integrator.per_degree(self._first_deg, self._bins)
+        knock_int = integrator.between(0.0, section.knock_int_end_deg)
+        if not math.isfinite(knock_int + float(per_degree.sum())):  # all >= 0: finite sum iff all finite
+            return self._invalid(window.cycle, "bad_samples")
+        threshold = self._threshold(window.speed_rpm, point.load_imep_bar)
+        degree = detect_mfb75_degree(per_degree, self._first_deg, threshold, section.ratio)
+        mfb75: float | None = None
+        cycle_fraction: float | None = None
+        if degree is not None:
+            located = (
+                interpolate_crossing(per_degree, self._first_deg, degree, threshold)
+                if section.mfb75_resolution == "interpolated"
+                else float(degree)
+            )
+            mfb75 = located + self._offset(window.speed_rpm, point.load_imep_bar)
+            if self.blend_map is not None:
+                cycle_fraction = self.blend_map.fraction(
+                    window.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms, knock_int, mfb75
+                )
+                if cycle_fraction is not None:
+                    self.smoother.add(cycle_fraction)
+        per_degree.setflags(write=False)
+        return self._result(window.cycle, None, mfb75, knock_int, per_degree, cycle_fraction)
+
+    def _invalid(self, cycle: int, reason: str) -> KnockResult:
+        self.invalid_cycles[reason] = self.invalid_cycles.get(reason, 0) + 1
+        return self._result(cycle, reason, None, None, _EMPTY, None)
+
+    def _unusable(self, window: KnockWindow) -> str | None:
+        """Why a complete window cannot be analysed with this calibration, if it cannot."""
+        if not self.bandpass.supports(window.fs_hz):
+            return "sample_rate"
+        end = window.start_deg + (window.samples.size - 1) / window.samples_per_deg
+        too_short = window.samples.size < self.bandpass.min_samples(window.fs_hz)
+        if too_short or window.start_deg > self._first_deg or end < self._span_end:
+            return "window_short"
+        return None
+
+    def _result(
+        self,
+        cycle: int,
+        reason: str | None,
+        mfb75: float | None,
+        knock_int: float | None,
+        per_degree: np.ndarray,
+        cycle_fraction: float | None,
+    ) -> KnockResult:
+        smoothed = self.smoother.value
+        blend_class = None
+        if smoothed is not None and self.blend_map is not None:
+            classes = self.blend_map.classes
+            smoothed = min(max(smoothed, classes[0]), classes[-1])
+            blend_class = blend_class_name(classes[nearest_class(smoothed, classes)])
+        return KnockResult(
+            cycle,
+            reason,
+            mfb75,
+            knock_int,
+            per_degree,
+            self._first_deg,
+            smoothed,
+            blend_class,
+            cycle_fraction,
+        )
