@@ -21,6 +21,7 @@ from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 from ecu_runtime.calibration.rules import (
     FIELD_RULE_ERROR,
     Count,
+    NonNegativeReal,
     Real,
     Section,
     field_rule,
@@ -41,7 +42,6 @@ __all__ = [
 Mfb75Resolution = Literal["degree", "interpolated"]
 BlendSmoothing = Literal["mean", "median", "ewma"]
 PositiveReal = Annotated[Real, Field(gt=0)]
-NonNegativeReal = Annotated[Real, Field(ge=0)]
 
 
 def _strictly_increasing(name: str, values: tuple[float, ...]) -> None:
@@ -243,6 +243,18 @@ class KnockSection(Section):
     )
     blend_map: BlendMapSection | None = Field(
         default=None, description="Blend references; without it no blend is estimated."
+    )
+    load_imep_bar: PositiveReal = Field(
+        description="Load the engine runs at (IMEP), bar: the load axis of the threshold and offset "
+        "tables. The ECU commands it through its (external) injection map; Table 4-1: 5 bar."
+    )
+    main_timing_deg_btdc: Real = Field(
+        description="Main injection timing the ECU commands, crank degrees before TDC (Table 4-2: 4-13); "
+        "an axis of the blend map."
+    )
+    pilot_pulse_ms: NonNegativeReal = Field(
+        description="Pilot injection pulse the ECU commands, ms (0: no pilot; Table 4-2: 0.25-0.35); "
+        "an axis of the blend map."
     )
 
     @model_validator(mode="after")

@@ -7,7 +7,7 @@ uses when it has no value (e.g. EngineSpeed raw 0xFFFF).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import can
@@ -41,8 +41,10 @@ def decode(message: Message, data: bytes) -> dict[str, Any]:
     return message.decode(data, decode_choices=True, scaling=True)
 
 
-def raw_decoder(message: Message) -> Callable[[bytes | bytearray], dict[str, int]]:
-    """Raw (unscaled) signal values of a full-length frame, for the receive hot path.
+def raw_decoder(
+    message: Message, names: Sequence[str] | None = None
+) -> Callable[[bytes | bytearray], dict[str, int]]:
+    """Raw (unscaled) values of a full-length frame (of ``names`` only, if given), for hot paths.
 
     Equal to ``message.decode(data, decode_choices=False, scaling=False)`` (the tests compare them
     over every message) but without its per-signal rebuild of the dict: it unpacks with the bit
@@ -52,14 +54,51 @@ def raw_decoder(message: Message) -> Callable[[bytes | bytearray], dict[str, int
     """
     if message.is_multiplexed():
         raise ContractError(f"{message.name}: the receive path does not take multiplexed messages")
-    if any(signal.byte_order != "little_endian" for signal in message.signals):
+    signals = message.signals if names is None else [message.get_signal_by_name(n) for n in names]
+    if any(signal.byte_order != "little_endian" for signal in signals):
         raise ContractError(f"{message.name}: the receive path expects Intel (little-endian) signals only")
-    unpack = create_encode_decode_formats(message.signals, message.length).little_endian.unpack
+    unpack = create_encode_decode_formats(signals, message.length).little_endian.unpack
 
     def decode_raw(data: bytes | bytearray) -> dict[str, int]:
         return unpack(data[::-1])
 
     return decode_raw
+
+
+def physical_decoder(
+    message: Message, names: Sequence[str]
+) -> Callable[[bytes | bytearray], dict[str, float]]:
+    """Physical values of ``names`` (raw · scale + offset; NaN for a raw SNA code), via `raw_decoder`."""
+    decode_raw = raw_decoder(message, names)
+    conversions = [
+        (name, sig.scale, sig.offset, sna_raw(sig))
+        for name in names
+        if (sig := message.get_signal_by_name(name))
+    ]
+
+    def decode(data: bytes | bytearray) -> dict[str, float]:
+        raw = decode_raw(data)
+        return {
+            name: math.nan if raw[name] == sna else raw[name] * scale + offset
+            for name, scale, offset, sna in conversions
+        }
+
+    return decode
+
+
+def int16_block(message: Message, names: Sequence[str]) -> tuple[int, int]:
+    """(byte offset, count) of ``names`` if they are consecutive signed 16-bit Intel raw samples
+    (scale 1, offset 0), so a frame's samples can be read as one ``numpy.frombuffer`` view; the
+    layout comes from, and is checked against, the DBC."""
+    signals = [message.get_signal_by_name(name) for name in names]
+    first = signals[0].start
+    for k, sig in enumerate(signals):
+        expected = (first + 16 * k, 16, True, "little_endian", 1, 0)
+        if (sig.start, sig.length, sig.is_signed, sig.byte_order, sig.scale, sig.offset) != expected:
+            raise ContractError(f"{message.name}.{sig.name}: not the {k}th of consecutive int16 samples")
+    if first % 8 or first // 8 + 2 * len(signals) > message.length:
+        raise ContractError(f"{message.name}: the sample block is not byte-aligned inside the frame")
+    return first // 8, len(signals)
 
 
 def require_e2e_layout(message: Message) -> None:

@@ -24,6 +24,7 @@ from ecu_runtime.control.from_calibration import build_controller
 from ecu_runtime.runtime.afr_task import AfrTask, SensorReader
 from ecu_runtime.runtime.clock import Clock
 from ecu_runtime.runtime.executive import Executive, StepTask
+from ecu_runtime.runtime.knock_task import KnockTask
 from ecu_runtime.runtime.modes import ModeManager, ModeSettings
 from ecu_runtime.runtime.status_task import StatusTask
 from ecu_runtime.runtime.timing import DeadlineMonitor
@@ -31,6 +32,7 @@ from ecu_runtime.runtime.timing import DeadlineMonitor
 log = logging.getLogger(__name__)
 
 CONSUMED = ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST")
+KNOCK_CONSUMED = ("CRANK_SYNC", "KNOCK_SAMPLES")
 STATE_SIGNALS = {"LAMBDA": "SensorState"}
 
 
@@ -103,11 +105,20 @@ class Runtime:
     monitors: dict[str, RxMessageMonitor]
     dispatcher: RxDispatcher
     deadlines: DeadlineMonitor
+    knock: KnockTask | None
+    """The knock task, when the calibration has a [knock] section."""
 
 
-def receive_ids(db: cantools.database.Database) -> tuple[int, ...]:
-    """Frame ids the runtime consumes: the kernel receive filter on SocketCAN."""
-    return tuple(db.get_message_by_name(name).frame_id for name in CONSUMED)
+def receive_ids(db: cantools.database.Database, cal: Calibration | None = None) -> tuple[int, ...]:
+    """Frame ids the runtime consumes (the kernel receive filter on SocketCAN): the AFR inputs,
+    and the knock frames when `cal` has a [knock] section."""
+    names = CONSUMED + (KNOCK_CONSUMED if cal is not None and cal.knock is not None else ())
+    return tuple(db.get_message_by_name(name).frame_id for name in names)
+
+
+def needs_fd(cal: Calibration) -> bool:
+    """KNOCK_SAMPLES is a CAN FD frame: a bus for a knock calibration must be opened with FD."""
+    return cal.knock is not None
 
 
 def mode_settings(cal: Calibration) -> ModeSettings:
@@ -152,8 +163,10 @@ def build_runtime(
     )
     deadlines = DeadlineMonitor()
     status = StatusTask(afr, deadlines, TxMessage(db.get_message_by_name("ECU_STATUS")), transmit)
-    inputs = CanInputStage(bus, FrameRouter(dispatcher, event_tasks), clock.now)
+    knock = KnockTask(cal.knock, db, transmit) if cal.knock is not None else None
+    events = [*event_tasks, *([knock] if knock is not None else [])]
+    inputs = CanInputStage(bus, FrameRouter(dispatcher, events), clock.now)
     executive = Executive(
         clock, cal.plant.sample_time_s, inputs, [afr, status, *extra_tasks], deadlines, idle=inputs.idle
     )
-    return Runtime(executive, afr, status, monitors, dispatcher, deadlines)
+    return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock)

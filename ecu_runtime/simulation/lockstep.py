@@ -55,7 +55,7 @@ def run_scenario(
     db = load_contract()
     channel = f"lockstep-{uuid.uuid4().hex}"
     engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
-    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db)))
+    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db, cal)))
     try:
         engine = hil_sim.VirtualEngine(engine_bus, scenario, seed=seed)
         clock = SimulatedClock(on_advance=engine.advance_to)

@@ -26,6 +26,9 @@ def section(**changes: object) -> KnockSection:
         "mfb75_resolution": "degree",
         "blend_smoothing": "mean",
         "blend_smoothing_cycles": 40,
+        "load_imep_bar": 5.0,
+        "main_timing_deg_btdc": 10.0,
+        "pilot_pulse_ms": 0.0,
     }
     data.update(changes)
     return KnockSection.model_validate(data)
