@@ -139,7 +139,7 @@ def test_only_hil_truth_is_multiplexed_by_truth_page(db: cantools.database.Datab
         "TrueCycleCounter",
         "TrueMfb75",
         "TrueBlend",
-        "TrueKnockIntegral",
+        "TrueImep",
     }
 
 
