@@ -8,6 +8,7 @@ models already clamp physical values to the signal ranges), one CRC and one bus 
 from __future__ import annotations
 
 import os
+from collections.abc import Collection
 from functools import cache
 from pathlib import Path
 
@@ -87,13 +88,16 @@ class SignalPacker:
 
     __slots__ = ("_constant", "_fields")
 
-    def __init__(self, message: Message, page: int | None = None) -> None:
+    def __init__(
+        self, message: Message, page: int | None = None, names: Collection[str] | None = None
+    ) -> None:
+        """``names``: pack only these signals (e.g. the header of a frame whose samples follow)."""
         if message.is_multiplexed() == (page is None):
             raise ValueError(f"{message.name}: a page is needed exactly when the message is multiplexed")
         fields = []
         self._constant = 0
         for signal in message.signals:
-            if signal.name in E2E_FIELDS:
+            if signal.name in E2E_FIELDS or (names is not None and signal.name not in names):
                 continue
             if signal.is_multiplexer:
                 self._constant = page << signal.start
@@ -138,8 +142,10 @@ class TxMessage:
     )
 
     def __init__(self, message: Message, tick_s: float, is_fd: bool, pages: tuple[int, ...] = ()) -> None:
-        """``pages``: the multiplexer values this sender uses, the first one on its cycle."""
-        if not message.cycle_time:
+        """``pages``: the multiplexer values this sender uses, the first one on its cycle. An event
+        message (GenMsgSendType Event) has no cycle: ``period_ticks`` 0, sent by its owner."""
+        event = message.send_type == "Event"
+        if not message.cycle_time and not event:
             raise ValueError(f"{message.name}: the DBC gives no GenMsgCycleTime")
         layout = {signal.name: (signal.start, signal.length) for signal in message.signals}
         if message.length != FRAME_LENGTH or any(layout.get(name) != at for name, at in E2E_FIELDS.items()):
@@ -148,7 +154,7 @@ class TxMessage:
             )
         self.name = message.name
         self.frame_id = message.frame_id
-        self.period_ticks = round(message.cycle_time / 1000.0 / tick_s)
+        self.period_ticks = 0 if event else round(message.cycle_time / 1000.0 / tick_s)
         self.next_tick = 0
         self.counter = COUNTER_MODULUS - 1  # the first frame carries counter 0
         self.sent = 0

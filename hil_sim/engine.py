@@ -32,6 +32,7 @@ from hil_sim.combustion import (
 from hil_sim.e2e import checksum
 from hil_sim.faults import FaultTimeline
 from hil_sim.fuel import FuelSchedule, fuel_gain, stoich_afr
+from hil_sim.knock_frames import DieselCylinder
 from hil_sim.lnt import LeanNoxTrap
 from hil_sim.noise import noise_streams
 from hil_sim.profile import OperatingProfile
@@ -48,6 +49,7 @@ PHI_FLOOR = 1e-3  # a complete misfire still leaves a finite λ for the sensor t
 SENSOR_OK, SENSOR_WARMUP, SENSOR_FAULT = 0, 1, 2
 INJECTOR_CMD = "INJECTOR_CMD"
 MAX_LAMBDA_TRUTH = 6.0  # HIL_TRUTH.TrueLambda range
+DIESEL_INITIAL_PULSE_MS = 0.5  # the diesel's main pulse before any INJECTOR_CMD (Table 4-2's setting)
 TRUTH_PAGES = (0, 1)  # HIL_TRUTH.TruthPage: 0 AFR truth every 25 ms, 1 combustion truth per cycle
 MAX_SPEED_RPM = 8000.0  # ENGINE_SPEED range
 MAX_AIR_G_PER_S = 600.0  # MAF range
@@ -116,6 +118,14 @@ class VirtualEngine:
             for name in ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST")
         )
         self._tx_truth = TxMessage(db.get_message_by_name("HIL_TRUTH"), TICK_S, fd, pages=TRUTH_PAGES)
+        self.diesel = (
+            None
+            if scenario.diesel is None
+            else DieselCylinder(
+                scenario.diesel, db, self._tx_truth, scenario.seed if seed is None else seed, TICK_S
+            )
+        )
+        """The Chapter 4 diesel cylinder and its knock frames, when the scenario has [diesel]."""
         self._schedule: list[tuple[TxMessage, Callable[[TxMessage, int], SimFrame | None]]] = [
             (self._tx_speed, self._speed_frame),
             (self._tx_maf, self._maf_frame),
@@ -185,7 +195,8 @@ class VirtualEngine:
             commands_rejected_counter=self._rejected_counter,
             command_counter_gaps=self._counter_gaps,
             injections=self._injections,
-            frames_sent={tx.name: tx.sent for tx, _ in self._schedule},
+            frames_sent={tx.name: tx.sent for tx, _ in self._schedule}
+            | ({} if self.diesel is None else self.diesel.frames_sent),
             frames_suppressed=self._suppressed,
         )
 
@@ -209,14 +220,21 @@ class VirtualEngine:
         self._set_operating_point(speed, load, 0)
         self._air_anchor, self._maf_anchor = (self._air_in, 0), (self._maf_in, 0)
 
-        self._ethanol = self._fuel.ethanol_percent(0.0)
-        self._alpha = fuel_gain(self._ethanol)
         air_g = self._air_in * self._cycle_per_cylinder
-        fuel_mg = air_g * 1000.0 / (stoich_afr(self._ethanol) * sc.injector.initial_lambda)
-        self._pulse_ms = sc.injector.dead_time_ms + fuel_mg / sc.injector.static_flow_g_per_s
+        if self.diesel is None:
+            self._ethanol = self._fuel.ethanol_percent(0.0)
+            self._alpha = fuel_gain(self._ethanol)
+            fuel_mg = air_g * 1000.0 / (stoich_afr(self._ethanol) * sc.injector.initial_lambda)
+            self._pulse_ms = sc.injector.dead_time_ms + fuel_mg / sc.injector.static_flow_g_per_s
+        else:
+            self._ethanol, self._alpha = 0.0, self.diesel.alpha(0.0)
+            fuel_mg = air_g * 1000.0 / (self.diesel.stoich_afr(0.0) * sc.injector.initial_lambda)
+            self._pulse_ms = DIESEL_INITIAL_PULSE_MS
         self._fuel_mg = fuel_mg
         self._lambda_cylinder = sc.injector.initial_lambda
-        self._efficiency = self._burn(self._lambda_cylinder, self._ethanol)
+        self._efficiency = (
+            1.0 if self.diesel is not None else self._burn(self._lambda_cylinder, self._ethanol)
+        )
         self._phi_in = max(self._efficiency / self._lambda_cylinder, PHI_FLOOR)
         self._phi_mix = self._phi_sensor = self._phi_in
         self._slugs: deque[tuple[int, float]] = deque()  # (arrival tick, Φ) on the delay line
@@ -235,6 +253,7 @@ class VirtualEngine:
         )
         self._warmup_ticks = round(sc.lambda_sensor.warmup_s * TICKS_PER_S)
         self._next_housekeeping_tick = self._next_frame_tick = self._next_event_tick = 0
+        self._next_knock_tick = NEVER
         self._active_faults: frozenset[str] = frozenset()
 
     def _delay_ticks_at(self, speed_rpm: float) -> int:
@@ -317,12 +336,22 @@ class VirtualEngine:
             self._next_housekeeping_tick += HOUSEKEEPING_TICKS
         if tick == self._next_frame_tick:
             self._send_frames(tick)
+        if tick == self._next_knock_tick:
+            self._send_knock(tick)
         self._next_event_tick = min(
             self._next_arrival_tick,
             self._next_injection_tick,
             self._next_housekeeping_tick,
             self._next_frame_tick,
+            self._next_knock_tick,
         )
+
+    def _send_knock(self, tick: int) -> None:
+        diesel = self.diesel
+        assert diesel is not None
+        diesel.send_due(tick, TICK_S, self._bus.send)
+        next_send = diesel.next_send_tick
+        self._next_knock_tick = NEVER if next_send is None else next_send
 
     def _arrive(self) -> None:
         """A cycle's exhaust reaches the sensor location; it feeds the mixing from the next tick."""
@@ -332,13 +361,29 @@ class VirtualEngine:
 
     def _inject(self, tick: int) -> None:
         """One injection: the latest command's fuel, burned with the cylinder's air and fuel blend."""
-        inj = self.scenario.injector
-        ethanol = self._fuel.ethanol_percent(tick * TICK_S)
-        noise = 1.0 + inj.shot_noise * self._noise_injector.take()
-        fuel_mg = max(max(self._pulse_ms - inj.dead_time_ms, 0.0) * inj.static_flow_g_per_s * noise, 0.0)
-        phi = stoich_afr(ethanol) * fuel_mg * 1e-3 / (self._air_at(tick) * self._cycle_per_cylinder)
-        cylinder_lambda = 1.0 / max(phi, PHI_FLOOR)
-        efficiency = self._burn(cylinder_lambda, ethanol)
+        if self.diesel is None:
+            inj = self.scenario.injector
+            ethanol = self._fuel.ethanol_percent(tick * TICK_S)
+            noise = 1.0 + inj.shot_noise * self._noise_injector.take()
+            fuel_mg = max(max(self._pulse_ms - inj.dead_time_ms, 0.0) * inj.static_flow_g_per_s * noise, 0.0)
+            phi = stoich_afr(ethanol) * fuel_mg * 1e-3 / (self._air_at(tick) * self._cycle_per_cylinder)
+            cylinder_lambda = 1.0 / max(phi, PHI_FLOOR)
+            efficiency = self._burn(cylinder_lambda, ethanol)
+            alpha = fuel_gain(ethanol)
+        else:  # the Chapter 4 diesel: its own injector, cycle-to-cycle variation and misfires
+            cycle = self.diesel.inject(tick, TICK_S, self._speed_rpm, self._pulse_ms)
+            ethanol, fuel_mg = 0.0, cycle.fuel_mg
+            phi = (
+                self.diesel.stoich_afr(cycle.t_s)
+                * fuel_mg
+                * 1e-3
+                / (self._air_at(tick) * self._cycle_per_cylinder)
+            )
+            cylinder_lambda = 1.0 / max(phi, PHI_FLOOR)
+            efficiency = 0.0 if cycle.misfire else 1.0
+            alpha = self.diesel.alpha(cycle.t_s)
+            next_send = self.diesel.next_send_tick
+            self._next_knock_tick = NEVER if next_send is None else next_send
         # Pure transport delay; a slug never overtakes the one before it when the engine speeds up.
         slugs = self._slugs
         arrival = tick + self._delay_ticks
@@ -346,7 +391,7 @@ class VirtualEngine:
             arrival = slugs[-1][0] + 1
         slugs.append((arrival, max(efficiency * phi, PHI_FLOOR)))
         self._next_arrival_tick = slugs[0][0]
-        self._ethanol, self._alpha, self._fuel_mg = ethanol, fuel_gain(ethanol), fuel_mg
+        self._ethanol, self._alpha, self._fuel_mg = ethanol, alpha, fuel_mg
         self._lambda_cylinder, self._efficiency = cylinder_lambda, efficiency
         self._injections += 1
         self._phase = max(self._phase + (tick - self._phase_tick) * self._dphase - 1.0, 0.0)

@@ -94,6 +94,6 @@ class LeanNoxTrap:
                 self._retry_in_s = self.config.retry_after_s
         else:
             self._retry_in_s = max(self._retry_in_s - dt_s, 0.0)
-            if self.storage >= self._high and self._retry_in_s == 0.0:
+            if self.config.requests and self.storage >= self._high and self._retry_in_s == 0.0:
                 self.request = True
                 self._active_s = 0.0

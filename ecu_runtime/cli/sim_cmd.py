@@ -4,22 +4,32 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
+import hil_sim
 from ecu_runtime.calibration import load_calibration, parse_assignment, with_updates
 from ecu_runtime.cli.output import emit, to_jsonable
 from ecu_runtime.control.adaptation import Scheme
+from ecu_runtime.simulation.knock_matrix import MatrixResult, run_matrix
+from ecu_runtime.simulation.knock_record import knock_stats
 from ecu_runtime.simulation.lockstep import TRANSPORTS, SimulationResult, run_scenario
-from ecu_runtime.simulation.plots import plot_run
+from ecu_runtime.simulation.plots import plot_knock, plot_run
 
-DEFAULT_CALIBRATION = Path(__file__).resolve().parents[2] / "calibrations" / "lean_burn_e85.toml"
+CALIBRATIONS = Path(__file__).resolve().parents[2] / "calibrations"
+DEFAULT_CALIBRATION = CALIBRATIONS / "lean_burn_e85.toml"
+DEFAULT_DIESEL_CALIBRATION = CALIBRATIONS / "diesel_biodiesel.toml"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("sim", help="closed loop on the virtual engine over the virtual bus")
     parser.add_argument("--scenario", default="fuel-switch-step", help="hil_sim scenario name or file")
     parser.add_argument("--scheme", choices=[s.value for s in Scheme], help="override adaptation.scheme")
-    parser.add_argument("--calibration", default=str(DEFAULT_CALIBRATION), help="calibration TOML file")
+    parser.add_argument(
+        "--calibration",
+        help=f"calibration TOML file (default: {DEFAULT_CALIBRATION.name}, or "
+        f"{DEFAULT_DIESEL_CALIBRATION.name} for a scenario with a [diesel] engine)",
+    )
     parser.add_argument(
         "--set",
         dest="updates",
@@ -41,18 +51,33 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    cal = load_calibration(args.calibration)
+    scenario = hil_sim.load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = scenario.model_copy(update={"seed": args.seed})
+    default = DEFAULT_DIESEL_CALIBRATION if scenario.diesel is not None else DEFAULT_CALIBRATION
+    cal = load_calibration(args.calibration or default)
     updates = dict(parse_assignment(text) for text in args.updates)
     if args.scheme:
         updates["adaptation.scheme"] = args.scheme
     if updates:
         cal = with_updates(cal, updates)
-    result = run_scenario(cal, args.scenario, seed=args.seed, transport=args.transport)
+    if scenario.matrix is not None:
+        matrix = run_matrix(cal, scenario)
+        summary = matrix_summary(matrix)
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
+        return emit(summary, args.json, matrix_table)
+    result = run_scenario(cal, scenario, transport=args.transport)
     summary = summary_of(result)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
         plot_run(result.trace, f"{result.scenario}, {result.scheme} scheme", args.out)
+        if result.knock is not None and cal.knock is not None:
+            example = result.knock_examples[-1] if result.knock_examples else None
+            threshold = cal.knock.threshold if isinstance(cal.knock.threshold, float) else math.nan
+            plot_knock(result.knock, example, threshold, result.scenario, args.out)
     return emit(summary, args.json, as_table)
 
 
@@ -67,6 +92,7 @@ def summary_of(result: SimulationResult) -> dict:
         "timing": vars(result.timing),
         "task_faults": result.task_faults,
         "rx": result.rx_counters,
+        **({} if result.knock is None else {"knock": knock_stats(result.knock).as_dict()}),
     }
 
 
@@ -101,3 +127,54 @@ def _after_switch(summary: dict, key: str) -> str:
 
 def _opt(value: float | None, fmt: str, missing: str) -> str:
     return missing if value is None else fmt.format(value)
+
+
+def matrix_summary(matrix: MatrixResult) -> dict:
+    return {
+        "scenario": matrix.scenario,
+        "wall_time_s": matrix.wall_time_s,
+        "mfb75_mad_deg_max": matrix.mfb75_mad_deg_max,
+        "mfb75_mad_deg_mean": matrix.mfb75_mad_deg_mean,
+        "blend_accuracy": matrix.blend_accuracy,
+        "mfb75_detection_rate": matrix.detection_rate,
+        "rows": [row.as_dict() for row in matrix.rows],
+    }
+
+
+def matrix_table(summary: dict) -> str:
+    """Table 4-2 (MFB75 per test) and Table 4-3 (mean KnockInt per blend and setting)."""
+    lines = ["Table 4-2 style: MFB75 over each test window (true = from the pressure, estimate = knock)"]
+    lines.append(
+        f"{'fuel':<5} {'rpm':>5} {'pilot':>9} {'main':>8} {'true':>6} {'est':>6} {'MAD':>5} {'det':>5}"
+        f" {'blend':>6}"
+    )
+    settings: dict[tuple, dict[str, float]] = {}
+    for r in summary["rows"]:
+        pilot = (
+            "0/0"
+            if r["pilot_timing_deg_btdc"] is None
+            else f"{r['pilot_timing_deg_btdc']:g}/{r['pilot_pulse_ms']:g}"
+        )
+        main = f"{r['main_timing_deg_btdc']:g}/{r['main_pulse_ms']:g}"
+        lines.append(
+            f"{r['fuel']:<5} {r['speed_rpm']:>5.0f} {pilot:>9} {main:>8} {r['mfb75_true_mean_deg']:>6.1f}"
+            f" {r['mfb75_estimate_mean_deg']:>6.1f} {r['mfb75_mad_deg']:>5.2f}"
+            f" {r['detected_cycles']:>2}/{r['cycles']:<2} {r['blend_class'] or '-':>6}"
+        )
+        settings.setdefault((r["speed_rpm"], pilot, main), {})[r["fuel"]] = r["knock_int_mean"]
+    lines += ["", "Table 4-3 style: mean KnockInt (TDC..TDC+20°) over each test window"]
+    fuels = sorted({r["fuel"] for r in summary["rows"]}, key=lambda f: float(f[1:]))
+    lines.append(f"{'rpm':>5} {'pilot':>9} {'main':>8} " + " ".join(f"{f:>6}" for f in fuels))
+    for (rpm, pilot, main), by_fuel in settings.items():
+        lines.append(
+            f"{rpm:>5.0f} {pilot:>9} {main:>8} "
+            + " ".join(f"{by_fuel.get(f, math.nan):>6.1f}" for f in fuels)
+        )
+    lines += [
+        "",
+        f"MFB75 MAD: worst {summary['mfb75_mad_deg_max']:.2f}°, mean {summary['mfb75_mad_deg_mean']:.2f}°"
+        " (NaN: a test without any estimate);"
+        f" detection {100 * summary['mfb75_detection_rate']:.0f} % of cycles",
+        f"blend accuracy: {100 * summary['blend_accuracy']:.0f} % of the 40-cycle windows",
+    ]
+    return "\n".join(lines)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import can
@@ -21,9 +22,11 @@ import hil_sim
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.knock import KnockResult
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.timing import TimingSummary
+from ecu_runtime.simulation.knock_record import CYCLE_MODULUS, KnockRecorder, KnockTrace, join
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
 from ecu_runtime.simulation.recorder import Recorder, Trace, TruthSample
 
@@ -40,18 +43,33 @@ class SimulationResult:
     timing: TimingSummary
     task_faults: int
     rx_counters: dict[str, dict[str, int]]
+    knock: KnockTrace | None = None
+    """Cycle-by-cycle knock results against the truth, for a diesel scenario with a knock calibration."""
+    knock_examples: tuple[KnockExample, ...] = ()
+    """The last few cycles in full (sensor samples, MFB curve, KnockIntCA), for the Fig. 4-4/4-5 plot."""
+
+
+@dataclass(frozen=True)
+class KnockExample:
+    cycle: hil_sim.diesel.DieselCycle
+    result: KnockResult
 
 
 TRANSPORTS = ("lockstep", "virtual")
 
 
 def run_scenario(
-    cal: Calibration, scenario_name: str, seed: int | None = None, transport: str = "lockstep"
+    cal: Calibration,
+    scenario_name: str | hil_sim.Scenario,
+    seed: int | None = None,
+    transport: str = "lockstep",
 ) -> SimulationResult:
-    """Run one scenario to its end and return the trace, the metrics and the timing."""
+    """Run one scenario (a name, a file, or a `Scenario`) to its end: trace, metrics, timing."""
     if transport not in TRANSPORTS:
         raise ValueError(f"transport {transport!r} is not one of {', '.join(TRANSPORTS)}")
-    scenario = hil_sim.load_scenario(scenario_name)
+    scenario = (
+        scenario_name if isinstance(scenario_name, hil_sim.Scenario) else hil_sim.load_scenario(scenario_name)
+    )
     db = load_contract()
     channel = f"lockstep-{uuid.uuid4().hex}"
     engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
@@ -69,6 +87,9 @@ def run_scenario(
 
         recorder = Recorder(runtime.afr, truth, steps, period)
         runtime.executive.tasks.append(recorder)
+        knock = KnockRecorder() if runtime.knock is not None and engine.diesel is not None else None
+        if knock is not None:
+            runtime.knock.on_result = knock.on_result
         started = time.perf_counter()
         timing = runtime.executive.run(duration_s=scenario.duration_s)
         wall = time.perf_counter() - started
@@ -78,7 +99,7 @@ def run_scenario(
     trace = recorder.trace()
     speed_x = scenario.duration_s / wall if wall > 0 else None
     return SimulationResult(
-        scenario=scenario_name,
+        scenario=scenario.name,
         scheme=cal.adaptation.scheme,
         transport=transport,
         duration_s=scenario.duration_s,
@@ -88,6 +109,20 @@ def run_scenario(
         timing=timing,
         task_faults=runtime.executive.faults.count,
         rx_counters=rx_counters(runtime),
+        knock=None if knock is None else join(knock.results, engine.diesel.truths),
+        knock_examples=() if knock is None else knock_examples(knock.results, engine.diesel.recent),
+    )
+
+
+def knock_examples(
+    results: list[KnockResult], cycles: Iterable[hil_sim.diesel.DieselCycle]
+) -> tuple[KnockExample, ...]:
+    """The engine's retained cycles that have a valid ECU result, matched on the cycle counter."""
+    by_counter = {r.cycle: r for r in results[-64:] if r.valid}
+    return tuple(
+        KnockExample(c, by_counter[c.cycle_index % CYCLE_MODULUS])
+        for c in cycles
+        if c.cycle_index % CYCLE_MODULUS in by_counter
     )
 
 

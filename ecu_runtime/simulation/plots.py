@@ -1,13 +1,20 @@
-"""The paper's figures from a recorded run: λ (reference, true, measured), α̂ against α, mode, pulse."""
+"""The paper's figures from a recorded run: λ, α̂ against α, mode, pulse (Figs. 3-6..3-14), and the
+knock traces (Figs. 4-4/4-5)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import numpy as np
 from matplotlib.figure import Figure
 
 from ecu_runtime.runtime.modes import Mode
+from ecu_runtime.simulation.knock_record import KnockTrace
 from ecu_runtime.simulation.recorder import Trace
+
+if TYPE_CHECKING:
+    from ecu_runtime.simulation.lockstep import KnockExample
 
 
 def plot_run(trace: Trace, title: str, out_dir: Path) -> list[Path]:
@@ -43,3 +50,52 @@ def plot_run(trace: Trace, title: str, out_dir: Path) -> list[Path]:
     path = out_dir / "afr.png"
     fig.savefig(path, dpi=110)
     return [path]
+
+
+def plot_knock(
+    trace: KnockTrace, example: KnockExample | None, threshold: float, title: str, out_dir: Path
+) -> Path:
+    """Write `knock.png`, Figs. 4-4/4-5 style: one cycle's knock signal with the MFB curve and the
+    MFB75 flags, its KnockIntCA against the threshold, then MFB75 and the blend cycle by cycle."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(11, 11))
+    axes = fig.subplots(4, 1, height_ratios=(3, 2, 2, 2))
+    if example is not None:
+        c, r = example.cycle, example.result
+        ax = axes[0]
+        ax.plot(c.knock_angles_deg, c.knock_samples_v, lw=0.5, color="tab:gray", label="knock sensor [V]")
+        ax.set_xlim(r.first_deg - 5, r.first_deg + r.knock_int_ca.size + 5)
+        ax.set_ylabel("knock [V]")
+        mfb = ax.twinx()
+        mfb.plot(c.crank_deg, c.mfb, color="tab:blue", lw=1.2, label="MFB (pressure, 4.2-4.4)")
+        mfb.set_ylabel("MFB [-]")
+        ax.axvline(c.true_mfb75_deg, color="tab:blue", ls="--", lw=1, label="MFB75 true")
+        if r.mfb75_deg is not None:
+            ax.axvline(r.mfb75_deg, color="tab:red", lw=1.2, label="MFB75 flag (knock)")
+        ax.legend(loc="upper left", fontsize=8)
+        ax.set_title(f"{title}: cycle {r.cycle}")
+        ax = axes[1]
+        degrees = r.first_deg + np.arange(r.knock_int_ca.size)
+        ax.bar(degrees + 0.5, r.knock_int_ca, width=0.9, color="tab:orange", label="KnockIntCA (4.6)")
+        ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
+        ax.set_xlim(axes[0].get_xlim())
+        ax.set_xlabel("crank angle [° ATDC]")
+        ax.set_ylabel("KnockIntCA")
+        ax.legend(loc="upper right", fontsize=8)
+    ax = axes[2]
+    ax.plot(trace.t_s, trace.mfb75_true_deg, ".", ms=3, color="tab:blue", label="MFB75 true")
+    ax.plot(trace.t_s, trace.mfb75_estimate_deg, ".", ms=3, color="tab:red", label="MFB75 from knock")
+    ax.set_ylabel("MFB75 [° ATDC]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[3]
+    ax.plot(trace.t_s, 100 * trace.blend_true, color="k", ls="--", label="blend true")
+    ax.plot(trace.t_s, 100 * trace.blend_estimate, color="tab:green", label="blend estimate (smoothed)")
+    ax.set_ylabel("biodiesel [%]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper left", fontsize=8)
+    for a in axes:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out_dir / "knock.png"
+    fig.savefig(path, dpi=110)
+    return path

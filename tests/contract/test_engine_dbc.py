@@ -45,6 +45,7 @@ SNA_CODES = {
     ("ECU_KNOCK", "KnockIntegral"): 0xFFF,
     ("ECU_KNOCK", "BlendEstimate"): 0xFF,
     ("ECU_KNOCK", "BlendClass"): 3,
+    ("HIL_TRUTH", "TrueMfb75"): 0xFFF,
 }
 
 
@@ -242,11 +243,17 @@ def test_sna_codes_are_the_contract_table(db: cantools.database.Database) -> Non
 @pytest.mark.parametrize(("name", "signal"), SNA_CODES)
 def test_sna_round_trips(db: cantools.database.Database, name: str, signal: str) -> None:
     message = db.get_message_by_name(name)
+    page = message.get_signal_by_name(signal).multiplexer_ids
     values: dict[str, float | str] = {
-        s.name: s.minimum for s in message.signals if s.name not in ("Checksum", "Counter")
+        s.name: s.minimum
+        for s in message.signals
+        if s.name not in ("Checksum", "Counter") and s.multiplexer_ids in (None, page)
     }
     values[signal] = "SNA"
-    data = TxMessage(message).encode(values)
+    if page is None:
+        data = TxMessage(message).encode(values)
+    else:  # the ECU never sends a multiplexed message: cantools encodes the page directly
+        data = message.encode({"Checksum": 0, "Counter": 0, **values, "TruthPage": page[0]})
     assert is_sna(decode(message, data)[signal])
     assert message.decode(data, decode_choices=False, scaling=False)[signal] == SNA_CODES[name, signal]
 
