@@ -38,7 +38,9 @@ class MatrixTest:
     @property
     def injection_label(self) -> str:
         i = self.injection
-        pilot = "0/0" if i.pilot_timing_deg_btdc is None else f"{i.pilot_timing_deg_btdc:g}/{i.pilot_pulse_ms:g}"
+        pilot = "0/0"
+        if i.pilot_timing_deg_btdc is not None:
+            pilot = f"{i.pilot_timing_deg_btdc:g}/{i.pilot_pulse_ms:g}"
         return f"pilot {pilot}, main {i.main_timing_deg_btdc:g}/{i.main_pulse_ms:g}"
 
 

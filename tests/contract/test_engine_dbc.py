@@ -71,7 +71,8 @@ def test_parsers_agree_on_can_fd(db: cantools.database.Database, cm: canmatrix.C
 def test_knock_samples_are_28_consecutive_int16_after_an_8_byte_header(
     db: cantools.database.Database,
 ) -> None:
-    samples = [s for s in db.get_message_by_name("KNOCK_SAMPLES").signals if re.fullmatch(r"Sample\d\d", s.name)]
+    message = db.get_message_by_name("KNOCK_SAMPLES")
+    samples = [s for s in message.signals if re.fullmatch(r"Sample\d\d", s.name)]
     assert [s.name for s in samples] == [f"Sample{i:02d}" for i in range(28)]
     assert [(s.start, s.length, s.is_signed, s.scale) for s in samples] == [
         (64 + 16 * i, 16, True, 1) for i in range(28)
