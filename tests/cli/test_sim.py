@@ -56,3 +56,11 @@ def test_set_with_an_invalid_value_is_a_one_line_error(capsys):
     assert main(["sim", "--scenario", "steady-gasoline", "--set", "adaptation.gain_regular=-1"]) == 2
     err = capsys.readouterr().err
     assert "adaptation.gain_regular = -1: must be >= 0" in err and len(err.strip().splitlines()) == 1
+
+
+def test_json_output_has_no_nan_literals(capsys):
+    """A metric that does not exist (no fuel switch here) is null, not the invalid literal NaN."""
+    assert main(["sim", "--scenario", "steady-gasoline", "--json"]) == 0
+    text = capsys.readouterr().out
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text)["alpha_settle_time_s"] is None
