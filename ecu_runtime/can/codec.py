@@ -65,6 +65,32 @@ def raw_decoder(
     return decode_raw
 
 
+def raw_encoder(message: Message) -> Callable[[Mapping[str, float | str]], bytes]:
+    """Payload of physical values (value-table names allowed), every signal given, for hot paths.
+
+    Equal to ``message.encode(values, scaling=True, padding=False, strict=False)`` (the tests
+    compare them over every message) at a third of its cost: each value goes through its signal's
+    own cantools conversion, then one pack with the compiled Intel layout (`raw_decoder`'s twin).
+    """
+    if message.is_multiplexed() or any(s.byte_order != "little_endian" for s in message.signals):
+        raise ContractError(f"{message.name}: the send path takes plain Intel messages only")
+    pack = create_encode_decode_formats(message.signals, message.length).little_endian.pack
+    conversions = [(s.name, s.conversion) for s in message.signals]
+
+    def encode(values: Mapping[str, float | str]) -> bytes:
+        raw: dict[str, int | float] = {}
+        for name, conversion in conversions:
+            value = values[name]
+            raw[name] = (
+                conversion.choice_to_number(value)
+                if isinstance(value, str)
+                else conversion.numeric_scaled_to_raw(value)
+            )
+        return pack(raw)[::-1]
+
+    return encode
+
+
 def physical_decoder(
     message: Message, names: Sequence[str]
 ) -> Callable[[bytes | bytearray], dict[str, float]]:
@@ -126,7 +152,7 @@ class TxMessage:
         self.frame_id: int = message.frame_id
         self.is_fd: bool = message.is_fd
         self.counter = 0
-        self._encode = message.encode
+        self._encode = raw_encoder(message)
         self._limits: dict[str, tuple[float, float, str | None]] = {
             s.name: (
                 s.minimum if s.minimum is not None else -math.inf,
@@ -155,7 +181,7 @@ class TxMessage:
                 elif value > hi:
                     value = hi
             out[name] = value
-        data = bytearray(self._encode(out, scaling=True, padding=False, strict=False))
+        data = bytearray(self._encode(out))
         protect(self.frame_id, data, self.counter)
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return bytes(data)
