@@ -7,10 +7,11 @@ import sys
 from collections.abc import Sequence
 
 from ecu_runtime.calibration import CalibrationError
-from ecu_runtime.cli import analyze_cmd, design_cmd, schema_cmd, sim_cmd
+from ecu_runtime.can.bus import BusOpenError
+from ecu_runtime.cli import analyze_cmd, design_cmd, record_cmd, replay_cmd, run_cmd, schema_cmd, sim_cmd
 from ecu_runtime.control.design import DesignError
 
-COMMANDS = (sim_cmd, design_cmd, analyze_cmd, schema_cmd)
+COMMANDS = (sim_cmd, run_cmd, record_cmd, replay_cmd, design_cmd, analyze_cmd, schema_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +30,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (CalibrationError, DesignError, OSError, ValueError) as exc:
+    except (CalibrationError, DesignError, BusOpenError, OSError, ValueError) as exc:
         print(f"ecu-runtime {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,234 @@
+"""Offline replay speed on a 10-minute log, the straightforward design against the replay bus, with
+the per-stage breakdown of a replay step. Prints figures, never gates.
+
+The log is a lockstep closed-loop run of fuel-switch-step stretched to 10 minutes (every frame of
+the bus: ENGINE_SPEED, MAF, LAMBDA at 100 Hz, LNT_REGEN_REQUEST at 10 Hz, HIL_TRUTH, INJECTOR_CMD
+at 40 Hz, ECU_STATUS at 10 Hz), written once as .log and .blf. Then:
+- reading: `read_log` of each format (python-can's readers, one Message per frame);
+- straightforward replay: the sensor frames sent into python-can's `virtual` bus before each
+  release, the runtime of `build_runtime` on the other end (what a first design would do);
+- replay bus: `replay_offline`, the runtime draining an in-process bus that releases the frames
+  (what `ecu-runtime replay` does), with its stages timed by proxies around the executive's input
+  stage and tasks (≈ 0.1 µs of proxy per stage and step);
+- writing the runtime's frames as .log.
+Both replays must give the same trace (checked). Run: python bench/replay_speed.py [--log FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import tempfile
+import time
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+import numpy as np
+
+import hil_sim
+from ecu_runtime.calibration import Calibration, load_calibration
+from ecu_runtime.can.bus import BusConfig, open_bus
+from ecu_runtime.can.contract import load_contract
+from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
+from ecu_runtime.replay.capture import capture_scenario
+from ecu_runtime.replay.frames import sort_frames
+from ecu_runtime.replay.log_reader import LogContents, read_log
+from ecu_runtime.replay.log_writer import write_log
+from ecu_runtime.replay.offline import NO_TRUTH, ReplayResult, release_schedule, replay_offline
+from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S
+from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
+from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.simulation.recorder import Recorder
+
+MINUTES = 10.0
+
+
+class Timed:
+    """A stand-in for one executive stage that keeps the wall time of each of its calls."""
+
+    def __init__(self, name: str, call: Callable[[float], None], period_steps: int = 1) -> None:
+        self.name = name
+        self.call = call
+        self.period_steps = period_steps
+        self.samples_ns: list[int] = []
+
+    def on_step(self, now_s: float) -> None:
+        start = time.perf_counter_ns()
+        self.call(now_s)
+        self.samples_ns.append(time.perf_counter_ns() - start)
+
+    before_step = on_step
+
+
+class TimedCalls:
+    """Forwards every attribute of `target`; times calls of the method `name` into `stage`."""
+
+    def __init__(self, target: object, name: str, stage: Timed) -> None:
+        self._target, self._name, self._stage = target, name, stage
+
+    def __getattr__(self, attribute: str) -> object:
+        value = getattr(self._target, attribute)
+        if attribute != self._name:
+            return value
+        stage = self._stage
+
+        def timed(*args: object, **kwargs: object) -> object:
+            start = time.perf_counter_ns()
+            result = value(*args, **kwargs)
+            stage.samples_ns.append(time.perf_counter_ns() - start)
+            return result
+
+        return timed
+
+
+def instrument(runtime: Runtime, stages: list[Timed]) -> None:
+    """Time the executive's input stage and tasks, and the parts of the AFR task (≈ 1 µs of proxy each)."""
+    executive = runtime.executive
+    inputs = Timed("input stage (drain + validity)", executive.inputs.before_step)
+    executive.inputs = inputs
+    stages.append(inputs)
+    timed = [Timed(type(t).__name__, t.on_step, t.period_steps) for t in executive.tasks]
+    executive.tasks[:] = timed
+    stages.extend(timed)
+    afr = runtime.afr
+    for owner, name, label in (
+        ("sensors", "read", "read the four RX monitors"),
+        ("modes", "decide", "mode decision"),
+        ("controller", "step", "controller step"),
+        ("injector_cmd", "frame", "INJECTOR_CMD encode + Message"),
+    ):
+        stage = Timed(f"  of which {label}", lambda now_s: None)
+        setattr(afr, owner, TimedCalls(getattr(afr, owner), name, stage))
+        stages.append(stage)
+
+
+def make_log(cal: Calibration, directory: Path) -> Path:
+    scenario = hil_sim.load_scenario("fuel-switch-step").model_copy(update={"duration_s": MINUTES * 60.0})
+    path = directory / "fuel-switch-10min.log"
+    started = time.perf_counter()
+    capture = capture_scenario(cal, scenario, path)
+    print(
+        f"log: {capture.frames} frames, {MINUTES:.0f} min simulated in {time.perf_counter() - started:.1f} s"
+    )
+    return path
+
+
+def straightforward(cal: Calibration, log: LogContents) -> tuple[float, np.ndarray]:
+    """Sensor frames into python-can's virtual bus before each release; the loop's wall time."""
+    db = load_contract()
+    period = cal.plant.sample_time_s
+    frames = sort_frames(log.frames, db)
+    schedule = release_schedule(frames, log.frames[-1].timestamp, period, follow_live=False)
+    times = schedule.times_s
+    channel = f"bench-{uuid.uuid4().hex}"
+    feeder = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    ecu_bus = open_bus(BusConfig("virtual", channel, receive_ids=receive_ids(db)))
+    sensor = frames.sensor
+    index = 0
+
+    def feed(t_s: float) -> None:
+        nonlocal index
+        while index < len(times) and times[index] <= t_s + TIME_TOLERANCE_S:
+            feeder.send(sensor[index])
+            index += 1
+        while feeder.recv(timeout=0.0) is not None:  # the runtime's frames, not kept here
+            pass
+
+    feed(-TIME_TOLERANCE_S * 2)  # the first release: frames strictly before it
+    clock = SimulatedClock(on_advance=feed)
+    runtime = build_runtime(cal, ecu_bus, clock, db)
+    duration = schedule.duration_s
+    recorder = Recorder(runtime.afr, lambda: NO_TRUTH, int(duration / period) + 2, period)
+    runtime.executive.tasks.append(recorder)
+    started = time.perf_counter()
+    runtime.executive.run(duration_s=duration)
+    wall = time.perf_counter() - started
+    feeder.shutdown()
+    ecu_bus.shutdown()
+    return wall, recorder.trace().alpha_hat
+
+
+def time_reads(path: Path, blf: Path) -> dict[str, float]:
+    read_s: dict[str, float] = {}
+    for source in (path, blf):
+        gc.collect()
+        started = time.perf_counter()
+        log = read_log(source)
+        read_s[source.suffix] = time.perf_counter() - started
+        per_frame_us = read_s[source.suffix] / len(log.frames) * 1e6
+        print(f"read {source.suffix:<5} {read_s[source.suffix]:6.2f} s  ({per_frame_us:.1f} µs/frame)")
+    return read_s
+
+
+def time_replays(
+    cal: Calibration, log: LogContents, runs: int
+) -> tuple[float, float, ReplayResult, list[Timed]]:
+    """Median loop time of each design, and the median instrumented replay-bus run with its stages."""
+    virtual_walls, alpha_virtual = [], None
+    for _ in range(runs):
+        gc.collect()
+        wall, alpha_virtual = straightforward(cal, log)
+        virtual_walls.append(wall)
+    instrumented = []
+    for _ in range(runs):
+        gc.collect()
+        stages: list[Timed] = []
+        instrumented.append(
+            (replay_offline(cal, log, on_runtime=lambda rt, s=stages: instrument(rt, s)), stages)
+        )
+    instrumented.sort(key=lambda run: run[0].loop_wall_s)
+    result, stages = instrumented[len(instrumented) // 2]
+    plain = [replay_offline(cal, log).loop_wall_s for _ in range(runs)]
+    assert np.array_equal(result.trace.alpha_hat, alpha_virtual), "the two designs must replay alike"
+    return float(np.median(virtual_walls)), float(np.median(plain)), result, stages
+
+
+def print_stages(stages: list[Timed], frames_per_step: float) -> None:
+    print("per call in the instrumented replay-bus run (median, then mean with the load's spikes):")
+    for stage in stages:
+        us = np.asarray(stage.samples_ns) / 1000.0
+        median = float(np.median(us))
+        extra = f"  = {median / frames_per_step:.1f} µs per frame" if stage.name.startswith("input") else ""
+        print(f"  {stage.name:<44} {median:6.1f} µs {us.mean():6.1f} µs  x{len(us):6d}{extra}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--log", type=Path, help="an existing log to use instead of generating one")
+    parser.add_argument("--runs", type=int, default=3, help="replays per design (the median is printed)")
+    args = parser.parse_args()
+    cal = load_calibration(DEFAULT_CALIBRATION)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = args.log if args.log is not None else make_log(cal, Path(tmp))
+        blf = Path(tmp) / "copy.blf"
+        write_log(blf, read_log(path).frames)
+        read_s = time_reads(path, blf)
+        log = read_log(path)
+        virtual_s, bus_s, result, stages = time_replays(cal, log, args.runs)
+        started = time.perf_counter()
+        write_log(Path(tmp) / "out.log", result.output_frames)
+        write_s = time.perf_counter() - started
+    sensor = len(sort_frames(log.frames, load_contract()).sensor)
+    span = log.frames[-1].timestamp - log.frames[0].timestamp
+    steps = len(result.trace.t)
+    print(f"log span {span:.0f} s: {len(log.frames)} frames, {sensor} sensor frames, {steps} steps of 25 ms")
+    for name, wall in (
+        ("straightforward (virtual bus pair)", virtual_s),
+        ("replay bus (ecu-runtime replay)", bus_s),
+    ):
+        print(
+            f"{name:<35} loop {wall:6.2f} s = {span / wall:6.0f}x real time"
+            f"  ({wall / steps * 1e6:5.1f} µs/step)"
+        )
+    print_stages(stages, sensor / steps)
+    print(f"write {len(result.output_frames)} output frames as .log: {write_s:.2f} s")
+    whole = read_s[path.suffix] + bus_s + write_s
+    print(
+        f"whole command (read {path.suffix} + replay + write): {whole:.2f} s = {span / whole:.0f}x real time"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""`ecu-runtime record`: write a CAN bus to a log file until SIGINT/SIGTERM or the duration."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import can
+
+from ecu_runtime.can.bus import BusConfig, open_bus
+from ecu_runtime.cli.output import emit
+from ecu_runtime.replay.recording import record
+from ecu_runtime.service.signals import StopRequest, stop_on_signals
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("record", help="record a CAN bus to a log (.log, .asc, .blf, ... by extension)")
+    parser.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, ...")
+    parser.add_argument("--channel", required=True, help="CAN channel, e.g. can0, vcan0")
+    parser.add_argument(
+        "-o", "--output", required=True, type=Path, help="log file; the extension picks the format"
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: on SIGINT)"
+    )
+    parser.add_argument("--bitrate", type=int, help="bitrate for interfaces that set it (not socketcan)")
+    parser.add_argument("--fd", action="store_true", help="open the bus for CAN FD")
+    parser.add_argument("--json", action="store_true", help="the summary as one JSON object on stdout")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration is not None and args.duration <= 0:
+        raise ValueError("--duration must be > 0")
+    bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))
+    try:
+        writer = can.Logger(args.output)
+        try:
+            stop = StopRequest()
+            with stop_on_signals(stop):
+                summary = record(bus, writer, stop, args.duration, stamp_arrival=args.interface == "virtual")
+        finally:
+            writer.stop()
+    finally:
+        bus.shutdown()
+    result = {
+        "output": str(args.output),
+        "frames": summary.frames,
+        "by_id": {f"0x{i:03X}": n for i, n in sorted(summary.by_id.items())},
+        "receive_errors": summary.receive_errors,
+        "wall_s": round(summary.wall_s, 3),
+        "interrupted": summary.interrupted,
+    }
+    return emit(result, args.json, _as_text)
+
+
+def _as_text(result: dict) -> str:
+    ids = ", ".join(f"{i}: {n}" for i, n in result["by_id"].items()) or "none"
+    return (
+        f"recorded {result['frames']} frames in {result['wall_s']:.1f} s to {result['output']}"
+        f" ({ids}); {result['receive_errors']} receive errors"
+    )

@@ -1,0 +1,98 @@
+"""`ecu-runtime run`: the runtime as a real-time service on a CAN interface, until SIGINT/SIGTERM.
+
+Everything it says is a structured log line on stderr (JSON by default: journald keeps it, tools
+parse it): `start`, one `rt_option` per requested real-time option, `running`, `bus_error` /
+`bus_recovered`, then at shutdown `safe_command` and `summary`. A problem that prevents the start
+(calibration, bus, a required real-time option) is one `error` line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import logging
+import os
+from pathlib import Path
+
+from ecu_runtime.calibration import CalibrationError, load_calibration
+from ecu_runtime.can.bus import BusConfig, BusOpenError, open_bus
+from ecu_runtime.can.contract import ContractError, load_contract
+from ecu_runtime.control.design import DesignError
+from ecu_runtime.runtime.app import needs_fd, receive_ids
+from ecu_runtime.service.logs import FORMATTERS, configure_logging, log_event
+from ecu_runtime.service.realtime_setup import GcPolicy, RealtimeOptions
+from ecu_runtime.service.service import ServiceSettings, run_service
+from ecu_runtime.service.signals import StopRequest, stop_on_signals
+
+EXIT_ERROR = 2
+START_ERRORS = (CalibrationError, ContractError, DesignError, BusOpenError, OSError, ValueError)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("run", help="run the runtime on a CAN interface in real time (the service)")
+    parser.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, ...")
+    parser.add_argument("--channel", required=True, help="CAN channel, e.g. can0, vcan0")
+    parser.add_argument("--calibration", required=True, help="calibration TOML file")
+    parser.add_argument("--bitrate", type=int, help="bitrate for interfaces that set it (not socketcan)")
+    parser.add_argument(
+        "--fd", action="store_true", help="open the bus for CAN FD (implied by a calibration with [knock])"
+    )
+    parser.add_argument("--rt-priority", type=int, metavar="N", help="SCHED_FIFO priority of the loop (1-99)")
+    parser.add_argument("--cpu", type=int, metavar="N", help="pin the loop to this CPU")
+    parser.add_argument("--mlockall", action="store_true", help="lock current and future memory in RAM")
+    parser.add_argument(
+        "--gc", choices=[p.value for p in GcPolicy], default=GcPolicy.DEFAULT.value, help="garbage collector"
+    )
+    parser.add_argument(
+        "--require-rt", action="store_true", help="exit (status 2) if a requested real-time option fails"
+    )
+    parser.add_argument("--log-format", choices=sorted(FORMATTERS), default="json", help="log line format")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: never)")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    configure_logging(args.log_format)
+    if args.duration is not None and args.duration <= 0:
+        log_event("error", "--duration must be > 0", logging.ERROR)
+        return EXIT_ERROR
+    try:
+        cal = load_calibration(args.calibration)
+        db = load_contract()
+        fd = args.fd or needs_fd(cal)  # a knock calibration receives KNOCK_SAMPLES (CAN FD)
+        config = BusConfig(args.interface, args.channel, fd, args.bitrate, receive_ids(db, cal))
+        log_event(
+            "start",
+            pid=os.getpid(),
+            interface=args.interface,
+            channel=args.channel,
+            fd=fd,
+            calibration=str(Path(args.calibration).resolve()),
+            calibration_sha256=_digest(args.calibration),
+            scheme=str(cal.adaptation.scheme),
+            receive_ids=[f"0x{i:03X}" for i in config.receive_ids],
+        )
+        bus = open_bus(config)
+    except START_ERRORS as exc:
+        log_event("error", str(exc), logging.ERROR)
+        return EXIT_ERROR
+    settings = ServiceSettings(
+        realtime=RealtimeOptions(args.rt_priority, args.cpu, args.mlockall, GcPolicy(args.gc)),
+        require_realtime=args.require_rt,
+        duration_s=args.duration,
+    )
+    stop = StopRequest()
+    try:
+        with stop_on_signals(stop):
+            run_service(cal, bus, stop, settings, db=db)
+    except START_ERRORS as exc:
+        log_event("error", str(exc), logging.ERROR)
+        return EXIT_ERROR
+    finally:
+        bus.shutdown()
+    return 0
+
+
+def _digest(path: str) -> str:
+    """Which calibration a log line belongs to, even after the file was edited in place."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]

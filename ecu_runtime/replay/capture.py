@@ -1,0 +1,112 @@
+"""An in-process closed loop (runtime + virtual engine in lockstep, as `sim` runs it) with every bus
+frame written to a log: the reference run a replay must reproduce, and the benchmark's input.
+
+The same wiring as `simulation.lockstep` (same buses, clock, engine, recorder), plus a third node
+on the channel that listens to everything, like `candump -l` on vcan0. The engine's frames carry
+their simulated send time; the runtime's carry none (python-can stamps 0), so the listener stamps
+its copies with the release that sent them (its wake-up time, see `wake_lateness_s`): it drains
+before the engine advances to the next release.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+import hil_sim
+from ecu_runtime.calibration import Calibration
+from ecu_runtime.can.bus import BusConfig, open_bus
+from ecu_runtime.can.contract import load_contract
+from ecu_runtime.replay.frames import ecu_messages
+from ecu_runtime.replay.log_writer import write_log
+from ecu_runtime.runtime.app import build_runtime, receive_ids
+from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.simulation.recorder import Recorder, Trace, TruthSample
+
+LOG_CHANNEL = "vcan0"
+
+
+@dataclass(frozen=True)
+class Capture:
+    path: Path
+    frames: int
+    trace: Trace
+    """The live runtime's own record of the run (what a replay is checked against)."""
+
+
+def capture_scenario(
+    cal: Calibration,
+    scenario: hil_sim.Scenario,
+    path: str | Path,
+    seed: int | None = None,
+    transport: str = "lockstep",
+    wake_lateness_s: Callable[[int], float] | None = None,
+) -> Capture:
+    """Run `scenario` to its end in lockstep and write all bus traffic to `path` (any python-can writer).
+
+    `transport` is the in-process bus, `lockstep` or python-can's `virtual` (the same frames).
+    `wake_lateness_s(k)` (0 <= it < one period) makes the ECU wake up that late at release k >= 1,
+    as a real-time one does: the engine runs on to the wake-up before the ECU drains, and the ECU's
+    frames carry the wake-up time. The runtime's own clock still reads the release time.
+    """
+    db = load_contract()
+    channel = f"capture-{uuid.uuid4().hex}"
+    engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
+    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db)))
+    tap = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
+    ecu_ids = set(ecu_messages(db))
+    frames: list[can.Message] = []
+    try:
+        engine = hil_sim.VirtualEngine(engine_bus, scenario, seed=seed)
+        clock = SimulatedClock()
+
+        period = cal.plant.sample_time_s
+        woke = [0.0]
+
+        def listen() -> None:
+            while (msg := tap.recv(timeout=0.0)) is not None:
+                stamp = woke[0] if msg.arbitration_id in ecu_ids else msg.timestamp
+                frames.append(_copy(msg, stamp))
+
+        def advance(t_s: float) -> None:
+            listen()
+            late = 0.0 if wake_lateness_s is None else wake_lateness_s(round(t_s / period))
+            woke[0] = t_s + late
+            engine.advance_to(woke[0])
+
+        clock.on_advance = advance
+        runtime = build_runtime(cal, ecu_bus, clock, db)
+
+        def truth() -> TruthSample:
+            s = engine.truth
+            return TruthSample(s.alpha, s.lambda_exhaust, s.speed_rpm, s.regen_active)
+
+        recorder = Recorder(runtime.afr, truth, round(scenario.duration_s / period) + 1, period)
+        runtime.executive.tasks.append(recorder)
+        runtime.executive.run(duration_s=scenario.duration_s)
+        listen()
+    finally:
+        for bus in (engine_bus, ecu_bus, tap):
+            bus.shutdown()
+    path = Path(path)
+    return Capture(path, write_log(path, frames), recorder.trace())
+
+
+def _copy(msg: can.Message, timestamp: float) -> can.Message:
+    """The log's own frame (the in-process bus shares frames with their other receivers)."""
+    return can.Message(
+        timestamp=timestamp,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        dlc=msg.dlc,
+        data=bytes(msg.data),
+        is_fd=msg.is_fd,
+        bitrate_switch=msg.bitrate_switch,
+        channel=LOG_CHANNEL,
+    )

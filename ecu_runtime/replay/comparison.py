@@ -1,0 +1,99 @@
+"""A replay against the live ECU it was recorded from, both seen only through their CAN output.
+
+The live ECU's INJECTOR_CMD (every 25 ms) gives its mode sequence, its ECU_STATUS (every 100 ms)
+its α̂ trajectory; the replayed runtime's frames give the same, decoded the same way (so both carry
+the DBC's 1e-4 quantisation of AlphaHat). Each live frame is paired with the replay frame nearest
+in time, within half a period, which is how a live release and the replayed one correspond.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ecu_runtime.replay.frames import Columns
+from ecu_runtime.runtime.modes import Mode
+
+
+@dataclass(frozen=True)
+class LiveComparison:
+    live_mode_sequence: list[str]
+    replay_mode_sequence: list[str]
+    same_mode_sequence: bool
+    transition_time_max_diff_s: float | None
+    """Largest shift between corresponding mode changes (None unless the sequences are equal)."""
+    commands_compared: int
+    mode_agreement: float
+    """Fraction of paired INJECTOR_CMD frames with the same mode."""
+    alpha_hat_compared: int
+    alpha_hat_max_abs_diff: float | None
+    alpha_hat_mean_abs_diff: float | None
+    alpha_hat_final_live: float | None
+    alpha_hat_final_replay: float | None
+
+
+def mode_runs(t: np.ndarray, modes: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """The sequence of modes with consecutive repeats collapsed, and when each began."""
+    if len(modes) == 0:
+        return [], np.zeros(0)
+    starts = np.concatenate(([0], np.flatnonzero(modes[1:] != modes[:-1]) + 1))
+    return [_mode_name(modes[i]) for i in starts], t[starts]
+
+
+def _mode_name(value: float) -> str:
+    code = int(value)
+    return Mode(code).name if code in Mode._value2member_map_ else str(code)
+
+
+def pair_nearest(t_live: np.ndarray, t_replay: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (live, replay) of each live time and the nearest replay time within `max_gap_s`."""
+    if len(t_live) == 0 or len(t_replay) == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    right = np.clip(np.searchsorted(t_replay, t_live), 0, len(t_replay) - 1)
+    left = np.clip(right - 1, 0, len(t_replay) - 1)
+    nearest = np.where(np.abs(t_replay[left] - t_live) <= np.abs(t_replay[right] - t_live), left, right)
+    close = np.abs(t_replay[nearest] - t_live) <= max_gap_s
+    return np.flatnonzero(close), nearest[close]
+
+
+def compare_live(
+    live_cmd: Columns,
+    replay_cmd: Columns,
+    live_status: Columns,
+    replay_status: Columns,
+    period_s: float,
+) -> LiveComparison:
+    live_sequence, live_starts = mode_runs(live_cmd.t, live_cmd.values["Mode"])
+    replay_sequence, replay_starts = mode_runs(replay_cmd.t, replay_cmd.values["Mode"])
+    same = live_sequence == replay_sequence
+    shift = float(np.max(np.abs(live_starts - replay_starts))) if same and live_sequence else None
+    i_live, i_replay = pair_nearest(live_cmd.t, replay_cmd.t, period_s / 2)
+    agreement = (
+        float(np.mean(live_cmd.values["Mode"][i_live] == replay_cmd.values["Mode"][i_replay]))
+        if len(i_live)
+        else 0.0
+    )
+    s_live, s_replay = pair_nearest(live_status.t, replay_status.t, period_s / 2)
+    alpha_live = live_status.values["AlphaHat"][s_live]
+    alpha_replay = replay_status.values["AlphaHat"][s_replay]
+    diff = np.abs(alpha_live - alpha_replay)
+    diff = diff[np.isfinite(diff)]
+    return LiveComparison(
+        live_mode_sequence=live_sequence,
+        replay_mode_sequence=replay_sequence,
+        same_mode_sequence=same,
+        transition_time_max_diff_s=shift,
+        commands_compared=len(i_live),
+        mode_agreement=agreement,
+        alpha_hat_compared=len(diff),
+        alpha_hat_max_abs_diff=float(diff.max()) if len(diff) else None,
+        alpha_hat_mean_abs_diff=float(diff.mean()) if len(diff) else None,
+        alpha_hat_final_live=_last(live_status.values["AlphaHat"]),
+        alpha_hat_final_replay=_last(replay_status.values["AlphaHat"]),
+    )
+
+
+def _last(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite[-1]) if len(finite) else None

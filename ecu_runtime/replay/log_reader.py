@@ -1,0 +1,145 @@
+"""Reading a python-can log of any format (`can.LogReader`: .log, .asc, .blf, .csv, .trc, ... , .gz),
+without letting one bad record end the replay.
+
+python-can's text readers raise on a malformed line (a truncated candump line, a non-hex byte) and
+their generator is then finished. Here the reader's file is wrapped in a line tap that remembers
+the line being parsed; after a parse error the record is noted (line number, text, error) and the
+reader's iteration is started again on the same file, which resumes at the next line. A restarted
+iteration begins with each reader's preamble (a header-line skip or scan), so the tap first hands
+it one blank line to consume. Binary formats (.blf) cannot be resynchronised after a corrupt
+object: reading stops there and the reason is reported with the frames read so far.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from operator import attrgetter
+from pathlib import Path
+from typing import TextIO
+
+import can
+from can.io.blf import BLFParseError
+from can.io.generic import MessageReader, TextIOMessageReader
+
+PARSE_ERRORS = (
+    ValueError,
+    IndexError,
+    KeyError,
+    TypeError,
+    struct.error,
+    zlib.error,
+    EOFError,
+    BLFParseError,
+)
+KEPT_SKIPPED = 20
+"""Malformed records kept with their text for the report; all are counted."""
+
+
+@dataclass(frozen=True)
+class SkippedRecord:
+    where: str
+    text: str
+    error: str
+
+
+@dataclass
+class LogContents:
+    path: Path
+    frames: list[can.Message]
+    """Every frame read, in timestamp order (stable: equal timestamps keep the file's order)."""
+    skipped: list[SkippedRecord] = field(default_factory=list)
+    skipped_count: int = 0
+    truncated: str | None = None
+    """Why reading stopped before the end of the file (binary formats), else None."""
+    reordered: int = 0
+    """Frames whose timestamp was earlier than the frame before them in the file."""
+
+    def note_skipped(self, record: SkippedRecord) -> None:
+        self.skipped_count += 1
+        if len(self.skipped) < KEPT_SKIPPED:
+            self.skipped.append(record)
+
+
+class _LineTap:
+    """A text reader's file that remembers the line being parsed and can replay a blank line."""
+
+    def __init__(self, file: TextIO) -> None:
+        self._file = file
+        self.line_number = 0
+        self.last_line = ""
+        self._blank_pending = False
+
+    def __iter__(self) -> _LineTap:
+        return self
+
+    def __next__(self) -> str:
+        if self._blank_pending:
+            self._blank_pending = False
+            return "\n"
+        line = next(self._file)
+        self.line_number += 1
+        self.last_line = line
+        return line
+
+    def restart(self) -> None:
+        self._blank_pending = True
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def read_log(path: str | Path) -> LogContents:
+    """All frames of the log at `path`; malformed records are skipped and reported.
+
+    Raises ValueError for a file type python-can cannot read, OSError if the file cannot be opened.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such log file: {path}")
+    reader = can.LogReader(path)
+    contents = LogContents(path, [])
+    frames = contents.frames
+    last_t = -math.inf
+    try:
+        for msg in _messages(reader, contents):
+            t = msg.timestamp
+            if not math.isfinite(t):
+                contents.note_skipped(
+                    SkippedRecord(f"frame {len(frames)}", repr(msg), "timestamp not finite")
+                )
+                continue
+            if t < last_t:
+                contents.reordered += 1
+            last_t = t
+            frames.append(msg)
+    finally:
+        reader.stop()
+    if contents.reordered:
+        frames.sort(key=attrgetter("timestamp"))
+    return contents
+
+
+def _messages(reader: MessageReader, contents: LogContents) -> Iterator[can.Message]:
+    tap = None
+    if isinstance(reader, TextIOMessageReader):
+        tap = _LineTap(reader.file)
+        reader.file = tap
+    last_failure = -1
+    while True:
+        try:
+            yield from reader
+            return
+        except PARSE_ERRORS as exc:
+            error = f"{type(exc).__name__}: {exc}"
+            if tap is None:
+                contents.truncated = f"unreadable after {len(contents.frames)} frames: {error}"
+                return
+            if tap.line_number == last_failure:
+                continue  # the preamble refused the blank line itself: go on with the next real line
+            last_failure = tap.line_number
+            contents.note_skipped(SkippedRecord(f"line {last_failure}", tap.last_line.strip()[:200], error))
+            tap.restart()

@@ -1,0 +1,310 @@
+"""Offline replay: a log's sensor frames through the runtime of `build_runtime`, in simulated time.
+
+The replay's releases follow the live ECU's when its INJECTOR_CMD frames are in the log: the
+replay's 25 ms grid takes the phase of those commands, and each replayed release takes the frames
+logged before the live ECU sent its command for that release, so it drains what the live one
+drained (up to frames that arrived during the live step itself, between its drain and its send).
+Releases the live ECU skipped (overruns) take the frames up to their grid time. Without live
+commands the grid starts at the first frame. The simulated clock never sleeps, so the replay
+runs as fast as the runtime's step allows.
+
+What is measured comes from the log where the log has it: the true α and λ from HIL_TRUTH frames
+(virtual-engine logs) for the same metrics `sim` reports, the speed from ENGINE_SPEED; without
+HIL_TRUTH only runtime-side figures are reported. With the live ECU's frames in the log the
+replay is also compared with it (`comparison`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import cantools
+import numpy as np
+
+from ecu_runtime.calibration import Calibration
+from ecu_runtime.can.contract import load_contract
+from ecu_runtime.replay.comparison import LiveComparison, compare_live, mode_runs, pair_nearest
+from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
+from ecu_runtime.replay.log_reader import LogContents
+from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S, ReplayBus
+from ecu_runtime.runtime.app import Runtime, build_runtime
+from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.runtime.modes import Mode
+from ecu_runtime.runtime.timing import TimingSummary
+from ecu_runtime.simulation.metrics import Metrics, compute_metrics
+from ecu_runtime.simulation.recorder import FIELDS, Recorder, Trace, TruthSample
+
+NO_TRUTH = TruthSample(alpha=math.nan, lambda_exhaust=math.nan, speed_rpm=math.nan, regen_active=False)
+PROGRESS_EVERY_STEPS = 400
+EARLY_MARGIN_S = 0.001
+"""How much earlier than the later commands the first one may come and still be on time."""
+EARLY_PERCENTILE = 5.0
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    origin_s: float
+    """Log time of the replay's first release."""
+    duration_s: float
+    trace: Trace
+    output_frames: list[can.Message]
+    """What the runtime sent, stamped in the log's time base."""
+    timing: TimingSummary
+    task_faults: int
+    rx_counters: dict[str, dict[str, int]]
+    dispatch: dict[str, int]
+    sensor_frames: int
+    before_start: int
+    ignored_by_id: dict[int, int]
+    truth_frames: int
+    truth_dropped: int
+    metrics: Metrics | None
+    """The `sim` metrics against HIL_TRUTH; None without it."""
+    runtime_metrics: dict[str, Any]
+    comparison: LiveComparison | None
+    live_safe_command: bool
+    """The log ends with `ecu-runtime run`'s safe last command, left out of schedule and comparison."""
+    loop_wall_s: float
+
+
+def release_origin(command_times_s: np.ndarray, first_frame_s: float, period_s: float) -> float:
+    """Log time of the live ECU's first release as its commands show it, else the first frame.
+
+    The commands' phase on the period grid is their circular mean, refined by the median of the
+    residuals around it (robust to the odd late release). The grid point at or before the first
+    command is taken, unless the first command sits later on the grid than its fellows ever do
+    (their 5th percentile: a few very late ones wrap around and look early): then it was a late
+    first step, and its release is the grid point before.
+    """
+    if len(command_times_s) == 0:
+        return first_frame_s
+    first = float(command_times_s[0])
+    angle = 2.0 * np.pi * ((command_times_s - first) / period_s)
+    provisional = float(np.arctan2(np.sin(angle).mean(), np.cos(angle).mean())) / (2.0 * np.pi) * period_s
+    offsets = command_times_s - first - provisional
+    residuals = offsets - np.round(offsets / period_s) * period_s
+    phase = provisional + float(np.median(residuals))
+    phase -= np.round(phase / period_s) * period_s
+    if len(residuals) > 1:
+        others = residuals[1:]
+        early_spread = float(np.median(others) - np.percentile(others, EARLY_PERCENTILE))
+        if phase > early_spread + EARLY_MARGIN_S:
+            phase -= period_s
+    return first + phase
+
+
+def live_horizons(command_times_s: np.ndarray, releases: int, period_s: float) -> np.ndarray:
+    """Per release k: the time the live ECU sent its command for it (nearest within half a
+    period of k·T), else k·T; never decreasing."""
+    grid = np.arange(releases) * period_s
+    on_grid, command = pair_nearest(grid, command_times_s, period_s / 2)
+    horizons = grid.copy()
+    horizons[on_grid] = command_times_s[command]
+    return np.maximum.accumulate(horizons)
+
+
+@dataclass(frozen=True)
+class ReleaseSchedule:
+    origin_s: float
+    """Log time of release 0; release k is at origin + k·T."""
+    times_s: list[float]
+    """The sensor frames' times relative to the origin."""
+    duration_s: float
+    horizons_s: list[float] | None
+    """Per release, the time up to which it takes frames (the live ECU's), or None: its own time."""
+
+
+def release_schedule(
+    frames: SortedFrames, last_frame_s: float, period_s: float, follow_live: bool
+) -> ReleaseSchedule:
+    """The replay's releases: on the live ECU's, up to its last command; else from the first frame
+    to the release that takes the last one (the first at or after its time)."""
+    command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
+    origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
+    command_times -= origin
+    if len(command_times):
+        last_release = round(command_times[-1] / period_s)
+    else:
+        last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
+    releases = max(last_release, 0) + 1
+    horizons = None
+    if len(command_times) and follow_live:
+        horizons = live_horizons(command_times, releases, period_s).tolist()
+    return ReleaseSchedule(
+        origin_s=origin,
+        times_s=[m.timestamp - origin for m in frames.sensor],
+        duration_s=(releases - 0.5) * period_s,
+        horizons_s=horizons,
+    )
+
+
+def replay_offline(
+    cal: Calibration,
+    log: LogContents,
+    db: cantools.database.Database | None = None,
+    progress: Callable[[float], None] | None = None,
+    on_runtime: Callable[[Runtime], None] | None = None,
+    follow_live: bool = True,
+) -> ReplayResult:
+    """Replay `log` through a fresh runtime built from `cal`; ValueError if it has no sensor frames.
+
+    `progress(fraction)` is called every few hundred releases; `on_runtime(runtime)` once the
+    runtime is built, before the run (extra tasks, instrumentation). With `follow_live` False the
+    releases take frames up to their grid time even when live commands are logged.
+    """
+    db = db if db is not None else load_contract()
+    period = cal.plant.sample_time_s
+    frames = sort_frames(log.frames, db)
+    if not frames.sensor:
+        raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
+    safe_command_dropped = _drop_safe_last_command(frames, db)
+    schedule = release_schedule(frames, log.frames[-1].timestamp, period, follow_live)
+    origin, duration = schedule.origin_s, schedule.duration_s
+    clock = SimulatedClock()
+    bus = ReplayBus(frames.sensor, schedule.times_s, period, clock.now, schedule.horizons_s)
+    clock.on_advance = _advance(bus, duration, progress)
+    try:
+        runtime = build_runtime(cal, bus, clock, db)
+        recorder = Recorder(runtime.afr, lambda: NO_TRUTH, math.floor(duration / period) + 2, period)
+        runtime.executive.tasks.append(recorder)
+        if on_runtime is not None:
+            on_runtime(runtime)
+        started = time.perf_counter()
+        timing = runtime.executive.run(duration_s=duration)
+        loop_wall = time.perf_counter() - started
+        if progress is not None:
+            progress(1.0)
+    finally:
+        bus.shutdown()
+    channel = frames.sensor[0].channel
+    for msg in bus.sent:
+        msg.timestamp += origin
+        msg.channel = channel
+    truth = decode_columns(db.get_message_by_name("HIL_TRUTH"), frames.truth, origin)
+    speed_message = db.get_message_by_name("ENGINE_SPEED")
+    speed = decode_columns(
+        speed_message, [m for m in frames.sensor if m.arbitration_id == speed_message.frame_id], origin
+    )
+    trace = _with_log_columns(recorder.trace(), speed, truth)
+    metrics = None
+    if frames.truth:
+        measured = np.isfinite(trace.alpha_true) & np.isfinite(trace.lambda_true)
+        if measured.any():
+            metrics = compute_metrics(
+                _select(trace, measured), cal.adaptation.inhibit_after_transition_s, timing.overruns, None
+            )
+    return ReplayResult(
+        origin_s=origin,
+        duration_s=duration,
+        trace=trace,
+        output_frames=bus.sent,
+        timing=timing,
+        task_faults=runtime.executive.faults.count,
+        rx_counters={name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
+        dispatch=dataclasses.asdict(runtime.dispatcher.counters),
+        sensor_frames=len(frames.sensor) - bus.before_start,
+        before_start=bus.before_start,
+        ignored_by_id=dict(frames.ignored_by_id),
+        truth_frames=len(frames.truth),
+        truth_dropped=truth.dropped,
+        metrics=metrics,
+        runtime_metrics=runtime_side_metrics(trace),
+        comparison=_compare(frames, bus.sent, db, origin, period),
+        live_safe_command=safe_command_dropped,
+        loop_wall_s=loop_wall,
+    )
+
+
+def _advance(
+    bus: ReplayBus, duration_s: float, progress: Callable[[float], None] | None
+) -> Callable[[float], None]:
+    """The clock's on_advance: release the frames up to t, and report progress now and then."""
+    if progress is None:
+        return bus.release_until
+    steps = 0
+
+    def advance(t_s: float) -> None:
+        nonlocal steps
+        bus.release_until(t_s)
+        steps += 1
+        if steps % PROGRESS_EVERY_STEPS == 0:
+            progress(t_s / duration_s)
+
+    return advance
+
+
+def _with_log_columns(trace: Trace, speed: Columns, truth: Columns) -> Trace:
+    """The recorder's trace with the logged speed and, where logged, the truth filled in (NaN elsewhere)."""
+    t = trace.t
+    return dataclasses.replace(
+        trace,
+        speed_rpm=sample_at(speed, "EngineSpeed", t),
+        alpha_true=sample_at(truth, "TrueAlpha", t),
+        lambda_true=sample_at(truth, "TrueLambda", t),
+        regen_true=sample_at(truth, "TrueRegenActive", t),
+    )
+
+
+def _select(trace: Trace, mask: np.ndarray) -> Trace:
+    return Trace(period_s=trace.period_s, **{name: getattr(trace, name)[mask] for name in FIELDS})
+
+
+def runtime_side_metrics(trace: Trace) -> dict[str, Any]:
+    """What the runtime's own record says, with or without ground truth."""
+    sequence, _ = mode_runs(trace.t, trace.mode)
+    counts = np.bincount(trace.mode, minlength=len(Mode)) if len(trace.mode) else np.zeros(len(Mode), int)
+    controlled = np.isin(trace.mode, (int(Mode.OPEN_LOOP), int(Mode.REGEN))) & np.isfinite(
+        trace.lambda_measured
+    )
+    error = np.abs(trace.lambda_measured - trace.lambda_reference)[controlled]
+    return {
+        "steps": len(trace.t),
+        "mode_time_s": {mode.name: float(counts[mode] * trace.period_s) for mode in Mode},
+        "regenerations": sequence.count(Mode.REGEN.name),
+        "mode_changes": max(len(sequence) - 1, 0),
+        "lambda_measured_mad": float(error.mean()) if len(error) else None,
+        "alpha_hat_final": float(trace.alpha_hat[-1]) if len(trace.alpha_hat) else None,
+    }
+
+
+def _drop_safe_last_command(frames: SortedFrames, db: cantools.database.Database) -> bool:
+    """`ecu-runtime run` ends with one LIMP command after its last step (`service.safe_command`);
+    the replayed runtime does not stop, so that frame is no release to replay or compare. It is
+    recognised as a last command in LIMP right after one that was not."""
+    commands = frames.ecu["INJECTOR_CMD"]
+    if len(commands) < 2:
+        return False
+    modes = decode_columns(db.get_message_by_name("INJECTOR_CMD"), commands[-2:]).values["Mode"]
+    if len(modes) == 2 and modes[1] == Mode.LIMP and modes[0] != Mode.LIMP:
+        frames.ecu["INJECTOR_CMD"] = commands[:-1]
+        return True
+    return False
+
+
+def _compare(
+    frames: SortedFrames,
+    sent: list[can.Message],
+    db: cantools.database.Database,
+    origin: float,
+    period: float,
+) -> LiveComparison | None:
+    if not frames.ecu["INJECTOR_CMD"]:
+        return None
+    cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
+
+    def replay_columns(message: cantools.database.can.Message) -> Columns:
+        return decode_columns(message, [m for m in sent if m.arbitration_id == message.frame_id], origin)
+
+    return compare_live(
+        decode_columns(cmd, frames.ecu["INJECTOR_CMD"], origin),
+        replay_columns(cmd),
+        decode_columns(status, frames.ecu["ECU_STATUS"], origin),
+        replay_columns(status),
+        period,
+    )

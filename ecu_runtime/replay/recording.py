@@ -1,0 +1,84 @@
+"""Recording a bus to a log (`ecu-runtime record`), like `candump -l`, with python-can's writers.
+
+The recorder receives every id (no filter) and keeps the bus's receive timestamps: on SocketCAN the
+kernel's, taken when the frame arrived, whatever the recorder was doing. python-can's virtual bus
+instead passes on whatever the *sender* stamped (the runtime stamps nothing), so there the
+recorder stamps the arrival time itself. An interface that fails (down, bus-off) is counted and
+retried; the recording resumes when frames come again. On a stop, frames already received are
+still written.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+RECV_TIMEOUT_S = 0.1
+"""Longest block in recv, so a stop request or the end of the duration is seen promptly."""
+ERROR_BACKOFF_S = 0.05
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    frames: int
+    by_id: dict[int, int]
+    receive_errors: int
+    wall_s: float
+    interrupted: bool
+
+
+def record(
+    bus: can.BusABC,
+    writer: can.Listener,
+    stop: Callable[[], bool],
+    duration_s: float | None = None,
+    stamp_arrival: bool = False,
+) -> RecordSummary:
+    """Write every received frame to `writer` until `stop()` or `duration_s` of wall time."""
+    by_id: Counter[int] = Counter()
+    errors = 0
+    start = time.monotonic()
+    end = None if duration_s is None else start + duration_s
+    while not stop():
+        now = time.monotonic()
+        if end is not None and now >= end:
+            break
+        timeout = RECV_TIMEOUT_S if end is None else min(RECV_TIMEOUT_S, end - now)
+        try:
+            msg = bus.recv(timeout=timeout)
+        except can.CanError:
+            errors += 1
+            time.sleep(ERROR_BACKOFF_S)
+            continue
+        if msg is None:
+            continue
+        _write(writer, msg, stamp_arrival, by_id)
+    errors += _drain_queued(bus, writer, stamp_arrival, by_id)
+    return RecordSummary(
+        frames=sum(by_id.values()),
+        by_id=dict(by_id),
+        receive_errors=errors,
+        wall_s=time.monotonic() - start,
+        interrupted=stop(),
+    )
+
+
+def _write(writer: can.Listener, msg: can.Message, stamp_arrival: bool, by_id: Counter[int]) -> None:
+    if stamp_arrival:
+        msg.timestamp = time.time()
+    writer.on_message_received(msg)
+    by_id[msg.arbitration_id] += 1
+
+
+def _drain_queued(bus: can.BusABC, writer: can.Listener, stamp_arrival: bool, by_id: Counter[int]) -> int:
+    """What was already received when the recording stopped still goes into the log."""
+    try:
+        while (msg := bus.recv(timeout=0.0)) is not None:
+            _write(writer, msg, stamp_arrival, by_id)
+    except can.CanError:
+        return 1
+    return 0

@@ -1,0 +1,165 @@
+"""The service loop of `ecu-runtime run`: the runtime of `build_runtime` on a real bus in real time.
+
+Order of a run: build the runtime (with the bus-health and watchdog tasks), apply and report the
+real-time options, tell systemd it is ready, run the 25 ms executive until a stop request or the
+duration, then at the next aligned release send the safe last command (see `safe_command`) and log
+the run summary. The safe command goes out even when the loop itself fails, before the error
+propagates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import cantools
+
+from ecu_runtime.calibration import Calibration
+from ecu_runtime.runtime.app import Runtime, build_runtime
+from ecu_runtime.runtime.clock import Clock, RealTimeClock
+from ecu_runtime.runtime.executive import StepTask
+from ecu_runtime.runtime.timing import TimingSummary
+from ecu_runtime.service.bus_health import BusHealthTask
+from ecu_runtime.service.logs import log_event
+from ecu_runtime.service.realtime_setup import (
+    GcPolicy,
+    OptionReport,
+    RealtimeOptions,
+    RealtimeSetupError,
+    apply_realtime,
+)
+from ecu_runtime.service.safe_command import send_safe_command
+from ecu_runtime.service.sd_notify import SystemdNotifier, WatchdogTask
+from ecu_runtime.service.signals import StopRequest
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    realtime: RealtimeOptions = field(default_factory=RealtimeOptions)
+    require_realtime: bool = False
+    """Refuse to run (RealtimeSetupError) if any requested real-time option failed."""
+    duration_s: float | None = None
+    """Stop after this long; None: until a stop request."""
+
+
+def run_service(
+    cal: Calibration,
+    bus: can.BusABC,
+    stop: StopRequest,
+    settings: ServiceSettings,
+    clock: Clock | None = None,
+    db: cantools.database.Database | None = None,
+    notifier: SystemdNotifier | None = None,
+) -> dict[str, Any]:
+    """Run until `stop` is requested or the duration; returns the summary it also logs.
+
+    The caller owns the bus (opens and shuts it down) and the signal handlers that set `stop`.
+    """
+    clock = clock if clock is not None else RealTimeClock()
+    own_notifier = notifier is None
+    notifier = notifier if notifier is not None else SystemdNotifier()
+    health = BusHealthTask(bus)
+    extra: list[StepTask] = [health]
+    if notifier.watchdog_s is not None:
+        extra.append(WatchdogTask(notifier, cal.plant.sample_time_s))
+    runtime = build_runtime(cal, bus, clock, db, extra_tasks=extra)
+    reports = apply_realtime(settings.realtime)
+    try:
+        _report(reports, settings.require_realtime)
+        notifier.notify("READY=1")
+        log_event(
+            "running",
+            period_ms=cal.plant.sample_time_s * 1e3,
+            scheme=str(cal.adaptation.scheme),
+            duration_s=settings.duration_s,
+            systemd=notifier.enabled,
+            watchdog_s=notifier.watchdog_s,
+        )
+        started = time.monotonic()
+        try:
+            timing = runtime.executive.run(duration_s=settings.duration_s, stop=stop)
+        finally:
+            notifier.notify("STOPPING=1")
+            _send_safe_command(runtime, clock)
+        reason = stop.reason or "duration reached"
+        summary = run_summary(runtime, timing, health, reason, time.monotonic() - started)
+        log_event("summary", **summary)
+        return summary
+    finally:
+        _restore_gc(settings.realtime.gc_policy)
+        if own_notifier:
+            notifier.close()
+
+
+def _report(reports: list[OptionReport], required: bool) -> None:
+    for report in reports:
+        level = logging.INFO if report.applied else logging.WARNING
+        log_event("rt_option", level=level, **dataclasses.asdict(report))
+    failed = [r for r in reports if not r.applied]
+    if failed and required:
+        names = ", ".join(f"{r.option} ({r.detail})" for r in failed)
+        raise RealtimeSetupError(f"real-time options required but not applied: {names}")
+
+
+def _send_safe_command(runtime: Runtime, clock: Clock) -> None:
+    """At the next aligned release, so the receiver sees the usual 25 ms cadence up to the end."""
+    executive = runtime.executive
+    if executive.start_s is not None:
+        clock.wait_until(executive.start_s + executive.release_index * executive.period_s)
+    try:
+        command, sent = send_safe_command(runtime.afr, clock.now())
+    except Exception:  # the stop path must finish and log even if building the command fails
+        logging.getLogger(__name__).exception("safe last command could not be built")
+        return
+    log_event("safe_command", sent=sent, **{**dataclasses.asdict(command), "mode": command.mode.name})
+
+
+def _restore_gc(policy: GcPolicy) -> None:
+    """Leave the interpreter as found (the service may run inside a larger process, e.g. tests)."""
+    if policy is GcPolicy.DISABLE:
+        gc.enable()
+    elif policy is GcPolicy.FREEZE:
+        gc.unfreeze()
+
+
+def run_summary(
+    runtime: Runtime,
+    timing: TimingSummary,
+    health: BusHealthTask,
+    reason: str,
+    wall_s: float,
+) -> dict[str, Any]:
+    """Deadline statistics and every counter of the run, as one structured log line."""
+    executive = runtime.executive
+    status = runtime.afr.status
+    bus = health.counters
+    return {
+        "reason": reason,
+        "wall_s": round(wall_s, 3),
+        "timing": dataclasses.asdict(timing),
+        "task_faults": {
+            "count": executive.faults.count,
+            "by_task": dict(executive.faults.by_task),
+            "last": executive.faults.last,
+        },
+        "rx": {name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
+        "dispatch": dataclasses.asdict(runtime.dispatcher.counters),
+        "bus": {
+            "send_errors": bus.send_errors,
+            "receive_errors": bus.receive_errors,
+            "outages": health.outages,
+        },
+        "final": None
+        if status is None
+        else {
+            "mode": status.mode.name,
+            "alpha_hat": status.alpha_hat,
+            "ethanol_percent": status.ethanol_percent,
+        },
+        "gc": {"enabled": gc.isenabled(), "collections": [s["collections"] for s in gc.get_stats()]},
+    }

@@ -1,0 +1,115 @@
+"""Reading logs of any python-can format; a malformed record costs that record only."""
+
+from __future__ import annotations
+
+import gzip
+from pathlib import Path
+
+import can
+import pytest
+
+from ecu_runtime.replay.log_reader import read_log
+
+
+def frames(n: int = 30) -> list[can.Message]:
+    return [
+        can.Message(
+            timestamp=1000.0 + 0.01 * i,
+            arbitration_id=0xC0 + i % 3,
+            data=bytes([i % 256] * 8),
+            is_extended_id=False,
+        )
+        for i in range(n)
+    ]
+
+
+def write(path: Path, messages: list[can.Message]) -> Path:
+    with can.Logger(path) as writer:
+        for msg in messages:
+            writer.on_message_received(msg)
+    return path
+
+
+def corrupt_line(path: Path, index: int, garbage: str) -> None:
+    """Cut line `index` in half and put a garbage line after it."""
+    lines = path.read_text().splitlines(keepends=True)
+    lines[index] = lines[index][: len(lines[index]) // 2] + "\n"
+    lines.insert(index + 1, garbage)
+    path.write_text("".join(lines))
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".csv", ".trc", ".blf"])
+def test_every_format_round_trips(tmp_path: Path, suffix: str):
+    original = frames()
+    contents = read_log(write(tmp_path / f"x{suffix}", original))
+    assert [(m.arbitration_id, bytes(m.data)) for m in contents.frames] == [
+        (m.arbitration_id, bytes(m.data)) for m in original
+    ]
+    span = contents.frames[-1].timestamp - contents.frames[0].timestamp  # .asc, .blf: relative times
+    assert span == pytest.approx(original[-1].timestamp - original[0].timestamp, abs=1e-5)
+    assert contents.skipped_count == 0 and contents.truncated is None
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".csv"])
+def test_a_malformed_line_loses_only_itself(tmp_path: Path, suffix: str):
+    path = write(tmp_path / f"x{suffix}", frames())
+    lines = path.read_text().splitlines()
+    middle = len(lines) // 2
+    corrupt_line(path, middle, "(12.5) vcan0 1C0#ZZ,garbage\n")
+    contents = read_log(path)
+    assert len(contents.frames) == 29
+    if suffix != ".asc":  # python-can's ASC reader skips unparseable lines silently itself
+        assert contents.skipped_count >= 1
+        assert contents.skipped[0].where.startswith("line ")
+
+
+def test_candump_line_errors_are_reported_with_line_and_text(tmp_path: Path):
+    path = write(tmp_path / "x.log", frames(5))
+    with path.open("a") as log:
+        log.write("(1000.100000) vcan0 0C1#0G\n(1000.110000) vcan0\n")
+    for msg in frames(3):
+        msg.timestamp += 1.0
+        with path.open("a") as log:
+            log.write(f"({msg.timestamp:f}) vcan0 {msg.arbitration_id:03X}#{msg.data.hex()}\n")
+    contents = read_log(path)
+    assert len(contents.frames) == 8
+    assert [s.where for s in contents.skipped] == ["line 6", "line 7"]
+    assert contents.skipped[0].text == "(1000.100000) vcan0 0C1#0G"
+    assert "ValueError" in contents.skipped[0].error
+
+
+def test_gzipped_log_is_read(tmp_path: Path):
+    plain = write(tmp_path / "x.log", frames())
+    packed = tmp_path / "x.log.gz"
+    packed.write_bytes(gzip.compress(plain.read_bytes()))
+    assert len(read_log(packed).frames) == 30
+
+
+def test_corrupt_blf_keeps_the_frames_before_the_damage(tmp_path: Path):
+    path = write(tmp_path / "x.blf", frames(20_000))  # several compressed containers
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2] + b"\x00garbage" * 8 + data[len(data) // 2 :])
+    contents = read_log(path)
+    assert 0 < len(contents.frames) < 20_000
+    assert contents.truncated.startswith(f"unreadable after {len(contents.frames)} frames")
+
+
+def test_frames_out_of_order_are_sorted_by_time(tmp_path: Path):
+    shuffled = frames(6)
+    shuffled[2], shuffled[4] = shuffled[4], shuffled[2]
+    path = tmp_path / "x.log"
+    path.write_text(
+        "".join(f"({m.timestamp:f}) vcan0 {m.arbitration_id:03X}#{m.data.hex()}\n" for m in shuffled)
+    )
+    contents = read_log(path)
+    assert contents.reordered == 2  # 4, 3, 2: two steps back
+    times = [m.timestamp for m in contents.frames]
+    assert times == sorted(times)
+
+
+def test_unknown_format_and_missing_file_are_clear_errors(tmp_path: Path):
+    (tmp_path / "x.xyz").write_text("")
+    with pytest.raises(ValueError, match="unknown log format"):
+        read_log(tmp_path / "x.xyz")
+    with pytest.raises(FileNotFoundError, match="no such log file"):
+        read_log(tmp_path / "missing.log")
