@@ -10,8 +10,9 @@ from ecu_runtime.calibration import CalibrationError
 from ecu_runtime.can.bus import BusOpenError
 from ecu_runtime.cli import analyze_cmd, design_cmd, record_cmd, replay_cmd, run_cmd, schema_cmd, sim_cmd
 from ecu_runtime.control.design import DesignError
+from ecu_runtime.xcp import a2l_cmd, cal_cmd
 
-COMMANDS = (sim_cmd, run_cmd, record_cmd, replay_cmd, design_cmd, analyze_cmd, schema_cmd)
+COMMANDS = (sim_cmd, run_cmd, record_cmd, replay_cmd, cal_cmd, a2l_cmd, design_cmd, analyze_cmd, schema_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -18,11 +18,14 @@ from ecu_runtime.calibration import CalibrationError, load_calibration
 from ecu_runtime.can.bus import BusConfig, BusOpenError, open_bus
 from ecu_runtime.can.contract import ContractError, load_contract
 from ecu_runtime.control.design import DesignError
-from ecu_runtime.runtime.app import needs_fd, receive_ids
+from ecu_runtime.runtime.app import Runtime, needs_fd, receive_ids
 from ecu_runtime.service.logs import FORMATTERS, configure_logging, log_event
 from ecu_runtime.service.realtime_setup import GcPolicy, RealtimeOptions
 from ecu_runtime.service.service import ServiceSettings, run_service
 from ecu_runtime.service.signals import StopRequest, stop_on_signals
+from ecu_runtime.xcp.can_transport import DEFAULT_IDS
+from ecu_runtime.xcp.runtime_hook import XcpAttachment, XcpState
+from ecu_runtime.xcp.security import load_secret
 
 EXIT_ERROR = 2
 START_ERRORS = (CalibrationError, ContractError, DesignError, BusOpenError, OSError, ValueError)
@@ -48,6 +51,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--log-format", choices=sorted(FORMATTERS), default="json", help="log line format")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: never)")
+    parser.add_argument(
+        "--xcp-key-file",
+        type=Path,
+        help="hex file with the XCP seed/key secret; without it calibration and DAQ stay locked",
+    )
+    parser.add_argument(
+        "--xcp-state-dir",
+        type=Path,
+        help="where accepted calibration writes and their log are kept (default: the calibration's "
+        "directory)",
+    )
     parser.set_defaults(run=run)
 
 
@@ -57,10 +71,16 @@ def run(args: argparse.Namespace) -> int:
         log_event("error", "--duration must be > 0", logging.ERROR)
         return EXIT_ERROR
     try:
-        cal = load_calibration(args.calibration)
+        reference = load_calibration(args.calibration)
+        state = XcpState.open(reference, Path(args.calibration), args.xcp_state_dir)
+        for message in state.messages:
+            log_event("calibration_refused", message, logging.WARNING)
+        secret = load_secret(args.xcp_key_file) if args.xcp_key_file else None
+        cal = state.working  # the last accepted calibration writes, else the file
         db = load_contract()
         fd = args.fd or needs_fd(cal)  # a knock calibration receives KNOCK_SAMPLES (CAN FD)
-        config = BusConfig(args.interface, args.channel, fd, args.bitrate, receive_ids(db, cal))
+        ids = (*receive_ids(db, cal), DEFAULT_IDS.command)
+        config = BusConfig(args.interface, args.channel, fd, args.bitrate, ids)
         log_event(
             "start",
             pid=os.getpid(),
@@ -84,7 +104,12 @@ def run(args: argparse.Namespace) -> int:
     stop = StopRequest()
     try:
         with stop_on_signals(stop):
-            run_service(cal, bus, stop, settings, db=db)
+            peer = f"{args.interface}:{args.channel}"
+
+            def attach_xcp(runtime: Runtime) -> XcpAttachment:
+                return state.attach(runtime, bus, secret, peer=peer)
+
+            run_service(cal, bus, stop, settings, db=db, attach=attach_xcp)
     except START_ERRORS as exc:
         log_event("error", str(exc), logging.ERROR)
         return EXIT_ERROR

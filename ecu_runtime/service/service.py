@@ -13,8 +13,9 @@ import dataclasses
 import gc
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import can
 import cantools
@@ -47,6 +48,10 @@ class ServiceSettings:
     """Stop after this long; None: until a stop request."""
 
 
+class Closable(Protocol):
+    def close(self) -> None: ...
+
+
 def run_service(
     cal: Calibration,
     bus: can.BusABC,
@@ -55,10 +60,13 @@ def run_service(
     clock: Clock | None = None,
     db: cantools.database.Database | None = None,
     notifier: SystemdNotifier | None = None,
+    attach: Callable[[Runtime], Closable] | None = None,
 ) -> dict[str, Any]:
     """Run until `stop` is requested or the duration; returns the summary it also logs.
 
     The caller owns the bus (opens and shuts it down) and the signal handlers that set `stop`.
+    `attach(runtime)` adds a service to the built runtime before it starts (the XCP slave) and is
+    closed when the run ends.
     """
     clock = clock if clock is not None else RealTimeClock()
     own_notifier = notifier is None
@@ -68,6 +76,7 @@ def run_service(
     if notifier.watchdog_s is not None:
         extra.append(WatchdogTask(notifier, cal.plant.sample_time_s))
     runtime = build_runtime(cal, bus, clock, db, extra_tasks=extra)
+    attachment = attach(runtime) if attach is not None else None
     reports = apply_realtime(settings.realtime)
     try:
         _report(reports, settings.require_realtime)
@@ -92,6 +101,8 @@ def run_service(
         return summary
     finally:
         _restore_gc(settings.realtime.gc_policy)
+        if attachment is not None:
+            attachment.close()
         if own_notifier:
             notifier.close()
 

@@ -84,7 +84,7 @@ def test_sigterm_sends_the_safe_command_and_logs_the_summary():
         assert isinstance(report["applied"], bool) and report["detail"]
     assert options["gc"]["applied"]
     start = service.named("start")[0]
-    assert start["receive_ids"] == ["0x0C0", "0x0C1", "0x0C2", "0x0C3"]
+    assert start["receive_ids"] == ["0x0C0", "0x0C1", "0x0C2", "0x0C3", "0x7E0"]  # sensors, LNT, XCP CMD
     assert len(start["calibration_sha256"]) == 16
     safe = service.named("safe_command")[0]
     assert safe["sent"] and safe["mode"] == "LIMP"

@@ -1,0 +1,296 @@
+"""Validation, redesign, persistence and logging of calibration changes, off the hot path.
+
+A change request (dotted path → value, from an XCP DOWNLOAD or a page copy) runs on one worker
+thread, in order:
+
+1. ``with_updates`` on the working calibration: type, range and cross-field rules of the model;
+2. if anything the gain design depends on changed (plant time constants, speed grid, Q, R, W, V:
+   whatever ``speed_design_parameters`` reads), a new speed table is designed by ``designer`` and
+   refused unless every breakpoint's LQ-integral loop and estimator are stable; otherwise the
+   running table is reused (no design, microseconds);
+3. the controller is built, the calibration written to the store (atomic, integrity-checked);
+4. only then it becomes the working calibration and is posted to the mailbox (if the ECU uses the
+   working page), so the runtime applies it at its next 25 ms boundary;
+5. the audit log records who, when, what (old → new) and the outcome, refused requests included.
+
+A refused request changes nothing. The design itself can run in a separate process
+(:class:`ProcessDesigner`) so that its ~50 ms of NumPy/SciPy work never holds the interpreter lock
+the 25 ms task needs; the worker thread only waits for it.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import dataclasses
+import logging
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ecu_runtime.calibration import Calibration, CalibrationError, get_parameter, with_updates
+from ecu_runtime.control.design import DesignError
+from ecu_runtime.control.from_calibration import build_controller, speed_design_parameters
+from ecu_runtime.control.gain_table import GainTable, SpeedDesignParameters
+from ecu_runtime.control.report import table_rows
+from ecu_runtime.xcp.constants import Err
+from ecu_runtime.xcp.layout import CalibrationLayout, plain_value
+from ecu_runtime.xcp.mailbox import CalibrationChange, CalibrationMailbox
+from ecu_runtime.xcp.memory import REFERENCE_PAGE, WORKING_PAGE
+from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore, StoreError
+
+log = logging.getLogger(__name__)
+
+Designer = Callable[[SpeedDesignParameters], GainTable]
+
+BACKGROUND_NICE = 10
+"""Niceness of the calibration worker and the design process (lower priority than the loop)."""
+
+TABLE_CACHE_SIZE = 4
+"""Designs kept for reuse: the working and reference pages' and a couple of recent ones."""
+
+
+@dataclass(frozen=True)
+class ChangeOutcome:
+    """The verdict on one request; ``error`` is the XCP error code of a refusal."""
+
+    accepted: bool
+    error: Err | None = None
+    reason: str = ""
+
+
+def design_checked_table(params: SpeedDesignParameters) -> GainTable:
+    """The speed table, refused (DesignError) unless every loop and estimator in it is stable."""
+    table = GainTable(params)
+    if not np.all(np.isfinite(table.rows)):
+        raise DesignError("the designed gains are not finite")
+    for row in table_rows(table):
+        if not row.closed_loop_radius < 1.0:
+            raise DesignError(
+                f"LQ-integral loop unstable at {row.speed_rpm:.0f} rpm "
+                f"(spectral radius {row.closed_loop_radius:.4f})"
+            )
+        if not row.estimator_radius < 1.0:
+            raise DesignError(
+                f"estimator unstable at {row.speed_rpm:.0f} rpm (spectral radius {row.estimator_radius:.4f})"
+            )
+    return table
+
+
+def run_in_background() -> None:
+    """Make the calling thread (or process) an ordinary one, away from the real-time loop.
+
+    Threads and children inherit the scheduling policy and CPU affinity of their creator: without
+    this, a calibration worker started from a SCHED_FIFO loop pinned to one CPU would compete with
+    that loop at its priority on its CPU. Best effort: where it is not allowed it changes nothing.
+    """
+    with contextlib.suppress(AttributeError, OSError, PermissionError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(AttributeError, OSError, PermissionError):
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    with contextlib.suppress(OSError, PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, BACKGROUND_NICE)
+
+
+def _ready() -> bool:
+    return True
+
+
+class ProcessDesigner:
+    """Runs :func:`design_checked_table` in a child process, spawned here (not at the first write,
+    so it starts before real-time options are applied to the loop) and reused."""
+
+    def __init__(self, timeout_s: float = 30.0) -> None:
+        self.timeout_s = timeout_s
+        self._pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=run_in_background
+        )
+        self._pool.submit(_ready).result(timeout=timeout_s)
+
+    def __call__(self, params: SpeedDesignParameters) -> GainTable:
+        return self._pool.submit(design_checked_table, params).result(timeout=self.timeout_s)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def same_design(a: SpeedDesignParameters, b: SpeedDesignParameters) -> bool:
+    """Whether two parameter sets give the same gain table (so the running one can be reused)."""
+    return all(
+        np.array_equal(getattr(a, f.name), getattr(b, f.name))
+        for f in dataclasses.fields(SpeedDesignParameters)
+    )
+
+
+class CalibrationService:
+    """The working and reference calibrations and the one worker that changes the working one."""
+
+    def __init__(
+        self,
+        reference: Calibration,
+        working: Calibration,
+        layout: CalibrationLayout,
+        mailbox: CalibrationMailbox,
+        store: CalibrationStore | None = None,
+        audit: AuditLog | None = None,
+        designer: Designer = design_checked_table,
+    ) -> None:
+        self.reference = reference
+        self.layout = layout
+        self.mailbox = mailbox
+        self.store = store
+        self.audit = audit
+        self.designer = designer
+        self._lock = threading.Lock()
+        self._working = working
+        self._tables: list[tuple[SpeedDesignParameters, GainTable]] = []
+        self._ecu_page = WORKING_PAGE
+        self._sequence = 0
+        self._worker = concurrent.futures.ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="xcp-calibration", initializer=run_in_background
+        )
+
+    @property
+    def working(self) -> Calibration:
+        with self._lock:
+            return self._working
+
+    @property
+    def ecu_page(self) -> int:
+        return self._ecu_page
+
+    def page_calibration(self, page: int) -> Calibration:
+        return self.working if page == WORKING_PAGE else self.reference
+
+    def submit_updates(self, updates: Mapping[str, Any], who: str) -> Future[ChangeOutcome]:
+        """Validate, design, persist and post ``updates`` (dotted path → value) as one atomic change."""
+        return self._worker.submit(self._guarded, self._change, dict(updates), None, who)
+
+    def submit_revert(self, who: str) -> Future[ChangeOutcome]:
+        """Make the working page a copy of the reference page (COPY_CAL_PAGE reference → working)."""
+        return self._worker.submit(self._guarded, self._change, None, self.reference, who)
+
+    def submit_ecu_page(self, page: int, who: str) -> Future[ChangeOutcome]:
+        """Let the runtime use ``page`` (SET_CAL_PAGE for the ECU): its calibration is posted."""
+        return self._worker.submit(self._guarded, self._select_page, page, who)
+
+    def close(self) -> None:
+        self._worker.shutdown(wait=True)
+
+    def _guarded(self, call: Callable[..., ChangeOutcome], *args: Any) -> ChangeOutcome:
+        try:
+            return call(*args)
+        except Exception as exc:  # the worker must answer every request, whatever went wrong
+            log.exception("calibration request failed")
+            return ChangeOutcome(False, Err.GENERIC, f"{type(exc).__name__}: {exc}")
+
+    def _change(
+        self, updates: dict[str, Any] | None, replacement: Calibration | None, who: str
+    ) -> ChangeOutcome:
+        old = self.working
+        if replacement is not None:
+            updates = {
+                p.update_path: get_parameter(replacement, p.update_path) for p in self.layout.parameters
+            }
+        assert updates is not None
+        changes = {path: (plain_value(_old_value(old, path)), plain_value(v)) for path, v in updates.items()}
+        try:
+            new = replacement if replacement is not None else with_updates(old, updates)
+            problems = self.layout.shape_problems(new)
+            if problems:
+                raise CalibrationError(problems)
+        except CalibrationError as exc:
+            return self._refuse(who, changes, Err.OUT_OF_RANGE, "; ".join(exc.problems))
+        changes = {
+            path: (old_value, plain_value(get_parameter(new, path)))
+            for path, (old_value, _) in changes.items()
+        }
+        changes = {path: pair for path, pair in changes.items() if _differs(*pair)}
+        if not changes:
+            return ChangeOutcome(True)
+        try:
+            table = self._table_for(new)
+            controller = build_controller(new, table)
+        except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            return self._refuse(who, changes, Err.OUT_OF_RANGE, f"gain design refused: {exc}")
+        if self.store is not None:
+            try:
+                self.store.save(new)
+            except StoreError as exc:
+                return self._refuse(who, changes, Err.GENERIC, str(exc))
+        with self._lock:
+            self._working = new
+            self._sequence += 1
+            sequence = self._sequence
+        if self._ecu_page == WORKING_PAGE:
+            self.mailbox.post(CalibrationChange(new, controller, sequence))
+        self._record(who, changes, "accepted")
+        return ChangeOutcome(True)
+
+    def _select_page(self, page: int, who: str) -> ChangeOutcome:
+        if page == self._ecu_page:
+            return ChangeOutcome(True)
+        cal = self.page_calibration(page)
+        try:
+            controller = build_controller(cal, self._table_for(cal))
+        except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            return ChangeOutcome(False, Err.PAGE_NOT_VALID, f"gain design refused: {exc}")
+        with self._lock:
+            self._sequence += 1
+            sequence = self._sequence
+        self._ecu_page = page
+        self.mailbox.post(CalibrationChange(cal, controller, sequence))
+        name = "reference" if page == REFERENCE_PAGE else "working"
+        log.info("%s: the runtime now uses the %s page", who, name)
+        return ChangeOutcome(True)
+
+    def remember_table(self, cal: Calibration, table: GainTable) -> None:
+        """Register the table the runtime already runs for ``cal``, so changes that keep the design reuse
+        it (and keep the LQ integrator, see mailbox.py) instead of designing it again."""
+        self._tables.insert(0, (speed_design_parameters(cal), table))
+        del self._tables[TABLE_CACHE_SIZE:]
+
+    def _table_for(self, cal: Calibration) -> GainTable:
+        """A cached table designed for the same parameters, else a new (checked) design."""
+        params = speed_design_parameters(cal)
+        for cached_params, table in self._tables:
+            if same_design(cached_params, params):
+                return table
+        table = self.designer(params)
+        self._tables.insert(0, (params, table))
+        del self._tables[TABLE_CACHE_SIZE:]
+        return table
+
+    def _refuse(
+        self, who: str, changes: Mapping[str, tuple[Any, Any]], error: Err, reason: str
+    ) -> ChangeOutcome:
+        log.warning("calibration change by %s refused: %s", who, reason)
+        self._record(who, changes, "refused", reason)
+        return ChangeOutcome(False, error, reason)
+
+    def _record(
+        self, who: str, changes: Mapping[str, tuple[Any, Any]], outcome: str, reason: str = ""
+    ) -> None:
+        if self.audit is None:
+            return
+        try:
+            self.audit.record(who, changes, outcome, reason)
+        except OSError:
+            log.exception("cannot write the calibration audit log %s", self.audit.path)
+
+
+def _old_value(cal: Calibration, path: str) -> Any:
+    try:
+        return get_parameter(cal, path)
+    except (CalibrationError, AttributeError):
+        return None
+
+
+def _differs(old: Any, new: Any) -> bool:
+    return plain_value(old) != plain_value(new)

@@ -1,0 +1,243 @@
+"""A thin calibration client on pyxcp (the real XCP master), for ``ecu-runtime cal`` and the benches.
+
+It knows the memory image from the same calibration file the A2L is generated from, checks with
+GET_ID that the ECU runs that image, unlocks calibration with the key file, and reads and writes
+parameters by path. Several parameters given together are written as few DOWNLOAD blocks as
+their addresses allow; each block (at most 255 bytes) is one atomic change on the ECU, so
+parameters of one section (e.g. alpha_min, alpha_max, alpha_initial) change together. pyxcp is
+imported here only, so the runtime itself never loads it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from types import SimpleNamespace, TracebackType
+from typing import Any
+
+from ecu_runtime.xcp.can_transport import DEFAULT_IDS, XcpCanIds
+from ecu_runtime.xcp.constants import Err
+from ecu_runtime.xcp.layout import CalibrationLayout, Parameter, ValueEncodingError
+from ecu_runtime.xcp.protocol import SlaveIdentity
+from ecu_runtime.xcp.security import compute_key
+
+MAX_BLOCK_BYTES = 255
+
+_EXPLANATIONS = {
+    Err.ACCESS_LOCKED: "calibration is locked (give the key file)",
+    Err.ACCESS_DENIED: "not accessible (an ECU without a key file cannot be unlocked)",
+    Err.OUT_OF_RANGE: "refused by the ECU's calibration model (its audit log has the rule)",
+    Err.WRITE_PROTECTED: "read-only",
+    Err.RESOURCE_TEMPORARY_NOT_ACCESSIBLE: "unlocking is blocked for a while after wrong keys",
+    Err.CMD_BUSY: "the ECU is busy with the previous change",
+}
+
+
+class ClientError(RuntimeError):
+    """A request the ECU refused or could not answer, in words."""
+
+
+@dataclass(frozen=True)
+class Block:
+    """Neighbouring parameters written by one DOWNLOAD block (atomic on the ECU)."""
+
+    address: int
+    data: bytes
+    paths: tuple[str, ...]
+
+
+def plan_blocks(layout: CalibrationLayout, values: Mapping[str, Any], current: bytes) -> list[Block]:
+    """The DOWNLOAD blocks for ``values`` (path → value).
+
+    Parameters within one block's reach (255 bytes from the first) share it; what lies between them
+    is filled from ``current`` (the ECU's working page as just read), so it does not change and only
+    the given parameters do, atomically. Raises ClientError for an unknown path or a value the
+    parameter cannot hold.
+    """
+    chosen: list[tuple[Parameter, bytes]] = []
+    for path, value in values.items():
+        p = layout.by_path.get(path)
+        if p is None:
+            raise ClientError(f"{path}: no such calibration parameter in this image")
+        try:
+            chosen.append((p, p.encode(value)))
+        except (ValueError, TypeError, IndexError, ValueEncodingError, OverflowError) as exc:
+            raise ClientError(f"{path} = {value!r}: not a value of this parameter ({exc})") from None
+    chosen.sort(key=lambda item: item[0].address)
+    blocks: list[Block] = []
+    start = end = None
+    data = bytearray()
+    paths: list[str] = []
+    for p, encoded in chosen:
+        if end is not None and start is not None and p.end - start <= MAX_BLOCK_BYTES:
+            data += current[end - layout.base : p.address - layout.base]
+        else:
+            if start is not None:
+                blocks.append(Block(start, bytes(data), tuple(paths)))
+            start, data, paths = p.address, bytearray(), []
+        if p.size > MAX_BLOCK_BYTES:
+            raise ClientError(f"{p.path}: {p.size} bytes, more than one {MAX_BLOCK_BYTES}-byte block")
+        data += encoded
+        paths.append(p.path)
+        end = p.end
+    if start is not None:
+        blocks.append(Block(start, bytes(data), tuple(paths)))
+    return blocks
+
+
+def pyxcp_config(
+    interface: str,
+    channel: str,
+    ids: XcpCanIds = DEFAULT_IDS,
+    secret: bytes | None = None,
+    timeout_s: float = 2.0,
+    bitrate: int | None = None,
+) -> SimpleNamespace:
+    """pyxcp's configuration without a config file: CAN, seed & key as a Python function."""
+    from pyxcp.config import General, Transport  # noqa: PLC0415 - pyxcp only where a master is used
+    from traitlets.config import Config  # noqa: PLC0415
+
+    config = Config()
+    config.Transport.layer = "CAN"
+    config.Transport.timeout = timeout_s
+    config.Transport.Can.interface = interface
+    config.Transport.Can.channel = channel
+    config.Transport.Can.can_id_master = ids.command
+    config.Transport.Can.can_id_slave = ids.response
+    if bitrate is not None:
+        config.Transport.Can.bitrate = bitrate
+    config.General.disable_error_handling = True
+    if secret is not None:
+        config.General.seed_n_key_function = lambda resource, seed: compute_key(secret, bytes(seed))
+    return SimpleNamespace(general=General(config=config), transport=Transport(config=config))
+
+
+class CalibrationClient(AbstractContextManager["CalibrationClient"]):
+    """One XCP session with an ECU running the image of ``layout`` / ``identity``; a pyxcp DAQ
+    ``policy`` (DaqOnlinePolicy) makes it a measuring session too (DAQ is then unlocked as well)."""
+
+    def __init__(
+        self,
+        layout: CalibrationLayout,
+        identity: SlaveIdentity,
+        interface: str,
+        channel: str,
+        ids: XcpCanIds = DEFAULT_IDS,
+        secret: bytes | None = None,
+        timeout_s: float = 2.0,
+        bitrate: int | None = None,
+        policy: Any = None,
+    ) -> None:
+        self.layout = layout
+        self.identity = identity
+        self._config = pyxcp_config(interface, channel, ids, secret, timeout_s, bitrate)
+        self._secret = secret
+        self._policy = policy
+        self._master: Any = None
+
+    def __enter__(self) -> CalibrationClient:
+        from pyxcp.master import Master  # noqa: PLC0415
+
+        logging.getLogger("pyxcp").setLevel(logging.ERROR)
+        self._master = Master("can", config=self._config, policy=self._policy).__enter__()
+        try:
+            with self._errors("CONNECT"):
+                self._master.connect()
+                self._master.getCommModeInfo()
+                found = self._master.identifier(1)
+            if found != self.identity.mc2_name:
+                raise ClientError(
+                    f"the ECU runs image {found!r}, the calibration file describes {self.identity.mc2_name!r}"
+                )
+            if self._secret is not None:
+                with self._errors("unlock"):
+                    self._master.cond_unlock("CALPAG" if self._policy is None else "CALPAG, DAQ")
+        except BaseException:
+            self._master.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        try:
+            with self._errors("DISCONNECT"):
+                self._master.disconnect()
+        finally:
+            self._master.__exit__(None, None, None)
+
+    @property
+    def master(self) -> Any:
+        """The pyxcp master of this session (for raw commands)."""
+        return self._master
+
+    def read_bytes(self, address: int, length: int) -> bytes:
+        with self._errors(f"read {length} bytes at {address:#x}"):
+            self._master.setMta(address)
+            return bytes(self._master.fetch(length))
+
+    def read(self, paths: Sequence[str]) -> dict[str, Any]:
+        """Values of ``paths`` as the ECU's working page holds them."""
+        values = {}
+        for path in paths:
+            p = self._parameter(path)
+            values[path] = p.decode(self.read_bytes(p.address, p.size))
+        return values
+
+    def read_all(self) -> dict[str, Any]:
+        image = self.read_bytes(self.layout.base, self.layout.size)
+        base = self.layout.base
+        return {p.path: p.decode(image[p.address - base : p.end - base]) for p in self.layout.parameters}
+
+    def write(self, values: Mapping[str, Any], current: bytes | None = None) -> list[Block]:
+        """Write ``values`` (path → value) in as few atomic blocks as the addresses allow.
+
+        ``current`` is the working page to fill gaps between the parameters from; read if not given.
+        """
+        image = current if current is not None else self.read_bytes(self.layout.base, self.layout.size)
+        blocks = plan_blocks(self.layout, values, image)
+        for block in blocks:
+            with self._errors(", ".join(block.paths)):
+                self._master.push(block.address, 0, block.data)
+        return blocks
+
+    def _parameter(self, path: str) -> Parameter:
+        p = self.layout.by_path.get(path)
+        if p is None:
+            raise ClientError(f"{path}: no such calibration parameter in this image")
+        return p
+
+    def _errors(self, what: str) -> _ErrorTranslation:
+        return _ErrorTranslation(what)
+
+
+class _ErrorTranslation(AbstractContextManager[None]):
+    """pyxcp's exceptions as one ClientError line naming what was being done."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> bool:
+        if exc is None or isinstance(exc, ClientError):
+            return False
+        from pyxcp.types import XcpResponseError, XcpTimeoutError  # noqa: PLC0415
+
+        if isinstance(exc, XcpResponseError):
+            code = Err(int(exc.get_error_code()))
+            raise ClientError(f"{self.what}: ERR_{code.name}: {_EXPLANATIONS.get(code, 'refused')}") from None
+        if isinstance(exc, XcpTimeoutError):
+            raise ClientError(
+                f"{self.what}: no answer from the ECU (is ecu-runtime run serving XCP?)"
+            ) from None
+        return False
+
+
+def iter_rows(layout: CalibrationLayout, values: Mapping[str, Any]) -> Iterator[tuple[str, str, str]]:
+    """(path, value, unit) for a listing."""
+    for path, value in values.items():
+        p = layout.by_path[path]
+        yield path, repr(value) if isinstance(value, str) else str(value), p.unit

@@ -1,0 +1,198 @@
+"""Accepted calibrations on disk: atomic, integrity-checked, with the previous one kept; and the audit log.
+
+The file is ordinary calibration TOML (``ecu-runtime sim --calibration`` reads it) preceded by one
+comment line holding the SHA-256 of everything after it. A write goes to a temporary file in the
+same directory, is fsynced and renamed over the old file (a rename is atomic on POSIX), and the
+directory is fsynced so the rename itself survives a power cut. Before that the current file is
+hard-linked to ``<name>.prev``, so at every instant a complete file exists under the name and the
+last good one under ``.prev``.
+
+Loading tries the file, then ``.prev``: a file whose digest does not match (truncated, edited,
+bit rot), that is not valid TOML, or that the calibration model refuses is refused with one line
+saying why, and the next candidate is used; the caller falls back to the shipped calibration when
+both are refused.
+
+The audit log is JSON lines, one per calibration change request, accepted or refused: when, who
+(the XCP session and transport), what (path, old and new value) and the outcome.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import hashlib
+import json
+import os
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ecu_runtime.calibration import Calibration, CalibrationError, parse_calibration, to_toml_dict
+
+HEADER_PREFIX = "# ecu-runtime calibration sha256="
+
+
+class StoreError(RuntimeError):
+    """A calibration could not be written (disk full, permissions)."""
+
+
+@dataclass(frozen=True)
+class LoadResult:
+    """What :meth:`CalibrationStore.load` found: the calibration (None if no candidate was usable),
+    the file it came from, and one line per refused candidate."""
+
+    calibration: Calibration | None
+    source: Path | None
+    refused: tuple[str, ...] = field(default=())
+
+
+def toml_text(cal: Calibration) -> str:
+    """The calibration as TOML that :func:`tomllib.loads` + ``parse_calibration`` read back exactly.
+
+    ``repr`` of a float is the shortest text that parses to the same double, and valid TOML for
+    every finite value (the calibration model rejects NaN and infinity).
+    """
+    lines: list[str] = []
+    for section, values in to_toml_dict(cal).items():
+        if values is None:
+            continue
+        lines.append(f"[{section}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in values.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {type(value).__name__}")
+
+
+def serialise(cal: Calibration) -> bytes:
+    body = toml_text(cal).encode()
+    return f"{HEADER_PREFIX}{hashlib.sha256(body).hexdigest()}\n".encode() + body
+
+
+def deserialise(data: bytes) -> Calibration:
+    """Check the integrity line, then parse and validate; CalibrationError says what is wrong."""
+    header, newline, body = data.partition(b"\n")
+    if not newline or not header.startswith(HEADER_PREFIX.encode()):
+        raise CalibrationError("no integrity line (not written by ecu-runtime, or truncated)")
+    expected = header[len(HEADER_PREFIX) :].decode("ascii", "replace").strip()
+    actual = hashlib.sha256(body).hexdigest()
+    if expected != actual:
+        raise CalibrationError("integrity check failed: SHA-256 of the content does not match its header")
+    try:
+        data_dict = tomllib.loads(body.decode())
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise CalibrationError(f"not valid TOML: {exc}") from None
+    return parse_calibration(data_dict)
+
+
+class CalibrationStore:
+    """The persisted working calibration at ``path`` (and the previous one at ``path.prev``)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.previous = self.path.with_name(self.path.name + ".prev")
+
+    def save(self, cal: Calibration) -> None:
+        data = serialise(cal)
+        temporary = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(temporary, "wb") as file:
+                file.write(data)
+                file.flush()
+                os.fsync(file.fileno())
+            if self.path.exists():
+                self._keep_previous()
+            os.replace(temporary, self.path)
+            self._fsync_directory()
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                temporary.unlink(missing_ok=True)
+            raise StoreError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+
+    def load(self, check: Callable[[Calibration], Sequence[str]] = lambda cal: ()) -> LoadResult:
+        """The newest usable candidate; ``check`` returns extra problems (e.g. a layout mismatch)."""
+        refused = []
+        for candidate in (self.path, self.previous):
+            if not candidate.exists():
+                continue
+            try:
+                cal = deserialise(candidate.read_bytes())
+                problems = list(check(cal))
+                if problems:
+                    raise CalibrationError(problems)
+            except (OSError, CalibrationError) as exc:
+                reason = "; ".join(exc.problems) if isinstance(exc, CalibrationError) else str(exc)
+                refused.append(f"{candidate}: refused: {reason}")
+                continue
+            return LoadResult(cal, candidate, tuple(refused))
+        return LoadResult(None, None, tuple(refused))
+
+    def _keep_previous(self) -> None:
+        link = self.previous.with_name(f".{self.previous.name}.{os.getpid()}.tmp")
+        link.unlink(missing_ok=True)
+        os.link(self.path, link)
+        os.replace(link, self.previous)
+
+    def _fsync_directory(self) -> None:
+        fd = os.open(self.path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+class AuditLog:
+    """Append-only JSON lines: one object per calibration change request."""
+
+    def __init__(
+        self, path: str | os.PathLike[str], clock: Callable[[], datetime.datetime] | None = None
+    ) -> None:
+        self.path = Path(path)
+        self._clock = clock or (lambda: datetime.datetime.now(datetime.UTC))
+
+    def record(
+        self,
+        who: str,
+        changes: Mapping[str, tuple[Any, Any]],
+        outcome: str,
+        reason: str = "",
+    ) -> None:
+        entry = {
+            "time": self._clock().isoformat(timespec="milliseconds"),
+            "who": who,
+            "changes": [
+                {"path": p, "old": _plain(old), "new": _plain(new)} for p, (old, new) in changes.items()
+            ],
+            "outcome": outcome,
+        }
+        if reason:
+            entry["reason"] = reason
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a", encoding="utf-8") as file:
+            file.write(json.dumps(entry, ensure_ascii=False) + "\n")
+            file.flush()
+            os.fsync(file.fileno())
+
+    def entries(self) -> list[dict[str, Any]]:
+        if not self.path.exists():
+            return []
+        return [json.loads(line) for line in self.path.read_text(encoding="utf-8").splitlines() if line]
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value

@@ -1,0 +1,153 @@
+"""The pyxcp-based client and the `a2l` and `cal` commands, against a served slave on the virtual bus."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+
+import pytest
+from pya2l import model
+
+from ecu_runtime.calibration import with_updates
+from ecu_runtime.xcp import a2l_cmd, cal_cmd
+from ecu_runtime.xcp.client import ClientError, plan_blocks
+from ecu_runtime.xcp.layout import CalibrationLayout
+from ecu_runtime.xcp.persistence import toml_text
+
+from .conftest import parse_a2l
+from .helpers import SECRET, served, unique_channel
+
+
+def cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="ecu-runtime")
+    sub = parser.add_subparsers(dest="command", required=True)
+    a2l_cmd.register(sub)
+    cal_cmd.register(sub)
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+@pytest.fixture(scope="module")
+def layout(calibration):
+    return CalibrationLayout.from_calibration(calibration)
+
+
+def test_parameters_of_one_section_share_one_block(layout, calibration):
+    image = layout.encode(calibration)
+    blocks = plan_blocks(layout, {"adaptation.alpha_max": 1.6, "adaptation.alpha_min": 1.05}, image)
+    assert [b.paths for b in blocks] == [("adaptation.alpha_min", "adaptation.alpha_max")]
+    assert blocks[0].data == struct.pack("<2d", 1.05, 1.6)
+
+
+def test_a_block_carries_the_current_bytes_between_its_parameters(layout, calibration):
+    image = layout.encode(calibration)
+    (block,) = plan_blocks(
+        layout, {"references.open_loop_lambda": 1.25, "references.regen_lambda": 0.98}, image
+    )
+    assert block.data == struct.pack("<2d", 1.25, 0.98)
+    (block,) = plan_blocks(layout, {"adaptation.gain_regular": 0.02, "adaptation.gain_regen": 0.01}, image)
+    assert block.data == struct.pack("<3d", 0.02, 0.005, 0.01)  # gain_open_loop as it is
+
+
+def test_distant_parameters_get_blocks_of_their_own(layout, calibration):
+    blocks = plan_blocks(
+        layout, {"plant.tau1_s": 0.07, "modes.air_ratio_time_constant_s": 1.5}, layout.encode(calibration)
+    )
+    assert [b.paths for b in blocks] == [("plant.tau1_s",), ("modes.air_ratio_time_constant_s",)]
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"plant.nothing": 1.0}, "no such calibration parameter"),
+        ({"adaptation.scheme": "fast"}, "not a value"),
+    ],
+)
+def test_bad_requests_are_refused_before_sending(layout, calibration, values, message):
+    with pytest.raises(ClientError, match=message):
+        plan_blocks(layout, values, layout.encode(calibration))
+
+
+def test_a2l_command_writes_a_file_the_parser_reads(tmp_path, capsys, layout):
+    output = tmp_path / "ecu.a2l"
+    assert cli(["a2l", "-o", str(output), "--can-id-master", "0x600", "--can-id-slave", "0x601"]) == 0
+    printed = capsys.readouterr().out
+    assert f"{len(layout.parameters)} characteristics" in printed
+    assert "expect it as ecu_runtime_" in printed
+    session = parse_a2l(output)
+    module = session.query(model.Module).one()
+    (parsed,) = session.parse_ifdata(module.if_data)
+    assert parsed["XCP"][1]["XCP_ON_CAN"][1]["CAN_ID_MASTER"] == 0x600
+
+
+@pytest.fixture
+def key_file(tmp_path):
+    path = tmp_path / "xcp.key"
+    path.write_text(SECRET.hex() + "\n")
+    return path
+
+
+@pytest.fixture
+def ecu(stack):
+    channel = unique_channel()
+    with served(stack.slave, channel):
+        yield stack, ["--interface", "virtual", "--channel", channel]
+
+
+def test_cal_get_reads_the_working_page(ecu, capsys):
+    _, bus = ecu
+    assert cli(["cal", "get", "references.open_loop_lambda", "plant.cylinders", "--json", *bus]) == 0
+    assert json.loads(capsys.readouterr().out) == {"references.open_loop_lambda": 1.3, "plant.cylinders": 1}
+
+
+def test_cal_set_writes_atomically_and_reads_back(ecu, key_file, capsys):
+    stack, bus = ecu
+    argv = [
+        "cal",
+        "set",
+        "adaptation.alpha_min=1.05",
+        "adaptation.alpha_max=1.6",
+        "adaptation.alpha_initial=1.2",
+    ]
+    assert cli([*argv, "--key-file", str(key_file), "--json", *bus]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["blocks"] == [["adaptation.alpha_min", "adaptation.alpha_max", "adaptation.alpha_initial"]]
+    assert result["written"] == {
+        "adaptation.alpha_min": 1.05,
+        "adaptation.alpha_max": 1.6,
+        "adaptation.alpha_initial": 1.2,
+    }
+    assert len(stack.audit.entries()) == 1
+
+
+def test_cal_set_of_a_refused_value_fails_with_the_reason(ecu, key_file, capsys):
+    stack, bus = ecu
+    assert cli(["cal", "set", "references.open_loop_lambda=3.5", "--key-file", str(key_file), *bus]) == 2
+    assert "ERR_OUT_OF_RANGE: refused by the ECU's calibration model" in capsys.readouterr().err
+    assert stack.service.working.references.open_loop_lambda == 1.3
+
+
+def test_cal_set_without_key_file_is_refused(ecu, capsys):
+    _, bus = ecu
+    assert cli(["cal", "set", "references.open_loop_lambda=1.25", *bus]) == 2
+    assert "needs --key-file" in capsys.readouterr().err
+
+
+def test_cal_with_another_image_is_refused(ecu, calibration, tmp_path, capsys):
+    _, bus = ecu
+    other = with_updates(
+        calibration, {"adaptation.schedule_lambda_error": [0.01], "adaptation.schedule_gain": [1e-4, 2e-4]}
+    )
+    path = tmp_path / "other.toml"
+    path.write_text(toml_text(other))
+    assert cli(["cal", "list", "--calibration", str(path), *bus]) == 2
+    assert "the ECU runs image" in capsys.readouterr().err
+
+
+def test_cal_list_shows_every_parameter_with_its_unit(ecu, capsys):
+    stack, bus = ecu
+    assert cli(["cal", "list", *bus]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(stack.layout.parameters)
+    assert any(line.startswith("plant.tau1_s") and line.endswith("0.08 s") for line in lines)

@@ -1,0 +1,116 @@
+"""Applying a calibration between two steps keeps the loop's state: x̂, α̂, the integrator, the last command."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from ecu_runtime.calibration import with_updates
+from ecu_runtime.control.from_calibration import build_controller, speed_design_parameters
+from ecu_runtime.control.gain_table import GainTable
+from ecu_runtime.runtime.app import mode_settings
+from ecu_runtime.runtime.modes import ModeManager, SensorInputs
+from ecu_runtime.xcp.mailbox import (
+    CalibrationChange,
+    CalibrationMailbox,
+    carry_controller_state,
+    retune_modes,
+)
+
+
+@pytest.fixture(scope="module")
+def table(calibration):
+    return GainTable(speed_design_parameters(calibration))
+
+
+def run_closed_loop(controller, steps: int, lambda_measured: float = 1.02) -> float:
+    u = 0.0
+    for _ in range(steps):
+        u = controller.step(1500.0, 5.0, lambda_measured, 1.0, closed_loop_request=True).u
+    return u
+
+
+def test_mailbox_hands_over_the_newest_change_once():
+    mailbox = CalibrationMailbox()
+    assert mailbox.take_pending() is None
+    first = CalibrationChange(None, None, 1)  # type: ignore[arg-type]
+    second = CalibrationChange(None, None, 2)  # type: ignore[arg-type]
+    mailbox.post(first)
+    mailbox.post(second)
+    assert mailbox.take_pending() is second
+    assert mailbox.take_pending() is None
+
+
+def test_mailbox_is_safe_across_threads():
+    mailbox = CalibrationMailbox()
+    taken = []
+
+    def consume():
+        for _ in range(2000):
+            change = mailbox.take_pending()
+            if change is not None:
+                taken.append(change.sequence)
+
+    consumer = threading.Thread(target=consume)
+    consumer.start()
+    for k in range(2000):
+        mailbox.post(CalibrationChange(None, None, k))  # type: ignore[arg-type]
+    consumer.join()
+    if (last := mailbox.take_pending()) is not None:
+        taken.append(last.sequence)
+    assert taken == sorted(taken)
+    assert taken[-1] == 1999
+
+
+def test_running_state_moves_to_the_new_controller(calibration, table):
+    old = build_controller(calibration, table)
+    run_closed_loop(old, 80)
+    new = build_controller(with_updates(calibration, {"references.open_loop_lambda": 1.25}), table)
+    carry_controller_state(old, new)
+    assert new.estimator is old.estimator
+    assert new.adapter.alpha_hat == old.adapter.alpha_hat
+    assert new.adapter.z == old.adapter.z
+    assert new.tracker.engaged and new.tracker.e == old.tracker.e
+
+
+def test_swap_without_a_new_design_continues_exactly(calibration, table):
+    reference = build_controller(calibration, table)
+    swapped = build_controller(calibration, table)
+    run_closed_loop(reference, 60)
+    run_closed_loop(swapped, 60)
+    replacement = build_controller(calibration, table)
+    carry_controller_state(swapped, replacement)
+    assert run_closed_loop(replacement, 20) == run_closed_loop(reference, 20)
+
+
+def test_new_tracker_gains_re_engage_bumplessly(calibration, table):
+    old = build_controller(calibration, table)
+    last_u = run_closed_loop(old, 80)
+    retuned = with_updates(calibration, {"lqg.R": 50.0})
+    new = build_controller(retuned, GainTable(speed_design_parameters(retuned)))
+    carry_controller_state(old, new)
+    assert not new.tracker.engaged
+    first = new.step(1500.0, 5.0, 1.02, 1.0, closed_loop_request=True)
+    assert new.tracker.engaged
+    assert first.u == pytest.approx(last_u, rel=1e-12)
+
+
+def test_alpha_estimate_is_clamped_into_new_bounds(calibration, table):
+    old = build_controller(calibration, table)
+    old.adapter.alpha_hat = 0.7
+    new = build_controller(with_updates(calibration, {"adaptation.alpha_min": 0.8}), table)
+    carry_controller_state(old, new)
+    assert new.adapter.alpha_hat == 0.8
+
+
+def test_mode_settings_are_retuned_in_place(calibration):
+    modes = ModeManager(mode_settings(calibration))
+    inputs = SensorInputs(1500.0, 5.0, 1.3, False, None)
+    assert modes.decide(inputs, 0.0).lambda_reference == 1.3
+    retuned = with_updates(
+        calibration, {"references.open_loop_lambda": 1.25, "modes.air_ratio_time_constant_s": 0.05}
+    )
+    retune_modes(modes, mode_settings(retuned))
+    assert modes.decide(inputs, 0.025).lambda_reference == 1.25
+    assert modes._air_ratio_gain == pytest.approx(0.5)

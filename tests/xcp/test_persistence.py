@@ -1,0 +1,126 @@
+"""Persisted calibrations: exact round trip, atomic replacement with the previous one kept, corrupt
+files refused with a reason, and the audit log."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+
+import pytest
+
+from ecu_runtime.calibration import load_calibration, parse_calibration, with_updates
+from ecu_runtime.xcp.persistence import (
+    HEADER_PREFIX,
+    AuditLog,
+    CalibrationStore,
+    StoreError,
+    serialise,
+    toml_text,
+)
+
+
+def test_toml_text_parses_back_to_the_same_calibration(calibration):
+    tuned = with_updates(
+        calibration, {"adaptation.schedule_gain": [1e-4, 2.5e-4, 5e-4, 6.2e-3, 0.0125, 1 / 3]}
+    )
+    assert parse_calibration(tomllib.loads(toml_text(tuned))) == tuned
+
+
+def test_saved_file_is_an_ordinary_calibration_file(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    store.save(calibration)
+    assert store.path.read_text().startswith(HEADER_PREFIX)
+    assert load_calibration(store.path) == calibration
+
+
+def test_save_keeps_the_previous_file_and_leaves_no_temporary(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    first = with_updates(calibration, {"references.open_loop_lambda": 1.25})
+    second = with_updates(calibration, {"references.open_loop_lambda": 1.2})
+    store.save(first)
+    store.save(second)
+    assert load_calibration(store.path) == second
+    assert load_calibration(store.previous) == first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["working.toml", "working.toml.prev"]
+
+
+def test_load_returns_the_saved_calibration(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    store.save(calibration)
+    result = store.load()
+    assert result.calibration == calibration
+    assert result.source == store.path
+    assert result.refused == ()
+
+
+def _corrupt_one_byte(path, offset: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0x01
+    path.write_bytes(bytes(data))
+
+
+def test_a_corrupt_file_is_refused_and_the_previous_one_used(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    good = with_updates(calibration, {"references.open_loop_lambda": 1.25})
+    store.save(good)
+    store.save(with_updates(calibration, {"references.open_loop_lambda": 1.2}))
+    _corrupt_one_byte(store.path, len(store.path.read_bytes()) - 5)
+    result = store.load()
+    assert result.calibration == good
+    assert result.source == store.previous
+    assert result.refused == (f"{store.path}: refused: integrity check failed: "
+                              "SHA-256 of the content does not match its header",)  # fmt: skip
+
+
+def test_a_truncated_file_is_refused(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    store.save(calibration)
+    store.path.write_bytes(store.path.read_bytes()[:200])
+    result = store.load()
+    assert result.calibration is None
+    assert "integrity check failed" in result.refused[0]
+
+
+def test_a_file_without_integrity_line_is_refused(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    store.path.write_text(toml_text(calibration))
+    assert "no integrity line" in store.load().refused[0]
+
+
+def test_a_consistent_file_the_model_refuses_is_refused_with_the_rule(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    text = toml_text(calibration).replace("open_loop_lambda = 1.3", "open_loop_lambda = 7.0")
+    body = text.encode()
+    store.path.write_bytes(f"{HEADER_PREFIX}{hashlib.sha256(body).hexdigest()}\n".encode() + body)
+    assert store.load().refused == (f"{store.path}: refused: references.open_loop_lambda = 7.0: must be < 3",)
+
+
+def test_a_layout_check_can_refuse_a_file(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    store.path.write_bytes(serialise(calibration))
+    result = store.load(check=lambda cal: ["adaptation.schedule_gain: shape (3,), the layout has (6,)"])
+    assert result.calibration is None
+    assert result.refused[0].endswith("adaptation.schedule_gain: shape (3,), the layout has (6,)")
+
+
+def test_write_failure_is_a_store_error(calibration, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    store = CalibrationStore(blocker / "working.toml")
+    with pytest.raises(StoreError, match="cannot write"):
+        store.save(calibration)
+
+
+def test_audit_log_records_who_when_what_and_outcome(tmp_path):
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    audit.record("xcp session 1", {"references.open_loop_lambda": (1.3, 1.25)}, "accepted")
+    audit.record("xcp session 1", {"lqg.Q": ((1.0, 2.0), (3.0, 4.0))}, "refused", "gain design refused")
+    lines = (tmp_path / "audit.jsonl").read_text().splitlines()
+    first, second = (json.loads(line) for line in lines)
+    assert first["who"] == "xcp session 1"
+    assert first["changes"] == [{"path": "references.open_loop_lambda", "old": 1.3, "new": 1.25}]
+    assert first["outcome"] == "accepted"
+    assert first["time"].endswith("+00:00")
+    assert second["changes"][0]["old"] == [1.0, 2.0]
+    assert second["reason"] == "gain design refused"
