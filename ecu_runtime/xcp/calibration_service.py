@@ -104,16 +104,25 @@ def _ready() -> bool:
 
 class ProcessDesigner:
     """Runs :func:`design_checked_table` in a child process, spawned here (not at the first write,
-    so it starts before real-time options are applied to the loop) and reused."""
+    so it starts before real-time options are applied to the loop) and reused.
 
-    def __init__(self, timeout_s: float = 30.0) -> None:
+    The start is not waited for: a spawned interpreter importing NumPy/SciPy takes ~1 s here and
+    tens of seconds on an emulated CPU, and the runtime must not wait for it to begin its loop.
+    The first design waits up to `start_timeout_s` for the child, every design up to `timeout_s`.
+    """
+
+    def __init__(self, timeout_s: float = 30.0, start_timeout_s: float = 600.0) -> None:
         self.timeout_s = timeout_s
+        self.start_timeout_s = start_timeout_s
         self._pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=run_in_background
         )
-        self._pool.submit(_ready).result(timeout=timeout_s)
+        self._started: concurrent.futures.Future[bool] | None = self._pool.submit(_ready)
 
     def __call__(self, params: SpeedDesignParameters) -> GainTable:
+        if self._started is not None:
+            self._started.result(timeout=self.start_timeout_s)
+            self._started = None
         return self._pool.submit(design_checked_table, params).result(timeout=self.timeout_s)
 
     def close(self) -> None:
