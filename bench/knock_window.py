@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 from bench_timing import report, time_calls
 from scipy import signal
 
+from ecu_runtime.calibration import load_calibration
 from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.knock import BlendSample, KnockDetector, KnockWindow, OperatingPoint, WindowAssembler
 from ecu_runtime.knock.bandpass import design_bandpass
@@ -31,20 +33,12 @@ DELIVERED_END_DEG = 45.0
 SAMPLES_PER_FRAME = 28  # int16 samples in a 64-byte CAN FD frame after counter, index, scale and E2E
 POINT = OperatingPoint(load_imep_bar=5.0, main_timing_deg_btdc=10.0)
 
+DIESEL_CALIBRATION = Path(__file__).resolve().parents[1] / "calibrations" / "diesel_biodiesel.toml"
+# the shipped [knock] section, without its fitted offset and blend map (fitted here on synthetic data)
 SECTION = {
-    "sample_rate_hz": FS_HZ,
-    "band_low_hz": 3000.0,
-    "band_high_hz": 18000.0,
-    "filter_order": 4,
-    "window_start_deg": -10,
-    "window_end_deg": 40,
-    "knock_int_end_deg": 20.0,
-    "threshold": 0.7,
-    "ratio": 1.5,
+    **load_calibration(DIESEL_CALIBRATION).knock.model_dump(mode="json"),  # type: ignore[union-attr]
     "offset_deg": 0.0,
-    "mfb75_resolution": "degree",
-    "blend_smoothing": "mean",
-    "blend_smoothing_cycles": 40,
+    "blend_map": None,
 }
 
 

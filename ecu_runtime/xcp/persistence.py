@@ -59,7 +59,7 @@ def toml_text(cal: Calibration) -> str:
         if values is None:
             continue
         lines.append(f"[{section}]")
-        lines.extend(f"{key} = {_toml_value(value)}" for key, value in values.items())
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in values.items() if value is not None)
         lines.append("")
     return "\n".join(lines)
 
@@ -73,6 +73,9 @@ def _toml_value(value: Any) -> str:
         return json.dumps(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # nested tables of [knock] (threshold tables, the blend map)
+        items = (f"{key} = {_toml_value(v)}" for key, v in value.items() if v is not None)
+        return "{" + ", ".join(items) + "}"
     raise TypeError(f"no TOML form for {type(value).__name__}")
 
 

@@ -165,9 +165,11 @@ class XcpState:
         peer: str = "xcp",
     ) -> XcpAttachment:
         """``attach_xcp`` for a runtime built from ``self.working``; gains are designed in a child
-        process unless ``designer`` says otherwise."""
+        process unless ``designer`` says otherwise (or there is no key, so no write can come)."""
         process = None
-        if designer is None:
+        if designer is None and secret is None:
+            designer = design_checked_table  # without a key nothing can be written: no worker process
+        elif designer is None:
             process = ProcessDesigner()
             designer = process
         attachment = attach_xcp(

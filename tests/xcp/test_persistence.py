@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -25,6 +26,17 @@ def test_toml_text_parses_back_to_the_same_calibration(calibration):
         calibration, {"adaptation.schedule_gain": [1e-4, 2.5e-4, 5e-4, 6.2e-3, 0.0125, 1 / 3]}
     )
     assert parse_calibration(tomllib.loads(toml_text(tuned))) == tuned
+
+
+def test_a_knock_calibration_with_tables_and_a_blend_map_round_trips(tmp_path):
+    """[knock] has nested tables (the blend map's points) and optional keys left out."""
+    diesel = load_calibration(Path(__file__).resolve().parents[2] / "calibrations" / "diesel_biodiesel.toml")
+    table = {"speed_rpm": [1200.0, 1500.0], "load_imep_bar": [5.0], "values": [[0.7], [0.9]]}
+    tuned = with_updates(diesel, {"knock.threshold": table})
+    assert parse_calibration(tomllib.loads(toml_text(tuned))) == tuned
+    store = CalibrationStore(tmp_path / "working.toml")
+    store.save(tuned)
+    assert store.load().calibration == tuned
 
 
 def test_saved_file_is_an_ordinary_calibration_file(calibration, tmp_path):
