@@ -53,7 +53,9 @@ exchange=$($B sed -n 's/.*vcanvm\.exchange=\([^ ]*\).*/\1/p' /proc/cmdline)
 opts=trans=virtio,version=9p2000.L,msize=512000
 $B mount -t 9p -o $opts,cache=loose hostroot /newroot || die "9p mount of the host root failed"
 for d in proc sys dev; do $B mount --move /$d /newroot/$d || die "cannot move /$d"; done
-$B mount -t tmpfs -o mode=1777 tmpfs /newroot/tmp || die "tmpfs /tmp"
+if ! $B grep -q 'vcanvm.hosttmp=1' /proc/cmdline; then
+    $B mount -t tmpfs -o mode=1777 tmpfs /newroot/tmp || die "tmpfs /tmp"
+fi
 $B mount -t tmpfs -o mode=755 tmpfs /newroot/run || die "tmpfs /run"
 $B mkdir -p /newroot/dev/pts /newroot/dev/shm
 $B mount -t devpts devpts /newroot/dev/pts

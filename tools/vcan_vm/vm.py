@@ -30,7 +30,6 @@ from vcan_vm.native import CAN_FD_MTU
 BOOT_TIMEOUT_S = 240.0
 CONSOLE_TAIL_LINES = 40
 POLL_S = 0.2
-GUEST_TMPFS = (Path("/tmp"), Path("/run"))
 """Fresh in the guest (fast, and UNIX sockets work there): the host's files under them are hidden."""
 
 ESSENTIAL_ENV = frozenset(
@@ -94,16 +93,19 @@ sync
 """
 
 
-def qemu_command(image: GuestImage, exchange: Path) -> list[str]:
+def qemu_command(image: GuestImage, exchange: Path, host_tmp: bool = False) -> list[str]:
     """TCG, not KVM (KVM hangs on this machine kind); `-cpu max` because numpy's wheels need more
     than qemu64's instruction set (SIGILL on import); `tsc=reliable` gives the guest the TSC
-    clocksource (1.2 µs per time.monotonic() instead of 3 µs on HPET)."""
+    clocksource (1.2 µs per time.monotonic() instead of 3 µs on HPET). `host_tmp`: the guest keeps
+    the host's /tmp (shared with the root) instead of a tmpfs, for a checkout that lives there."""
     qemu = shutil.which("qemu-system-x86_64")
     if qemu is None:
         raise VcanVmError("qemu-system-x86_64 not found (apt-get install qemu-system-x86)")
     if re.search(r"[\s,]", str(exchange)):
         raise VcanVmError(f"the exchange dir {exchange} must not contain blanks or commas (VCAN_VM_CACHE)")
     append = f"console=ttyS0 quiet panic=-1 tsc=reliable vcanvm.exchange={exchange}"
+    if host_tmp:
+        append += " vcanvm.hosttmp=1"
     share = "security_model=none,multidevs=remap"
     return [
         qemu,
@@ -142,8 +144,9 @@ def run_in_vm(
     if not argv:
         raise VcanVmError("no command given")
     workdir = (cwd or Path.cwd()).resolve()
-    if any(workdir.is_relative_to(d) for d in GUEST_TMPFS):
-        raise VcanVmError(f"cannot run in {workdir}: the guest has its own empty tmpfs on /tmp and /run")
+    if workdir.is_relative_to(Path("/run")):
+        raise VcanVmError(f"cannot run in {workdir}: the guest has its own empty tmpfs on /run")
+    host_tmp = workdir.is_relative_to(Path("/tmp"))  # a checkout there (CI clones) stays visible
     ensure_packages(VM_PACKAGES + TEST_PACKAGES)
     image = guest_image(rebuild=rebuild)
     runs = cache_root() / "runs"
@@ -153,7 +156,7 @@ def run_in_vm(
         script = exchange / "guest.sh"
         script.write_text(guest_script(argv, workdir, guest_environment(env or {}), exchange))
         script.chmod(0o755)
-        return _boot(image, exchange, timeout_s, echo)
+        return _boot(image, exchange, timeout_s, echo, host_tmp)
     finally:
         if keep:
             log(f"kept {exchange}")
@@ -161,9 +164,9 @@ def run_in_vm(
             shutil.rmtree(exchange, ignore_errors=True)
 
 
-def _boot(image: GuestImage, exchange: Path, timeout_s: float, echo: bool) -> VmResult:
+def _boot(image: GuestImage, exchange: Path, timeout_s: float, echo: bool, host_tmp: bool) -> VmResult:
     console = exchange / "console.log"
-    command = qemu_command(image, exchange)
+    command = qemu_command(image, exchange, host_tmp)
     tails = (
         _Tail(exchange / "stdout", sys.stdout.buffer if echo else None),
         _Tail(exchange / "stderr", sys.stderr.buffer if echo else None),
