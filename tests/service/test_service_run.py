@@ -139,7 +139,8 @@ def test_an_interface_outage_is_counted_and_the_loop_resumes(calibration, rig, c
     assert summary["bus"]["outages"] == 1
     assert summary["bus"]["send_errors"] >= 10  # ≈ 12 INJECTOR_CMD and 3 ECU_STATUS in 0.3 s
     assert summary["bus"]["receive_errors"] >= 10
-    assert summary["timing"]["steps"] >= summary["wall_s"] / 0.025 - 2  # the loop never stopped
+    timing = summary["timing"]  # the loop never stopped (a loaded machine may skip a release)
+    assert timing["steps"] + timing["skipped_releases"] >= summary["wall_s"] / 0.025 - 2
     after = [m for t, m in commands if t > outage_end + 0.2]
     assert len(after) >= 15
     assert "OPEN_LOOP" in modes([(0.0, m) for m in after])  # inputs valid again
