@@ -47,13 +47,14 @@ done < /etc/modules.order
 say "modules loaded"
 exchange=$($B sed -n 's/.*vcanvm\.exchange=\([^ ]*\).*/\1/p' /proc/cmdline)
 [ -n "$exchange" ] || die "no vcanvm.exchange= on the kernel command line"
+hosttmp=$($B sed -n 's/.*vcanvm\.hosttmp=\([^ ]*\).*/\1/p' /proc/cmdline)
 # The root with cache=loose: three Python starts (numpy, scipy, cantools) took 47-73 s instead of
 # 97-142 s with no cache; nothing on the host changes under a run. The run's exchange dir (command
 # output, exit status) without cache, so the host sees the output as it is written.
 opts=trans=virtio,version=9p2000.L,msize=512000
 $B mount -t 9p -o $opts,cache=loose hostroot /newroot || die "9p mount of the host root failed"
 for d in proc sys dev; do $B mount --move /$d /newroot/$d || die "cannot move /$d"; done
-if ! $B grep -q 'vcanvm.hosttmp=1' /proc/cmdline; then
+if [ "$hosttmp" != 1 ]; then  # else the checkout lives in the host's /tmp: keep it visible
     $B mount -t tmpfs -o mode=1777 tmpfs /newroot/tmp || die "tmpfs /tmp"
 fi
 $B mount -t tmpfs -o mode=755 tmpfs /newroot/run || die "tmpfs /run"
