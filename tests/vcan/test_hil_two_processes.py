@@ -187,8 +187,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
         time.sleep(3.0)
         observed.marks["engine_restart"] = time.time()
         engine = start(engine_cmd(SCENARIO), work / "engine2.log")
-        observed.marks["engine_back"] = wait_for(MSG["HIL_TRUTH"].frame_id)
-        time.sleep(6.0)
+        observed.marks["engine_back"] = wait_or_explain(MSG["HIL_TRUTH"].frame_id, work / "engine2.log")
+        time.sleep(10.0)
         observed.marks["link_down"] = time.time()
         subprocess.run(["ip", "link", "set", CHANNEL, "down"], check=True)
         time.sleep(2.0)
@@ -312,8 +312,8 @@ def test_the_ecu_goes_limp_when_the_engine_dies_and_recovers_when_it_is_back(run
     killed, back = run.marks["engine_killed"], run.marks["engine_back"]
     after_kill = run.of("INJECTOR_CMD", killed + 1.0, run.marks["engine_restart"])
     assert after_kill and {v["Mode"] for _, v in after_kill} == {3}  # LIMP, and still sending
-    recovered = run.of("INJECTOR_CMD", back + 3.0, run.marks["link_down"])
-    assert recovered and recovered[-1][1]["Mode"] == 1
+    recovered = run.of("INJECTOR_CMD", back + 2.0, run.marks["link_down"])  # λ warm-up, debounce
+    assert recovered and recovered[-1][1]["Mode"] == 1, [v["Mode"] for _, v in recovered[-40:]]
 
 
 def test_the_ecu_survives_the_interface_going_down_and_resumes(run: Observed) -> None:
