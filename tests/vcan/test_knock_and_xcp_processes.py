@@ -192,8 +192,9 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
 
 def test_every_combustion_cycle_gets_an_ecu_knock_result(run: Session, report_figure) -> None:
     since, until = run.marks["knock_up"], run.marks["knock_until"]
-    cycles = {v["CycleCounter"] for _, v in run.of("CRANK_SYNC", since - 1.0, until - 0.5)}
-    results = {v["CycleCounter"]: v for _, v in run.of("ECU_KNOCK", since - 1.0, until)}
+    # from the ECU's first answer on: cycles sent while its process was still starting have no answer
+    cycles = {v["CycleCounter"] for _, v in run.of("CRANK_SYNC", since, until - 0.5)}
+    results = {v["CycleCounter"]: v for _, v in run.of("ECU_KNOCK", since - 0.1, until)}
     # 12.5 cycles/s at 1500 rpm natively; the emulated guest runs the engine model slower than
     # real time (27 cycles in 8 s measured), so judge every cycle that was sent
     assert len(cycles) >= 10
