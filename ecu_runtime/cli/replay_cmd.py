@@ -12,12 +12,12 @@ from typing import Any
 
 import can
 
-from ecu_runtime.calibration import load_calibration, parse_assignment, with_updates
+from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.output import emit, to_jsonable
+from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
-from ecu_runtime.control.adaptation import Scheme
 from ecu_runtime.replay.log_reader import LogContents, read_log
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import ReplayResult, replay_offline
@@ -35,15 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "log", type=Path, help="python-can log: .log, .asc, .blf, .csv, .trc (optionally .gz)"
     )
     parser.add_argument("--calibration", default=str(DEFAULT_CALIBRATION), help="calibration TOML file")
-    parser.add_argument("--scheme", choices=[s.value for s in Scheme], help="override adaptation.scheme")
-    parser.add_argument(
-        "--set",
-        dest="updates",
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="override one calibration parameter (repeatable), e.g. adaptation.gain_regular=0.0025",
-    )
+    add_override_arguments(parser)
     parser.add_argument("--out", type=Path, help="write the runtime's frames, plots and metrics.json here")
     parser.add_argument(
         "--frames-format", choices=FRAME_FORMATS, default="log", help="format of the frames log"
@@ -72,11 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_offline(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration)
-    updates = dict(parse_assignment(text) for text in args.updates)
-    if args.scheme:
-        updates["adaptation.scheme"] = args.scheme
-    if updates:
-        cal = with_updates(cal, updates)
+    cal = apply_overrides(cal, args)
     started = time.perf_counter()
     log = read_log(args.log)
     load_s = time.perf_counter() - started

@@ -8,9 +8,9 @@ import math
 from pathlib import Path
 
 import hil_sim
-from ecu_runtime.calibration import load_calibration, parse_assignment, with_updates
+from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.output import emit, to_jsonable
-from ecu_runtime.control.adaptation import Scheme
+from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.simulation.knock_matrix import MatrixResult, run_matrix
 from ecu_runtime.simulation.knock_record import knock_stats
 from ecu_runtime.simulation.lockstep import TRANSPORTS, SimulationResult, run_scenario
@@ -24,20 +24,12 @@ DEFAULT_DIESEL_CALIBRATION = CALIBRATIONS / "diesel_biodiesel.toml"
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("sim", help="closed loop on the virtual engine over the virtual bus")
     parser.add_argument("--scenario", default="fuel-switch-step", help="hil_sim scenario name or file")
-    parser.add_argument("--scheme", choices=[s.value for s in Scheme], help="override adaptation.scheme")
     parser.add_argument(
         "--calibration",
         help=f"calibration TOML file (default: {DEFAULT_CALIBRATION.name}, or "
         f"{DEFAULT_DIESEL_CALIBRATION.name} for a scenario with a [diesel] engine)",
     )
-    parser.add_argument(
-        "--set",
-        dest="updates",
-        action="append",
-        default=[],
-        metavar="PATH=VALUE",
-        help="override one calibration parameter (repeatable), e.g. adaptation.gain_regular=0.0025",
-    )
+    add_override_arguments(parser)
     parser.add_argument("--seed", type=int, help="override the scenario's random seed")
     parser.add_argument("--out", type=Path, help="write plots and metrics.json to this directory")
     parser.add_argument(
@@ -56,11 +48,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.model_copy(update={"seed": args.seed})
     default = DEFAULT_DIESEL_CALIBRATION if scenario.diesel is not None else DEFAULT_CALIBRATION
     cal = load_calibration(args.calibration or default)
-    updates = dict(parse_assignment(text) for text in args.updates)
-    if args.scheme:
-        updates["adaptation.scheme"] = args.scheme
-    if updates:
-        cal = with_updates(cal, updates)
+    cal = apply_overrides(cal, args)
     if scenario.matrix is not None:
         matrix = run_matrix(cal, scenario)
         summary = matrix_summary(matrix)
