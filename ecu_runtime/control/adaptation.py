@@ -102,6 +102,16 @@ class FuelGainAdapter:
         self._regressor[:] = self.sigma_base * fuel_air_ratio
         self.z = float(self._regressor[2])
 
+    def adopt(self, old: FuelGainAdapter) -> None:
+        """Continue ``old``'s estimation under new settings: α̂ clamped into the new bounds, the
+        regressor (σ_DS times the filtered fuel/air ratio) rescaled to a new σ_DS, and what is
+        left of the inhibit window, at most the new window."""
+        self.alpha_hat = min(max(old.alpha_hat, self.alpha_min), self.alpha_max)
+        scale = self.sigma_base / old.sigma_base
+        self._regressor = old._regressor * scale
+        self.z = old.z * scale
+        self._inhibit_left = min(old._inhibit_left, self.inhibit_steps)
+
     def notify_transition(self) -> None:
         """An open/closed-loop transition: adaptation pauses for the inhibit window."""
         self._inhibit_left = self.inhibit_steps

@@ -102,6 +102,19 @@ class AfrController:
             adaptation_inhibited=self.adapter.inhibited,
         )
 
+    def adopt_state(self, old: AfrController) -> None:
+        """Take over the running state of ``old`` (a calibration swap between two steps): the
+        estimate x̂, α̂ and the regressor, the last command and, when the tracker gains are the
+        same, the LQ integrator. With new gains the tracker stays disengaged, and the next
+        closed-loop step engages it bumplessly on them (which starts the inhibit window too)."""
+        self.estimator = old.estimator
+        if old.tracker.engaged and self.table is old.table and self.Kr == old.Kr:
+            self.tracker.adopt(old.tracker)
+        self.adapter.adopt(old.adapter)
+        self._u_prev = old._u_prev
+        self._fuel_air_prev = old._fuel_air_prev
+        self._started = old._started
+
     def ethanol_percent(self, alpha_hat: float) -> float:
         return ethanol_content_percent(alpha_hat, self.alpha_blend, self.blend_ethanol_percent)
 

@@ -35,6 +35,12 @@ class LqIntegralTracker:
         self.e = (Kr * r - float(np.dot(Kx, x_hat)) - u_prev) / Ke
         self.engaged = True
 
+    def adopt(self, old: LqIntegralTracker) -> None:
+        """Continue ``old``'s integration (same gains): its integral state and saturation."""
+        self.e = old.e
+        self.engaged = old.engaged
+        self.saturated = old.saturated
+
     def disengage(self) -> None:
         """Back to open loop: the integrator is cleared and not integrated until the next engage."""
         self.e = 0.0

@@ -53,8 +53,15 @@ class FrameRouter:
 
     def __init__(self, dispatcher: RxDispatcher, event_tasks: Sequence[EventTask] = ()) -> None:
         self.dispatcher = dispatcher
-        self.handlers = {frame_id: task for task in event_tasks for frame_id in task.frame_ids}
+        self.handlers: dict[int, EventTask] = {}
         self.event_faults = 0
+        for task in event_tasks:
+            self.add(task)
+
+    def add(self, task: EventTask) -> None:
+        """Route the frames of ``task``'s ids to it from now on (an XCP slave attached later)."""
+        for frame_id in task.frame_ids:
+            self.handlers[frame_id] = task
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
         task = self.handlers.get(msg.arbitration_id)

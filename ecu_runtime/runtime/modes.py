@@ -76,6 +76,12 @@ class ModeManager:
         self._air_per_rpm = settings.nominal_air_g_per_s_per_krpm / 1000.0
         self._air_ratio_gain = min(1.0, settings.sample_time_s / settings.air_ratio_time_constant_s)
 
+    def retune(self, settings: ModeSettings) -> None:
+        """New settings while running (a calibration write); the learned air ratio and the start
+        time are kept, so the warm-up timeout and the MAF fallback carry on."""
+        self.settings = settings
+        self._air_ratio_gain = min(1.0, settings.sample_time_s / settings.air_ratio_time_constant_s)
+
     def decide(self, inputs: SensorInputs, now_s: float) -> ModeDecision:
         s = self.settings
         if self._started_s is None:

@@ -216,7 +216,7 @@ def attach_xcp(
     inner = runtime.executive.inputs
     shared = isinstance(inner, CanInputStage) and inner.bus is bus
     if shared:
-        inner.router.handlers[ids.command] = transport
+        inner.router.add(transport)
     stage = XcpInputStage(inner, runtime.afr, mailbox, transport, poll_bus=not shared)
     runtime.executive.inputs = stage
     runtime.executive.tasks.append(DaqEventTask(transport))

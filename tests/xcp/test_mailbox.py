@@ -11,12 +11,7 @@ from ecu_runtime.control.from_calibration import build_controller, speed_design_
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.runtime.app import mode_settings
 from ecu_runtime.runtime.modes import ModeManager, SensorInputs
-from ecu_runtime.xcp.mailbox import (
-    CalibrationChange,
-    CalibrationMailbox,
-    carry_controller_state,
-    retune_modes,
-)
+from ecu_runtime.xcp.mailbox import CalibrationChange, CalibrationMailbox
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +62,7 @@ def test_running_state_moves_to_the_new_controller(calibration, table):
     old = build_controller(calibration, table)
     run_closed_loop(old, 80)
     new = build_controller(with_updates(calibration, {"references.open_loop_lambda": 1.25}), table)
-    carry_controller_state(old, new)
+    new.adopt_state(old)
     assert new.estimator is old.estimator
     assert new.adapter.alpha_hat == old.adapter.alpha_hat
     assert new.adapter.z == old.adapter.z
@@ -80,7 +75,7 @@ def test_swap_without_a_new_design_continues_exactly(calibration, table):
     run_closed_loop(reference, 60)
     run_closed_loop(swapped, 60)
     replacement = build_controller(calibration, table)
-    carry_controller_state(swapped, replacement)
+    replacement.adopt_state(swapped)
     assert run_closed_loop(replacement, 20) == run_closed_loop(reference, 20)
 
 
@@ -89,7 +84,7 @@ def test_new_tracker_gains_re_engage_bumplessly(calibration, table):
     last_u = run_closed_loop(old, 80)
     retuned = with_updates(calibration, {"lqg.R": 50.0})
     new = build_controller(retuned, GainTable(speed_design_parameters(retuned)))
-    carry_controller_state(old, new)
+    new.adopt_state(old)
     assert not new.tracker.engaged
     first = new.step(1500.0, 5.0, 1.02, 1.0, closed_loop_request=True)
     assert new.tracker.engaged
@@ -100,7 +95,7 @@ def test_alpha_estimate_is_clamped_into_new_bounds(calibration, table):
     old = build_controller(calibration, table)
     old.adapter.alpha_hat = 0.7
     new = build_controller(with_updates(calibration, {"adaptation.alpha_min": 0.8}), table)
-    carry_controller_state(old, new)
+    new.adopt_state(old)
     assert new.adapter.alpha_hat == 0.8
 
 
@@ -111,6 +106,6 @@ def test_mode_settings_are_retuned_in_place(calibration):
     retuned = with_updates(
         calibration, {"references.open_loop_lambda": 1.25, "modes.air_ratio_time_constant_s": 0.05}
     )
-    retune_modes(modes, mode_settings(retuned))
+    modes.retune(mode_settings(retuned))
     assert modes.decide(inputs, 0.025).lambda_reference == 1.25
     assert modes._air_ratio_gain == pytest.approx(0.5)
