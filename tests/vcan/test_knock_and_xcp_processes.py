@@ -6,11 +6,13 @@ in code), the A2L is the one `ecu-runtime a2l` writes, the addresses are read fr
 one ECU_KNOCK per combustion cycle, valid; XCP connect, GET_ID, locked until unlocked, a
 parameter read at its A2L address, a write that changes the running loop (open-loop λ 2.9 → 2.5
 makes PhiCommand 0.4), an out-of-range write refused with the value unchanged, BUILD_CHECKSUM,
-a DAQ list streaming α̂ at the 25 ms event, and after a restart of the ECU the persisted value.
+a DAQ list streaming α̂ at the 25 ms event (set up with pyxcp, its DTOs read off the bus), and
+after a restart of the ECU the persisted value.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import signal
@@ -40,6 +42,7 @@ SECRET = bytes(range(32))
 LAMBDA = "references.open_loop_lambda"
 ERR_OUT_OF_RANGE = 0x22
 ERR_ACCESS_LOCKED = 0x25
+XCP_RESPONSE_ID = 0x7E1
 
 
 @dataclass
@@ -118,6 +121,39 @@ def xcp_session(a2l: str) -> dict[str, object]:
     return results
 
 
+def event_number(a2l: str, name: str) -> int:
+    """Channel number of a DAQ EVENT of the A2L (`/begin EVENT "name" "short" number ...`)."""
+    event = re.search(rf'/begin EVENT "{re.escape(name)}" "[^"]*" (\d+) DAQ', a2l)
+    assert event, name
+    return int(event.group(1))
+
+
+def daq_session(a2l: str) -> dict[str, object]:
+    """α̂ (FLOAT32) and the mode (UBYTE) on the 25 ms event, one ODT without timestamp, set up
+    command by command with pyxcp; the DTOs are read from the bus's candump (pyxcp's own DAQ
+    decoding is not needed for that, and its receive thread is the part that once crashed here)."""
+    alpha, mode = a2l_address(a2l, "afr.alpha_hat"), a2l_address(a2l, "afr.mode")
+    with Master("can", config=pyxcp_config("socketcan", CHANNEL, secret=SECRET, timeout_s=5.0)) as x:
+        x.connect()
+        x.getCommModeInfo()
+        x.cond_unlock("DAQ")
+        x.freeDaq()
+        x.allocDaq(1)
+        x.allocOdt(0, 1)
+        x.allocOdtEntry(0, 0, 2)
+        x.setDaqPtr(0, 0, 0)
+        x.writeDaq(0xFF, 4, 0, alpha)
+        x.writeDaq(0xFF, 1, 0, mode)
+        x.setDaqListMode(0, 0, event_number(a2l, "task_25ms"), 1, 0)
+        x.startStopDaqList(2, 0)  # select list 0
+        started = time.time()
+        x.startStopSynch(1)  # start the selected lists
+        time.sleep(4.0)
+        x.startStopSynch(0)  # stop all
+        stopped = time.time()
+    return {"daq_start": started, "daq_stop": stopped}
+
+
 def read_after_restart(a2l: str) -> dict[str, object]:
     with Master("can", config=pyxcp_config("socketcan", CHANNEL, secret=SECRET, timeout_s=5.0)) as x:
         x.connect()
@@ -164,6 +200,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
         session.marks["knock_until"] = time.time()
         session.results.update(as_master("session", a2l_path))
         session.marks["write"] = float(session.results["write_at"])  # type: ignore[arg-type]
+        session.results.update(as_master("daq", a2l_path))
         time.sleep(2.0)
         session.marks["restart"] = time.time()
         ecu.send_signal(signal.SIGTERM)
@@ -229,6 +266,26 @@ def test_build_checksum_matches_the_uploaded_image(run: Session) -> None:
     assert run.results["checksum"] == run.results["image_crc"]
 
 
+def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure) -> None:
+    start, stop = float(run.results["daq_start"]), float(run.results["daq_stop"])  # type: ignore[arg-type]
+    window = [(t, d) for t, i, d in run.frames if i == XCP_RESPONSE_ID and start - 0.1 < t < stop + 0.1]
+    dtos = [(t, d) for t, d in window if d[:1] == b"\0"]  # PID 0; responses start with 0xFF
+    periods = sorted(b[0] - a[0] for a, b in itertools.pairwise(dtos))
+    report_figure(
+        f"DAQ: {len(dtos)} DTOs in {stop - start:.1f} s, median period "
+        f"{1e3 * periods[len(periods) // 2]:.1f} ms"
+        if periods
+        else "DAQ: no DTO"
+    )
+    assert len(dtos) >= 0.8 * (stop - start) / 0.025
+    assert all(len(d) == 6 for _, d in dtos)  # PID, FLOAT32 α̂, UBYTE mode: nothing padded
+    assert periods[len(periods) // 2] == pytest.approx(0.025, abs=0.003)
+    status = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", start, stop)]
+    streamed = [struct.unpack_from("<f", d, 1)[0] for _, d in dtos]
+    assert status and min(status) - 1e-3 <= min(streamed) <= max(streamed) <= max(status) + 1e-3
+    assert {d[5] for _, d in dtos} == {1}  # OPEN_LOOP
+
+
 def test_the_accepted_value_is_persisted_across_a_restart(run: Session) -> None:
     assert run.results["after_restart"] == 2.5
     after = run.of("INJECTOR_CMD", run.marks["restarted"] + 2.0, run.marks["end"])
@@ -238,4 +295,5 @@ def test_the_accepted_value_is_persisted_across_a_restart(run: Session) -> None:
 if __name__ == "__main__":  # one master session, run by `as_master` in its own process
     action, a2l_file = sys.argv[1], Path(sys.argv[2])
     text = a2l_file.read_text()
-    print(json.dumps(xcp_session(text) if action == "session" else read_after_restart(text)))
+    sessions = {"session": xcp_session, "daq": daq_session, "after-restart": read_after_restart}
+    print(json.dumps(sessions[action](text)))
