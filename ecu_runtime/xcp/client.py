@@ -165,6 +165,11 @@ class CalibrationClient(AbstractContextManager["CalibrationClient"]):
         try:
             with self._errors("DISCONNECT"):
                 self._master.disconnect()
+        except ClientError:
+            if exc is None:
+                raise
+            # the session failed already (e.g. a write timed out and the ECU is still busy with it):
+            # that error is the one to report, not the DISCONNECT refused after it
         finally:
             self._master.__exit__(None, None, None)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import struct
+from concurrent.futures import Future
 
 import pytest
 from pya2l import model
@@ -109,8 +110,8 @@ def test_cal_set_writes_atomically_and_reads_back(ecu, key_file, capsys):
         "adaptation.alpha_min=1.05",
         "adaptation.alpha_max=1.6",
         "adaptation.alpha_initial=1.2",
-    ]
-    assert cli([*argv, "--key-file", str(key_file), "--json", *bus]) == 0
+    ]  # a generous timeout: the write's three fsyncs take seconds on a loaded machine's disk
+    assert cli([*argv, "--timeout", "10", "--key-file", str(key_file), "--json", *bus]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["blocks"] == [["adaptation.alpha_min", "adaptation.alpha_max", "adaptation.alpha_initial"]]
     assert result["written"] == {
@@ -119,6 +120,18 @@ def test_cal_set_writes_atomically_and_reads_back(ecu, key_file, capsys):
         "adaptation.alpha_initial": 1.2,
     }
     assert len(stack.audit.entries()) == 1
+
+
+def test_a_write_left_unanswered_is_the_error_reported_not_the_disconnect_after_it(
+    ecu, key_file, capsys, monkeypatch
+):
+    stack, bus = ecu
+    monkeypatch.setattr(stack.service, "submit_updates", lambda updates, who: Future())  # never done
+    argv = ["cal", "set", "references.open_loop_lambda=1.25", "--timeout", "0.5", "--key-file", str(key_file)]
+    assert cli([*argv, *bus]) == 2
+    err = capsys.readouterr().err
+    assert "references.open_loop_lambda: no answer from the ECU" in err
+    assert "DISCONNECT" not in err  # refused with ERR_CMD_BUSY while the write is pending
 
 
 def test_cal_set_of_a_refused_value_fails_with_the_reason(ecu, key_file, capsys):
