@@ -18,7 +18,15 @@ from cantools.database.can import Database, Message
 
 from hil_sim.e2e import COUNTER_MODULUS, crc8
 
-__all__ = ["FRAME_LENGTH", "SignalPacker", "SimFrame", "TxMessage", "default_dbc_path", "load_dbc"]
+__all__ = [
+    "FRAME_LENGTH",
+    "SignalPacker",
+    "SignalReader",
+    "SimFrame",
+    "TxMessage",
+    "default_dbc_path",
+    "load_dbc",
+]
 
 FRAME_LENGTH = 8
 E2E_FIELDS = {"Checksum": (0, 8), "Counter": (8, 4)}  # (start bit, length) fixed by the contract
@@ -122,6 +130,24 @@ class SignalPacker:
             raw = choices[value] if value.__class__ is str else round((value - offset) / scale)
             word |= (top if raw > top else 0 if raw < 0 else raw) << shift
         return word
+
+
+class SignalReader:
+    """One physical signal of an 8-byte payload, compiled from its cantools definition: the
+    engine reads only InjectorPulse of each command, and ``Message.decode`` of all four signals
+    costs more than the rest of the command's handling. Same value as cantools' decode (tested)."""
+
+    __slots__ = ("_mask", "_offset", "_scale", "_shift")
+
+    def __init__(self, message: Message, name: str) -> None:
+        signal = message.get_signal_by_name(name)
+        if signal.byte_order != "little_endian" or signal.is_signed or signal.is_float:
+            raise ValueError(f"{message.name}.{name}: only Intel unsigned integer signals are supported")
+        self._shift, self._mask = signal.start, (1 << signal.length) - 1
+        self._scale, self._offset = signal.scale, signal.offset
+
+    def __call__(self, data: bytes | bytearray) -> float:
+        return ((int.from_bytes(data, "little") >> self._shift) & self._mask) * self._scale + self._offset
 
 
 class TxMessage:

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import can
 
-from hil_sim.codec import SimFrame, TxMessage, load_dbc
+from hil_sim.codec import SignalReader, SimFrame, TxMessage, load_dbc
 from hil_sim.combustion import (
     REFERENCE_SPEED_RPM,
     air_mass_flow_g_per_s,
@@ -113,6 +113,7 @@ class VirtualEngine:
         self._bus = bus
         db = load_dbc(dbc_path)
         self._cmd = db.get_message_by_name(INJECTOR_CMD)
+        self._read_pulse = SignalReader(self._cmd, "InjectorPulse")
         self._tx_speed, self._tx_maf, self._tx_lambda, self._tx_lnt = (
             TxMessage(db.get_message_by_name(name), TICK_S, fd)
             for name in ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST")
@@ -445,7 +446,7 @@ class VirtualEngine:
         if last is not None and counter != (last + 1) % 16:
             self._counter_gaps += 1
         self._last_command_counter = counter
-        self._pulse_ms = float(self._cmd.decode_simple(bytes(data), decode_choices=False)["InjectorPulse"])
+        self._pulse_ms = self._read_pulse(data)
         self._commands_applied += 1
 
     def _send_frames(self, tick: int) -> None:

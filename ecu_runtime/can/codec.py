@@ -69,23 +69,23 @@ def raw_encoder(message: Message) -> Callable[[Mapping[str, float | str]], bytes
     """Payload of physical values (value-table names allowed), every signal given, for hot paths.
 
     Equal to ``message.encode(values, scaling=True, padding=False, strict=False)`` (the tests
-    compare them over every message) at a third of its cost: each value goes through its signal's
-    own cantools conversion, then one pack with the compiled Intel layout (`raw_decoder`'s twin).
+    compare them over every message) at a fifth of its cost: a number becomes raw by its signal's
+    scale and offset (what cantools' integer conversion computes, without its method calls), a
+    value-table name through the signal's own conversion, then one pack with the compiled Intel
+    layout (`raw_decoder`'s twin).
     """
     if message.is_multiplexed() or any(s.byte_order != "little_endian" for s in message.signals):
         raise ContractError(f"{message.name}: the send path takes plain Intel messages only")
+    if any(s.is_float for s in message.signals):
+        raise ContractError(f"{message.name}: the send path takes integer signals only")
     pack = create_encode_decode_formats(message.signals, message.length).little_endian.pack
-    conversions = [(s.name, s.conversion) for s in message.signals]
+    fields = [(s.name, s.offset, s.scale, s.conversion.choice_to_number) for s in message.signals]
 
     def encode(values: Mapping[str, float | str]) -> bytes:
-        raw: dict[str, int | float] = {}
-        for name, conversion in conversions:
+        raw: dict[str, int] = {}
+        for name, offset, scale, choice_to_number in fields:
             value = values[name]
-            raw[name] = (
-                conversion.choice_to_number(value)
-                if isinstance(value, str)
-                else conversion.numeric_scaled_to_raw(value)
-            )
+            raw[name] = choice_to_number(value) if value.__class__ is str else round((value - offset) / scale)
         return pack(raw)[::-1]
 
     return encode

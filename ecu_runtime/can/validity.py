@@ -197,6 +197,12 @@ class RxMessageMonitor:
         t = self._tracks[name]
         return SignalState(t.value, t.valid, t.reason, t.last_good_s)
 
+    def valid_value(self, name: str) -> float | None:
+        """The signal's value if it is valid, else None: `signal` without the snapshot, for the
+        25 ms step (KeyError for a name not in the message)."""
+        track = self._tracks[name]
+        return track.value if track.valid else None
+
     def on_frame(self, data: bytes | bytearray, t_s: float) -> bool:
         """Check and take one frame received at `t_s`; True if accepted (fresh and intact).
 

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import can
 
 from ecu_runtime.can.codec import TxMessage
-from ecu_runtime.can.validity import RxMessageMonitor, SignalState
+from ecu_runtime.can.validity import RxMessageMonitor
 from ecu_runtime.control.afr_controller import AfrController
 from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, SensorInputs
 
@@ -36,10 +36,6 @@ class AfrStatus(NamedTuple):
     adaptation_active: bool
 
 
-def _valid_value(state: SignalState) -> float | None:
-    return state.value if state.valid else None
-
-
 class SensorReader:
     """Turns the RX monitors of the four consumed messages into one step's `SensorInputs`."""
 
@@ -53,13 +49,13 @@ class SensorReader:
         self.speed, self.maf, self.lambda_, self.regen = speed, maf, lambda_, regen
 
     def read(self) -> SensorInputs:
-        request = self.regen.signal("RegenRequest")
+        regen = self.regen.valid_value
         return SensorInputs(
-            speed_rpm=_valid_value(self.speed.signal("EngineSpeed")),
-            air_g_per_s=_valid_value(self.maf.signal("AirMassFlow")),
-            lambda_measured=_valid_value(self.lambda_.signal("Lambda")),
-            regen_requested=request.valid and request.value == 1,
-            target_lambda=_valid_value(self.regen.signal("TargetLambda")),
+            speed_rpm=self.speed.valid_value("EngineSpeed"),
+            air_g_per_s=self.maf.valid_value("AirMassFlow"),
+            lambda_measured=self.lambda_.valid_value("Lambda"),
+            regen_requested=regen("RegenRequest") == 1,
+            target_lambda=regen("TargetLambda"),
         )
 
 

@@ -18,7 +18,7 @@ class LatencyHistogram:
     """Counts of durations in 10 µs bins; exact max, percentile to one bin."""
 
     def __init__(self) -> None:
-        self.counts = np.zeros(N_BINS + 1, dtype=np.int64)
+        self.counts = [0] * (N_BINS + 1)  # a list: one increment per step, 5x cheaper than numpy's
         self.count = 0
         self.max_s = 0.0
 
@@ -26,7 +26,8 @@ class LatencyHistogram:
         index = int(duration_s / BIN_S) if duration_s > 0.0 else 0
         self.counts[index if index < N_BINS else N_BINS] += 1
         self.count += 1
-        self.max_s = max(self.max_s, duration_s)
+        if duration_s > self.max_s:
+            self.max_s = duration_s
 
     def percentile(self, q: float) -> float:
         """Upper edge of the bin holding the q-th percentile (0 when empty, the max past 100 ms)."""

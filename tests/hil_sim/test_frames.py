@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hil_sim import load_scenario
-from hil_sim.codec import SignalPacker
+from hil_sim.codec import SignalPacker, SignalReader
 from tests.hil_sim.conftest import DB, Rig, reference_checksum
 
 SENT = ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST", "HIL_TRUTH")
@@ -106,6 +106,18 @@ def test_signal_packer_encodes_like_cantools(name: str, page: int | None) -> Non
         if page is not None:
             values["TruthPage"] = page
         assert packer.pack(values) == int.from_bytes(message.encode(values, strict=False), "little")
+
+
+def test_signal_reader_decodes_the_injector_pulse_like_cantools() -> None:
+    message = DB.get_message_by_name("INJECTOR_CMD")
+    read = SignalReader(message, "InjectorPulse")
+    pulse = message.get_signal_by_name("InjectorPulse")
+    rng = np.random.default_rng(3)
+    for raw in [0, 1, *rng.integers(0, 1 << pulse.length, 300), (1 << pulse.length) - 1]:
+        data = bytes(rng.integers(0, 256, 8, dtype=np.uint8))
+        word = int.from_bytes(data, "little") & ~(((1 << pulse.length) - 1) << pulse.start)
+        data = (word | int(raw) << pulse.start).to_bytes(8, "little")
+        assert read(data) == message.decode(data, decode_choices=False, scaling=True)["InjectorPulse"]
 
 
 def test_multiplexed_message_needs_a_page_and_a_plain_one_refuses_it() -> None:
