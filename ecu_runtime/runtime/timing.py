@@ -26,8 +26,7 @@ class LatencyHistogram:
         index = int(duration_s / BIN_S) if duration_s > 0.0 else 0
         self.counts[index if index < N_BINS else N_BINS] += 1
         self.count += 1
-        if duration_s > self.max_s:
-            self.max_s = duration_s
+        self.max_s = max(self.max_s, duration_s)
 
     def percentile(self, q: float) -> float:
         """Upper edge of the bin holding the q-th percentile (0 when empty, the max past 100 ms)."""
