@@ -1,12 +1,14 @@
 """Cost of the knock task's signal processing per crank-angle window, and what the band-pass choice costs.
 
 Prints µs per window (median, p99, max) of the whole KnockDetector.process (zero-phase band-pass,
-KnockIntCA/KnockInt, the (4.7)-(4.9) rule, blend map and smoothing) at 1500 and 6000 rpm, its parts,
-and the assembly of the window from its frames; in the same run, as the comparison, a causal
-single-pass ``sosfilt`` in place of ``sosfiltfilt``. Then how the cost scales with speed (samples
-per window) and with cylinder count (windows per second, as a share of one core), the one-off
-design cost for a sample rate met for the first time, and the MFB75 bias of the two filter choices
-on synthetic bursts. Prints figures, never gates. Run: python bench/knock_window.py [--windows N]
+KnockIntCA/KnockInt, MFB75 by the shipped method, blend map and smoothing) at 1500 and 6000 rpm,
+the same with the other MFB75 method, the parts (both MFB75 methods: the (4.7)-(4.9) rule and the
+cumulative-crossing estimator) and the assembly of the window from its frames; in the same run, as
+the comparison, a causal single-pass ``sosfilt`` in place of ``sosfiltfilt``. Then how the cost
+scales with speed (samples per window) and with cylinder count (windows per second, as a share of
+one core), the one-off design cost for a sample rate met for the first time, and the MFB75 bias of
+the two filter choices on synthetic bursts (rule method). Prints figures, never gates.
+Run: python bench/knock_window.py [--windows N]
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.knock import BlendSample, KnockDetector, KnockWindow, OperatingPoint, WindowAssembler
 from ecu_runtime.knock.bandpass import design_bandpass
 from ecu_runtime.knock.blend import fit_blend_map
+from ecu_runtime.knock.cumulative import CumulativeMap
 from ecu_runtime.knock.integrals import CrankIntegrator
 from ecu_runtime.knock.mfb75 import detect_mfb75_degree
 
@@ -34,7 +37,8 @@ SAMPLES_PER_FRAME = 28  # int16 samples in a 64-byte CAN FD frame after counter,
 POINT = OperatingPoint(load_imep_bar=5.0, main_timing_deg_btdc=10.0)
 
 DIESEL_CALIBRATION = Path(__file__).resolve().parents[1] / "calibrations" / "diesel_biodiesel.toml"
-# the shipped [knock] section, without its fitted offset and blend map (fitted here on synthetic data)
+# the shipped [knock] section (its MFB75 method and cumulative map), without its fitted offset and
+# blend map (fitted here on synthetic data)
 SECTION = {
     **load_calibration(DIESEL_CALIBRATION).knock.model_dump(mode="json"),  # type: ignore[union-attr]
     "offset_deg": 0.0,
@@ -60,7 +64,7 @@ def burst_window(
 
 
 def section_with_blend_map() -> KnockSection:
-    """The paper's section plus a blend map fitted on synthetic B0/B50/B100 cycles at 1500 and 6000 rpm."""
+    """The shipped section plus a blend map fitted on synthetic B0/B50/B100 cycles at 1500 and 6000 rpm."""
     plain = KnockDetector(KnockSection.model_validate(SECTION))
     rng = np.random.default_rng(1)
     samples = []
@@ -114,8 +118,11 @@ def median_us(samples_ns: list[int]) -> float:
 
 
 def filter_bias(causal: bool) -> dict[tuple[float, float], float]:
-    """Mean detected - true onset (°) over onsets 3-15° ATDC, per (resonance, speed)."""
-    detector = KnockDetector(KnockSection.model_validate({**SECTION, "mfb75_resolution": "interpolated"}))
+    """Mean detected - true onset (°) over onsets 3-15° ATDC, per (resonance, speed), by the rule: the
+    bursts' onset is what (4.7)-(4.9) locates (the cumulative map is fitted to the engine, not to them)."""
+    detector = KnockDetector(
+        KnockSection.model_validate({**SECTION, "mfb75_method": "rule", "mfb75_resolution": "interpolated"})
+    )
     if causal:
         detector.bandpass.apply = lambda x, fs: signal.sosfilt(detector.bandpass.sos(fs), x)  # type: ignore[method-assign]
     out = {}
@@ -139,12 +146,17 @@ def bench_speed(section: KnockSection, speed: float, count: int) -> None:
     n = windows[0].samples.size
     span = DELIVERED_END_DEG - DELIVERED_START_DEG
     print(f"--- {speed:.0f} rpm: {n} samples per window ({n / span:.2f} per degree), fs = {FS_HZ:.0f} Hz")
-    detector = KnockDetector(section)
-    time_calls(lambda k: detector.process(windows[k % len(windows)], POINT), 500)
-    report(
-        "whole window (KnockDetector.process)",
-        time_calls(lambda k: detector.process(windows[k % 400], POINT), count),
-    )
+    other = "rule" if section.mfb75_method == "cumulative" else "cumulative"
+    for method in (section.mfb75_method, other):
+        detector = KnockDetector(
+            KnockSection.model_validate({**section.model_dump(mode="json"), "mfb75_method": method})
+        )
+
+        def process(k: int, detector: KnockDetector = detector) -> object:
+            return detector.process(windows[k % len(windows)], POINT)
+
+        time_calls(process, 500)
+        report(f"whole window, MFB75 by {method:<10}", time_calls(process, count))
     sos = detector.bandpass.sos(FS_HZ)
     x = windows[0].samples
     report("  band-pass, zero phase", time_calls(lambda k: detector.bandpass.apply(x, FS_HZ), count))
@@ -161,6 +173,12 @@ def bench_speed(section: KnockSection, speed: float, count: int) -> None:
         "  MFB75 rule (4.7)-(4.9)",
         time_calls(lambda k: detect_mfb75_degree(per_degree, -10, 0.7, 1.5), count),
     )
+    if section.cumulative is not None:
+        estimator = CumulativeMap(section.cumulative, -10, 40)
+        report(
+            "  MFB75 cumulative crossings + map",
+            time_calls(lambda k: estimator.mfb75(per_degree, speed, 5.0, 10.0, 0.0), count),
+        )
     blend = detector.blend_map
     assert blend is not None
     report(

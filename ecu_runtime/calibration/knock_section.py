@@ -9,6 +9,12 @@ fields reported as one ``field = value: rule`` line each.
 1° (Section 4.4, last paragraph). The blend map is a set of reference operating points rather than a
 grid, because the conditions it is fitted at (Table 4-2: pilot injections only at a 4° main timing)
 do not form one.
+
+``mfb75_method`` selects how MFB75 is located: ``"rule"`` is the paper's (4.7)-(4.9) plus
+``offset_deg``; ``"cumulative"`` reads the whole KnockIntCA trace (the degrees where its cumulative
+sum reaches calibrated fractions of the window total) and maps them to MFB75 with the fitted
+``cumulative`` map over the commanded operating point, because on an engine whose knock peaks before
+MFB75, and with a pilot, the rule's sustained rise is often missing (docs/knock.md, Results).
 """
 
 from __future__ import annotations
@@ -33,15 +39,20 @@ __all__ = [
     "BlendMapSection",
     "BlendPoint",
     "BlendSmoothing",
+    "CumulativeMapSection",
+    "CumulativePoint",
     "KnockSection",
+    "Mfb75Method",
     "Mfb75Resolution",
     "ScalarOrTable",
     "SpeedLoadTable",
 ]
 
+Mfb75Method = Literal["rule", "cumulative"]
 Mfb75Resolution = Literal["degree", "interpolated"]
 BlendSmoothing = Literal["mean", "median", "ewma"]
 PositiveReal = Annotated[Real, Field(gt=0)]
+Share = Annotated[Real, Field(gt=0, lt=1)]
 
 
 def _strictly_increasing(name: str, values: tuple[float, ...]) -> None:
@@ -189,6 +200,83 @@ class BlendMapSection(Section):
         return self
 
 
+class CumulativePoint(Section):
+    """The fitted MFB75 estimator at one commanded operating point (see knock.cumulative).
+
+    MFB75 = intercept_deg + Σ_k crossing_gains[k] · θ_k + log_integral_gain_deg · ln(total), with
+    θ_k the crank angle where the cumulative KnockIntCA reaches fractions[k] of the window total.
+    """
+
+    speed_rpm: PositiveReal = Field(description="Engine speed of this reference point, rpm.")
+    load_imep_bar: PositiveReal = Field(description="Load of this reference point (IMEP), bar.")
+    main_timing_deg_btdc: Real = Field(description="Main injection timing, crank degrees before TDC.")
+    pilot_pulse_ms: NonNegativeReal = Field(description="Pilot injection pulse, ms (0: no pilot).")
+    intercept_deg: Real = Field(description="Constant term of the estimate, crank degrees after TDC.")
+    crossing_gains: tuple[Real, ...] = Field(
+        min_length=1,
+        description="Weight of each crossing angle in the estimate, in the order of "
+        "cumulative.fractions, dimensionless (degree of MFB75 per degree of crossing).",
+    )
+    log_integral_gain_deg: Real = Field(
+        description="Weight of ln(window total of KnockIntCA) in the estimate, crank degrees per unit "
+        "of the logarithm (stronger knock shifts the energy, hence the crossings, towards the premixed "
+        "burn)."
+    )
+
+
+class CumulativeMapSection(Section):
+    """MFB75 from the shape of the whole KnockIntCA trace, fitted per commanded operating point.
+
+    Between reference points the estimates are weighted by inverse squared distance in the operating
+    space scaled by the four ``*_scale`` values (as the blend map); at a reference point, that
+    point's estimator alone.
+    """
+
+    fractions: tuple[Share, ...] = Field(
+        min_length=1,
+        description="Shares of the window total of KnockIntCA whose crossing angles are the "
+        "estimator's inputs, dimensionless, strictly increasing within (0, 1).",
+    )
+    min_window_integral: PositiveReal = Field(
+        description="Smallest window total of KnockIntCA (window_start_deg .. window_end_deg - 1) for "
+        "which MFB75 is located, signal units × crank degrees; a quieter window has no combustion knock "
+        "whose shape could be read (a misfire), and gets no MFB75."
+    )
+    speed_scale_rpm: PositiveReal = Field(description="Speed difference counted as one distance unit, rpm.")
+    load_scale_bar: PositiveReal = Field(description="Load difference counted as one distance unit, bar.")
+    main_timing_scale_deg: PositiveReal = Field(
+        description="Main-timing difference counted as one distance unit, crank degrees."
+    )
+    pilot_pulse_scale_ms: PositiveReal = Field(
+        description="Pilot-pulse difference counted as one distance unit, ms."
+    )
+    points: tuple[CumulativePoint, ...] = Field(min_length=1, description="Reference operating points.")
+
+    @field_validator("fractions")
+    @classmethod
+    def _check_fractions(cls, fractions: tuple[float, ...]) -> tuple[float, ...]:
+        _strictly_increasing("fractions", fractions)
+        return fractions
+
+    @model_validator(mode="after")
+    def _check_points(self) -> CumulativeMapSection:
+        needed = len(self.fractions)
+        problems = []
+        seen: dict[tuple[float, float, float, float], int] = {}
+        for index, point in enumerate(self.points):
+            count = len(point.crossing_gains)
+            if count != needed:
+                problems.append(
+                    f"points[{index}].crossing_gains: needs {needed} entries (one per fraction), has {count}"
+                )
+            key = (point.speed_rpm, point.load_imep_bar, point.main_timing_deg_btdc, point.pilot_pulse_ms)
+            if key in seen:
+                problems.append(f"points[{index}]: same operating point {key!r} as points[{seen[key]}]")
+            seen.setdefault(key, index)
+        raise_cross_field(problems)
+        return self
+
+
 class KnockSection(Section):
     """Knock-sensor signal processing of Chapter 4: band-pass, crank-degree integrals, MFB75, blend."""
 
@@ -220,19 +308,20 @@ class KnockSection(Section):
     )
     threshold: ScalarOrTable = Field(
         description="KnockIntCA_Thresh of (4.7)-(4.8), signal units × crank degrees (0.7); a number or a "
-        "speed × load table; must be > 0."
+        "speed × load table; must be > 0. Used by mfb75_method 'rule'."
     )
     ratio: PositiveReal = Field(
         description="The paper's α of (4.9): KnockIntCA(i) must be at least ratio × the mean of "
-        "KnockIntCA(1..i), dimensionless (1.5). Not the fuel gain."
+        "KnockIntCA(1..i), dimensionless (1.5). Not the fuel gain. Used by mfb75_method 'rule'."
     )
     offset_deg: ScalarOrTable = Field(
         description="Added to the detected MFB75, crank degrees (the paper's offset map over speed and "
-        "load, Section 4.4); a number or a speed × load table."
+        "load, Section 4.4); a number or a speed × load table. Used by mfb75_method 'rule'."
     )
     mfb75_resolution: Mfb75Resolution = Field(
         description="'degree': the crank degree i of (4.7)-(4.9), as the paper; 'interpolated': where "
-        "KnockIntCA crosses the threshold between degrees i-1 and i (bin centres), a fraction of a degree."
+        "KnockIntCA crosses the threshold between degrees i-1 and i (bin centres), a fraction of a degree. "
+        "Used by mfb75_method 'rule'."
     )
     blend_smoothing: BlendSmoothing = Field(
         description="How per-cycle blend estimates are smoothed: 'mean' or 'median' of the last "
@@ -255,6 +344,18 @@ class KnockSection(Section):
     pilot_pulse_ms: NonNegativeReal = Field(
         description="Pilot injection pulse the ECU commands, ms (0: no pilot; Table 4-2: 0.25-0.35); "
         "an axis of the blend map."
+    )
+    mfb75_method: Mfb75Method = Field(
+        default="rule",
+        description="How MFB75 is located: 'rule', the paper's (4.7)-(4.9) with threshold, ratio, "
+        "mfb75_resolution and offset_deg; 'cumulative', the crossing angles of the cumulative KnockIntCA "
+        "mapped to MFB75 by the cumulative map (needs [knock.cumulative]). The blend map is fitted with "
+        "the MFB75 of one method and belongs to it.",
+    )
+    cumulative: CumulativeMapSection | None = Field(
+        default=None,
+        description="The fitted estimator of mfb75_method 'cumulative' over the commanded operating "
+        "point; may be present with 'rule' (kept for switching back).",
     )
 
     @model_validator(mode="after")
@@ -283,5 +384,10 @@ class KnockSection(Section):
         problems.extend(
             f"threshold = {value!r}: must be > 0" for value in _table_values(self.threshold) if value <= 0
         )
+        if self.mfb75_method == "cumulative" and self.cumulative is None:
+            problems.append(
+                "mfb75_method = 'cumulative': needs the [knock.cumulative] map (fractions, "
+                "min_window_integral, scales, points)"
+            )
         raise_cross_field([p for p in problems if p])
         return self

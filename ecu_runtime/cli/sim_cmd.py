@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
         plot_run(result.trace, f"{result.scenario}, {result.scheme} scheme", args.out)
         if result.knock is not None and cal.knock is not None:
             example = result.knock_examples[-1] if result.knock_examples else None
-            threshold = cal.knock.threshold if isinstance(cal.knock.threshold, float) else math.nan
+            rule = cal.knock.mfb75_method == "rule" and isinstance(cal.knock.threshold, float)
+            threshold = cal.knock.threshold if rule else math.nan  # no single line to draw otherwise
             plot_knock(result.knock, example, threshold, result.scenario, args.out)
     return emit(summary, args.json, as_table)
 

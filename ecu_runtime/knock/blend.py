@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ecu_runtime.calibration.knock_section import BlendMapSection, BlendPoint, BlendSmoothing
+from ecu_runtime.knock.maps import ReferenceWeights, axis_scale
 
 __all__ = [
     "BlendMap",
@@ -33,9 +34,6 @@ __all__ = [
     "fit_blend_map",
     "nearest_class",
 ]
-
-_SAME_POINT = 1e-12
-"""Scaled squared distance below which the operating point is taken as the reference point itself."""
 
 
 def blend_class_name(fraction: float) -> str:
@@ -53,13 +51,9 @@ class BlendMap:
 
     def __init__(self, section: BlendMapSection) -> None:
         self.classes = section.classes
-        scales = np.array(
-            [section.speed_scale_rpm, section.main_timing_scale_deg, section.pilot_pulse_scale_ms]
-        )
-        self._scales = scales
-        self._coords = (
-            np.array([(p.speed_rpm, p.main_timing_deg_btdc, p.pilot_pulse_ms) for p in section.points])
-            / scales
+        self._weights = ReferenceWeights(
+            [(p.speed_rpm, p.main_timing_deg_btdc, p.pilot_pulse_ms) for p in section.points],
+            (section.speed_scale_rpm, section.main_timing_scale_deg, section.pilot_pulse_scale_ms),
         )
         self._knock_int = np.array([p.knock_int for p in section.points])
         self._mfb75 = np.array([p.mfb75_deg for p in section.points])
@@ -76,15 +70,7 @@ class BlendMap:
         Inverse-squared-distance weighting (Shepard) of the reference points in the scaled
         operating space; at a reference point, that point's values.
         """
-        here = np.array([speed_rpm, main_timing_deg_btdc, pilot_pulse_ms]) / self._scales
-        distance2 = ((self._coords - here) ** 2).sum(axis=1)
-        nearest = int(np.argmin(distance2))
-        if distance2[nearest] < _SAME_POINT:
-            weights = np.zeros_like(distance2)
-            weights[nearest] = 1.0
-        else:
-            weights = 1.0 / distance2
-            weights /= weights.sum()
+        weights = self._weights((speed_rpm, main_timing_deg_btdc, pilot_pulse_ms))
         knock_int = weights @ self._knock_int
         mfb75 = weights @ self._mfb75
         knock_spread, mfb75_spread = weights @ self._spreads
@@ -186,12 +172,6 @@ class BlendSample:
     blend_fraction: float
 
 
-def _axis_scale(values: Iterable[float]) -> float:
-    """Smallest gap between distinct calibration values on an axis, so neighbours are one unit apart."""
-    distinct = np.unique(np.asarray(list(values), dtype=float))
-    return float(np.diff(distinct).min()) if distinct.size > 1 else 1.0
-
-
 def fit_blend_map(
     samples: Iterable[BlendSample],
     classes: tuple[float, ...] = (0.0, 0.5, 1.0),
@@ -219,9 +199,9 @@ def fit_blend_map(
     points = [_fit_point(key, by_class, classes) for key, by_class in sorted(groups.items())]
     return BlendMapSection(
         classes=tuple(float(c) for c in classes),
-        speed_scale_rpm=_axis_scale(key[0] for key in groups),
-        main_timing_scale_deg=_axis_scale(key[1] for key in groups),
-        pilot_pulse_scale_ms=_axis_scale(key[2] for key in groups),
+        speed_scale_rpm=axis_scale(key[0] for key in groups),
+        main_timing_scale_deg=axis_scale(key[1] for key in groups),
+        pilot_pulse_scale_ms=axis_scale(key[2] for key in groups),
         points=tuple(points),
     )
 

@@ -1,13 +1,16 @@
 """The knock task's signal processing for one cycle: window → MFB75, KnockInt, blend (Chapter 4).
 
 Band-pass (Section 4.3) → rectify → KnockIntCA per crank degree (4.6) and KnockInt (4.5) →
-MFB75 by (4.7)-(4.9), plus the calibrated offset → per-cycle blend fraction from KnockInt and MFB75
-together → smoothing over cycles. No CAN and no scheduling here: the caller feeds windows from
-:class:`~ecu_runtime.knock.window.WindowAssembler` with the operating point the ECU commanded.
+MFB75 by the calibrated method (``mfb75_method``: the rule (4.7)-(4.9) plus the offset, or the
+cumulative-crossing estimator of :mod:`~ecu_runtime.knock.cumulative`) → per-cycle blend fraction
+from KnockInt and MFB75 together → smoothing over cycles. No CAN and no scheduling here: the
+caller feeds windows from :class:`~ecu_runtime.knock.window.WindowAssembler` with the operating
+point the ECU commanded.
 
 A cycle is valid when its window is complete and covers the calibrated analysis window; a valid
-cycle may still have no MFB75 (the rule found no degree), and then it does not update the blend,
-which needs both features. Invalid cycles are counted by reason and leave the blend unchanged.
+cycle may still have no MFB75 (the rule found no degree, or the window was too quiet to read),
+and then it does not update the blend, which needs both features. Invalid cycles are counted by
+reason and leave the blend unchanged.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.knock.bandpass import BandPass
 from ecu_runtime.knock.blend import BlendMap, BlendSmoother, blend_class_name, nearest_class
+from ecu_runtime.knock.cumulative import CumulativeMap
 from ecu_runtime.knock.integrals import CrankIntegrator
 from ecu_runtime.knock.maps import SpeedLoadLookup
 from ecu_runtime.knock.mfb75 import detect_mfb75_degree, interpolate_crossing
@@ -37,8 +41,8 @@ _EMPTY.setflags(write=False)
 
 @dataclass(frozen=True, slots=True)
 class OperatingPoint:
-    """What the ECU commanded for this cycle: the load for the threshold and offset maps, the
-    injection settings for the blend map."""
+    """What the ECU commanded for this cycle: the load for the threshold and offset maps, all three
+    (with the speed) for the cumulative map, the injection settings for the blend map."""
 
     load_imep_bar: float
     main_timing_deg_btdc: float
@@ -81,6 +85,11 @@ class KnockDetector:
         self._first_deg = section.window_start_deg
         self._bins = section.window_end_deg - section.window_start_deg
         self._span_end = max(float(section.window_end_deg), section.knock_int_end_deg)
+        self.cumulative = (
+            CumulativeMap(section.cumulative, section.window_start_deg, section.window_end_deg)
+            if section.mfb75_method == "cumulative" and section.cumulative is not None
+            else None
+        )
         self.blend_map = None if section.blend_map is None else BlendMap(section.blend_map)
         self.smoother = BlendSmoother(section.blend_smoothing, section.blend_smoothing_cycles)
         self.invalid_cycles: dict[str, int] = {}
@@ -97,25 +106,33 @@ class KnockDetector:
         knock_int = integrator.between(0.0, section.knock_int_end_deg)
         if not math.isfinite(knock_int + float(per_degree.sum())):  # all >= 0: finite sum iff all finite
             return self._invalid(window.cycle, "bad_samples")
-        threshold = self._threshold(window.speed_rpm, point.load_imep_bar)
-        degree = detect_mfb75_degree(per_degree, self._first_deg, threshold, section.ratio)
-        mfb75: float | None = None
+        mfb75 = self._mfb75(per_degree, window.speed_rpm, point)
         cycle_fraction: float | None = None
-        if degree is not None:
-            located = (
-                interpolate_crossing(per_degree, self._first_deg, degree, threshold)
-                if section.mfb75_resolution == "interpolated"
-                else float(degree)
+        if mfb75 is not None and self.blend_map is not None:
+            cycle_fraction = self.blend_map.fraction(
+                window.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms, knock_int, mfb75
             )
-            mfb75 = located + self._offset(window.speed_rpm, point.load_imep_bar)
-            if self.blend_map is not None:
-                cycle_fraction = self.blend_map.fraction(
-                    window.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms, knock_int, mfb75
-                )
-                if cycle_fraction is not None:
-                    self.smoother.add(cycle_fraction)
+            if cycle_fraction is not None:
+                self.smoother.add(cycle_fraction)
         per_degree.setflags(write=False)
         return self._result(window.cycle, None, mfb75, knock_int, per_degree, cycle_fraction)
+
+    def _mfb75(self, per_degree: np.ndarray, speed_rpm: float, point: OperatingPoint) -> float | None:
+        """MFB75 by the calibrated method, or None when it finds none in this cycle."""
+        if self.cumulative is not None:
+            return self.cumulative.mfb75(
+                per_degree, speed_rpm, point.load_imep_bar, point.main_timing_deg_btdc, point.pilot_pulse_ms
+            )
+        threshold = self._threshold(speed_rpm, point.load_imep_bar)
+        degree = detect_mfb75_degree(per_degree, self._first_deg, threshold, self.section.ratio)
+        if degree is None:
+            return None
+        located = (
+            interpolate_crossing(per_degree, self._first_deg, degree, threshold)
+            if self.section.mfb75_resolution == "interpolated"
+            else float(degree)
+        )
+        return located + self._offset(speed_rpm, point.load_imep_bar)
 
     def _invalid(self, cycle: int, reason: str) -> KnockResult:
         self.invalid_cycles[reason] = self.invalid_cycles.get(reason, 0) + 1

@@ -1,12 +1,18 @@
-"""Run-time lookup of a calibration value that is a number or a speed × load table."""
+"""Run-time lookup of calibration maps: a number or a speed × load table, and reference points."""
 
 from __future__ import annotations
 
 import bisect
+from collections.abc import Iterable, Sequence
+
+import numpy as np
 
 from ecu_runtime.calibration.knock_section import SpeedLoadTable
 
-__all__ = ["SpeedLoadLookup"]
+__all__ = ["ReferenceWeights", "SpeedLoadLookup", "axis_scale"]
+
+_SAME_POINT = 1e-12
+"""Scaled squared distance below which the operating point is taken as the reference point itself."""
 
 
 def _bracket(breakpoints: tuple[float, ...], x: float) -> tuple[int, int, float]:
@@ -43,3 +49,46 @@ class SpeedLoadLookup:
         low = rows[i0][j0] + wl * (rows[i0][j1] - rows[i0][j0])
         high = rows[i1][j0] + wl * (rows[i1][j1] - rows[i1][j0])
         return low + ws * (high - low)
+
+
+class ReferenceWeights:
+    """Inverse-squared-distance (Shepard) weights of reference operating points at a query point.
+
+    Distances are taken after dividing each axis by its scale; at a reference point (within
+    rounding) that point alone has weight 1, so a map reproduces its fitted points exactly. The
+    fitted points need not form a grid (pilot injections were only tested at one main timing).
+    The last query is remembered: the commanded point changes rarely, a cycle's lookup is then free.
+    """
+
+    def __init__(self, coordinates: Sequence[Sequence[float]], scales: Sequence[float]) -> None:
+        self._scales = np.asarray(scales, dtype=float)
+        self._coords = np.asarray(coordinates, dtype=float) / self._scales
+        if self._coords.ndim != 2 or self._coords.shape[1] != self._scales.size:
+            raise ValueError(
+                f"need one coordinate per scale, got {self._coords.shape} for {self._scales.size}"
+            )
+        self._last: tuple[tuple[float, ...], np.ndarray] | None = None
+
+    def __call__(self, point: tuple[float, ...]) -> np.ndarray:
+        """Weights of the reference points at ``point`` (same axis order as the coordinates); sum 1."""
+        last = self._last
+        if last is not None and last[0] == point:
+            return last[1]
+        distance2 = ((self._coords - np.asarray(point) / self._scales) ** 2).sum(axis=1)
+        nearest = int(np.argmin(distance2))
+        if distance2[nearest] < _SAME_POINT:
+            weights = np.zeros_like(distance2)
+            weights[nearest] = 1.0
+        else:
+            weights = 1.0 / distance2
+            weights /= weights.sum()
+        weights.setflags(write=False)
+        self._last = (point, weights)
+        return weights
+
+
+def axis_scale(values: Iterable[float]) -> float:
+    """Smallest gap between distinct fitted values on an axis, so neighbours are one unit apart
+    (1 for an axis with one value): the distance scale a fit gives :class:`ReferenceWeights`."""
+    distinct = np.unique(np.asarray(list(values), dtype=float))
+    return float(np.diff(distinct).min()) if distinct.size > 1 else 1.0

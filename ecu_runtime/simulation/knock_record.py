@@ -45,6 +45,10 @@ class KnockTrace:
     blend_class: np.ndarray  # smoothed class as a fraction (0, 0.5, 1), NaN before any
     blend_true: np.ndarray
     speed_rpm: np.ndarray
+    knock_int_ca: np.ndarray
+    """KnockIntCA per cycle (rows) and degree from ``first_deg`` (columns); NaN rows where invalid.
+    What the calibration fit reads, so it fits on exactly what the ECU computed."""
+    first_deg: int
 
 
 def _unwrap(counters: Sequence[int]) -> list[int]:
@@ -83,7 +87,15 @@ def join(results: Sequence[KnockResult], truths: Sequence) -> KnockTrace:
     columns = list(zip(*rows, strict=True)) if rows else [()] * 10
     arrays = [np.asarray(c, dtype=float) for c in columns]
     arrays[2] = arrays[2].astype(bool)
-    return KnockTrace(*arrays)
+    valid = [r for r in results if r.valid]
+    first_deg = valid[0].first_deg if valid else 0
+    bins = max((r.knock_int_ca.size for r in valid), default=0)
+    per_degree = np.full((len(numbers), bins), math.nan)
+    for row, number in enumerate(numbers):
+        r = by_cycle.get(number)
+        if r is not None and r.valid:
+            per_degree[row, : r.knock_int_ca.size] = r.knock_int_ca
+    return KnockTrace(*arrays, knock_int_ca=per_degree, first_deg=first_deg)
 
 
 @dataclass(frozen=True)

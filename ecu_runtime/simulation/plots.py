@@ -3,6 +3,7 @@ knock traces (Figs. 4-4/4-5)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -77,7 +78,8 @@ def plot_knock(
         ax = axes[1]
         degrees = r.first_deg + np.arange(r.knock_int_ca.size)
         ax.bar(degrees + 0.5, r.knock_int_ca, width=0.9, color="tab:orange", label="KnockIntCA (4.6)")
-        ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
+        if not math.isnan(threshold):  # the rule's threshold; the cumulative method has none
+            ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
         ax.set_xlim(axes[0].get_xlim())
         ax.set_xlabel("crank angle [° ATDC]")
         ax.set_ylabel("KnockIntCA")

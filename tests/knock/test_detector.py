@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from ecu_runtime.knock.blend import BlendSample, fit_blend_map
+from ecu_runtime.knock.cumulative import crossing_angles
 from ecu_runtime.knock.detector import KnockDetector, OperatingPoint
 from ecu_runtime.knock.window import KnockWindow
 
@@ -186,3 +189,96 @@ def test_cycles_without_mfb75_or_invalid_do_not_move_the_blend() -> None:
 def test_without_blend_map_no_blend_is_reported() -> None:
     result = KnockDetector(section()).process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
     assert (result.blend_fraction, result.blend_class, result.cycle_blend_fraction) == (None, None, None)
+
+
+# --- MFB75 by the cumulative crossings (mfb75_method = "cumulative") -------------------------------
+
+
+def _cumulative(min_window_integral: float = 2.0, **point: object) -> dict[str, object]:
+    """A map whose estimate is the degree where the cumulative KnockIntCA reaches half its total."""
+    return {
+        "fractions": [0.25, 0.5, 0.75],
+        "min_window_integral": min_window_integral,
+        "speed_scale_rpm": 300.0,
+        "load_scale_bar": 1.0,
+        "main_timing_scale_deg": 3.0,
+        "pilot_pulse_scale_ms": 0.1,
+        "points": [
+            {
+                "speed_rpm": 1500.0,
+                "load_imep_bar": 5.0,
+                "main_timing_deg_btdc": 10.0,
+                "pilot_pulse_ms": 0.0,
+                "intercept_deg": 0.0,
+                "crossing_gains": [0.0, 1.0, 0.0],
+                "log_integral_gain_deg": 0.0,
+                **point,
+            }
+        ],
+    }
+
+
+def test_cumulative_method_reports_the_mapped_crossing_of_the_trace() -> None:
+    detector = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative()))
+    result = detector.process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
+    assert result.mfb75_deg is not None
+    crossing = crossing_angles(result.knock_int_ca, result.first_deg, np.array([0.5]))
+    assert crossing is not None and result.mfb75_deg == pytest.approx(float(crossing[0]))
+    # the burst decays over 10°: half its energy lies a few degrees after its onset
+    assert 8.0 < result.mfb75_deg < 16.0
+
+
+def test_cumulative_method_applies_the_fitted_offset_and_gains() -> None:
+    window = _single_resonance(1500.0, 8.0, 4.0, 0)
+    plain = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative())).process(window, POINT)
+    mapped = KnockDetector(
+        section(
+            mfb75_method="cumulative",
+            cumulative=_cumulative(
+                intercept_deg=-3.0, crossing_gains=[0.0, 0.5, 0.0], log_integral_gain_deg=1.0
+            ),
+        )
+    ).process(window, POINT)
+    assert plain.mfb75_deg is not None
+    total = float(plain.knock_int_ca.sum())
+    assert mapped.mfb75_deg == pytest.approx(-3.0 + 0.5 * plain.mfb75_deg + math.log(total))
+
+
+def test_cumulative_method_finds_mfb75_where_the_rule_does_not() -> None:
+    # A burst below the rule's threshold: the rule finds nothing, the trace still has its shape.
+    window = _single_resonance(1500.0, 8.0, 0.5, 0)
+    assert KnockDetector(section()).process(window, POINT).mfb75_deg is None
+    quiet_enough = section(mfb75_method="cumulative", cumulative=_cumulative(min_window_integral=0.5))
+    assert KnockDetector(quiet_enough).process(window, POINT).mfb75_deg is not None
+
+
+def test_cumulative_method_gives_a_quiet_window_no_mfb75() -> None:
+    samples, start = knock_window(1500.0, 100.0, noise=0.05)
+    detector = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative()))
+    result = detector.process(_window(samples, start, 1500.0), POINT)
+    assert result.valid and result.mfb75_deg is None
+    assert float(result.knock_int_ca.sum()) < 2.0
+
+
+def test_rule_method_ignores_a_cumulative_map_kept_beside_it() -> None:
+    window = _single_resonance(1500.0, 8.0, 4.0, 0)
+    with_map = KnockDetector(section(mfb75_method="rule", cumulative=_cumulative())).process(window, POINT)
+    assert with_map.mfb75_deg == KnockDetector(section()).process(window, POINT).mfb75_deg
+
+
+def test_cumulative_mfb75_feeds_the_blend() -> None:
+    rng = np.random.default_rng(8)
+    plain = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative()))
+    samples = [
+        BlendSample(1500.0, 10.0, 0.0, r.knock_int, r.mfb75_deg, f)
+        for f in BLENDS
+        for r in (plain.process(_blend_cycle(f, rng), POINT) for _ in range(30))
+        if r.mfb75_deg is not None and r.knock_int is not None
+    ]
+    blend_map = fit_blend_map(samples).model_dump(mode="json")
+    detector = KnockDetector(
+        section(mfb75_method="cumulative", cumulative=_cumulative(), blend_map=blend_map)
+    )
+    for _ in range(40):
+        result = detector.process(_blend_cycle(1.0, rng), POINT)
+    assert result.blend_class == "B100" and detector.smoother.count == 40

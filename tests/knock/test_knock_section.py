@@ -203,3 +203,79 @@ def test_lookup_interpolates_bilinearly_and_holds_beyond_the_edges() -> None:
 def test_lookup_with_one_breakpoint_ignores_that_axis() -> None:
     table = SpeedLoadTable(speed_rpm=(1000.0, 2000.0), load_imep_bar=(5.0,), values=((1.0,), (2.0,)))
     assert SpeedLoadLookup(table)(1500.0, 99.0) == pytest.approx(1.5)
+
+
+CUMULATIVE_POINT = {
+    "speed_rpm": 1500.0,
+    "load_imep_bar": 5.0,
+    "main_timing_deg_btdc": 13.0,
+    "pilot_pulse_ms": 0.0,
+    "intercept_deg": 9.1,
+    "crossing_gains": [1.0, -0.4, 0.6, -0.3],
+    "log_integral_gain_deg": -1.8,
+}
+CUMULATIVE = {
+    "fractions": [0.2, 0.4, 0.6, 0.8],
+    "min_window_integral": 2.0,
+    "speed_scale_rpm": 300.0,
+    "load_scale_bar": 1.0,
+    "main_timing_scale_deg": 3.0,
+    "pilot_pulse_scale_ms": 0.1,
+    "points": [CUMULATIVE_POINT],
+}
+
+
+def test_method_defaults_to_the_papers_rule_so_existing_sections_keep_working() -> None:
+    knock = section()
+    assert (knock.mfb75_method, knock.cumulative) == ("rule", None)
+
+
+def test_cumulative_method_with_its_map_is_accepted_and_round_trips() -> None:
+    knock = section(mfb75_method="cumulative", cumulative=CUMULATIVE)
+    assert knock.cumulative is not None and knock.cumulative.fractions == (0.2, 0.4, 0.6, 0.8)
+    assert KnockSection.model_validate(knock.model_dump(mode="json")) == knock
+
+
+def test_cumulative_map_may_stay_beside_the_rule() -> None:
+    assert section(mfb75_method="rule", cumulative=CUMULATIVE).mfb75_method == "rule"
+
+
+def test_cumulative_method_without_its_map_is_refused() -> None:
+    assert _problems(mfb75_method="cumulative") == [
+        "knock.mfb75_method = 'cumulative': needs the [knock.cumulative] map (fractions, "
+        "min_window_integral, scales, points)"
+    ]
+
+
+def test_unknown_method_is_refused() -> None:
+    assert _problems(mfb75_method="centroid") == [
+        "knock.mfb75_method = \"centroid\": must be one of 'rule' or 'cumulative'"
+    ]
+
+
+def test_fractions_out_of_order_or_outside_0_1_are_refused() -> None:
+    assert _problems(cumulative={**CUMULATIVE, "fractions": [0.2, 0.6, 0.4, 0.8]}) == [
+        "knock.cumulative.fractions: fractions must be strictly increasing (0.6 then 0.4)"
+    ]
+    assert _problems(cumulative={**CUMULATIVE, "fractions": [0.0, 0.4, 0.6, 1.0]}) == [
+        "knock.cumulative.fractions[0] = 0.0: must be > 0",
+        "knock.cumulative.fractions[3] = 1.0: must be < 1",
+    ]
+
+
+def test_non_positive_minimum_window_integral_is_refused() -> None:
+    assert _problems(cumulative={**CUMULATIVE, "min_window_integral": 0.0}) == [
+        "knock.cumulative.min_window_integral = 0.0: must be > 0"
+    ]
+
+
+def test_cumulative_point_with_wrong_gain_count_is_refused() -> None:
+    point = {**CUMULATIVE_POINT, "crossing_gains": [1.0, 0.5]}
+    assert _problems(cumulative={**CUMULATIVE, "points": [point]}) == [
+        "knock.cumulative.points[0].crossing_gains: needs 4 entries (one per fraction), has 2"
+    ]
+
+
+def test_duplicate_cumulative_points_are_refused() -> None:
+    (problem,) = _problems(cumulative={**CUMULATIVE, "points": [CUMULATIVE_POINT, CUMULATIVE_POINT]})
+    assert problem.startswith("knock.cumulative.points[1]: same operating point")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import hil_sim
-from ecu_runtime.calibration import Calibration, load_calibration
+from ecu_runtime.calibration import Calibration, load_calibration, with_updates
 from ecu_runtime.cli.main import main
 from ecu_runtime.cli.sim_cmd import DEFAULT_DIESEL_CALIBRATION
 from ecu_runtime.simulation.knock_matrix import matrix_tests, run_matrix
@@ -52,6 +52,13 @@ def test_the_knock_task_answers_every_cycle_beside_the_afr_loop(diesel: Calibrat
     assert alpha_hat[t > 23.9].mean() < alpha_hat[(t > 19.0) & (t < 20.0)].mean() - 0.01
     examples = result.knock_examples
     assert examples and examples[-1].result.knock_int_ca.size == 50
+    # the trace keeps every cycle's KnockIntCA (what the calibration fit reads), NaN where invalid
+    assert knock.first_deg == -10 and knock.knock_int_ca.shape == (knock.cycle.size, 50)
+    assert np.isfinite(knock.knock_int_ca[knock.valid]).all()
+    assert np.isnan(knock.knock_int_ca[~knock.valid]).all()
+    np.testing.assert_allclose(
+        knock.knock_int_ca[knock.valid][:, 10:30].sum(axis=1), knock.knock_int[knock.valid]
+    )
 
 
 def test_the_matrix_runs_every_blend_speed_injection_with_its_own_seed(
@@ -68,6 +75,26 @@ def test_the_matrix_runs_every_blend_speed_injection_with_its_own_seed(
     assert b100.mfb75_true_mean_deg < b0.mfb75_true_mean_deg  # B100 burns earlier
     assert b100.knock_int_mean > b0.knock_int_mean  # and knocks more (Table 4-3)
     assert len(matrix_tests(scenario)) == 2
+
+
+def test_knock_matrix_meets_the_acceptance_figures_with_the_shipped_calibration(diesel: Calibration) -> None:
+    """Issue 4: the whole matrix (30 tests × 40 cycles on the matrix's own seeds, ≈ 8 s), with the
+    shipped calibration fitted on other seeds by tools/fit_knock_calibration.py."""
+    result = run_matrix(diesel, hil_sim.load_scenario("knock-matrix"))
+    assert len(result.rows) == 30 and {r.cycles for r in result.rows} == {40}
+    assert result.detection_rate >= 0.99
+    assert result.mfb75_mad_deg_max <= 2.0
+    assert result.mfb75_mad_deg_mean <= 1.0
+    assert result.blend_accuracy >= 0.95
+
+
+def test_the_rule_stays_selectable_in_the_matrix(diesel: Calibration, small_matrix) -> None:
+    rule = with_updates(diesel, {"knock.mfb75_method": "rule"})
+    result = run_matrix(rule, hil_sim.load_scenario(small_matrix))
+    cumulative = run_matrix(diesel, hil_sim.load_scenario(small_matrix))
+    # same KnockIntCA, other MFB75: the rule misses cycles that the cumulative crossings locate
+    assert [r.knock_int_mean for r in result.rows] == [r.knock_int_mean for r in cumulative.rows]
+    assert sum(r.detected_cycles for r in result.rows) < sum(r.detected_cycles for r in cumulative.rows)
 
 
 def test_sim_prints_the_matrix_metrics_as_json(small_matrix, capsys) -> None:
