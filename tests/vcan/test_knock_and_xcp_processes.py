@@ -12,6 +12,7 @@ after a restart of the ECU the persisted value.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import json
 import re
@@ -25,6 +26,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
 import cantools
 import pytest
 from pyxcp.master import Master
@@ -43,6 +45,8 @@ LAMBDA = "references.open_loop_lambda"
 ERR_OUT_OF_RANGE = 0x22
 ERR_ACCESS_LOCKED = 0x25
 XCP_RESPONSE_ID = 0x7E1
+OPEN_LOOP = 1
+INJECTOR_CMD = DBC.get_message_by_name("INJECTOR_CMD")
 
 
 @dataclass
@@ -160,6 +164,20 @@ def read_after_restart(a2l: str) -> dict[str, object]:
         return {"after_restart": read_real(x, a2l_address(a2l, LAMBDA))}
 
 
+def wait_for_open_loop(timeout_s: float) -> float:
+    """Wall time of the first INJECTOR_CMD in OPEN_LOOP (a restarted ECU starts in INIT, and in the
+    emulated guest it takes seconds until its inputs are valid)."""
+    message = DBC.get_message_by_name("INJECTOR_CMD")
+    flt = [{"can_id": message.frame_id, "can_mask": 0x7FF, "extended": False}]
+    deadline = time.monotonic() + timeout_s
+    with can.Bus(interface="socketcan", channel=CHANNEL, can_filters=flt) as bus:
+        while (left := deadline - time.monotonic()) > 0:
+            msg = bus.recv(timeout=left)
+            if msg is not None and message.decode(msg.data, decode_choices=False)["Mode"] == OPEN_LOOP:
+                return time.time()
+    raise AssertionError(f"the restarted ECU did not reach OPEN_LOOP within {timeout_s} s")
+
+
 def as_master(action: str, a2l_path: Path) -> dict[str, object]:
     """Run one master session in its own process (pyxcp's receive thread crashed this process
     once in the emulated guest; isolated, a crash is a failed check, not a lost suite)."""
@@ -209,6 +227,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
         session.marks["restarted"] = wait_for(
             DBC.get_message_by_name("INJECTOR_CMD").frame_id, START_TIMEOUT_S
         )
+        session.marks["open_loop_again"] = wait_for_open_loop(START_TIMEOUT_S)
         session.results.update(as_master("after-restart", a2l_path))
         time.sleep(2.0)
         session.marks["end"] = time.time()
@@ -283,13 +302,21 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
     status = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", start, stop)]
     streamed = [struct.unpack_from("<f", d, 1)[0] for _, d in dtos]
     assert status and min(status) - 1e-3 <= min(streamed) <= max(streamed) <= max(status) + 1e-3
-    assert {d[5] for _, d in dtos} == {1}  # OPEN_LOOP
+    # the mode streamed is the one the same release sent in INJECTOR_CMD just before its DAQ event
+    commands = [(t, d) for t, i, d in run.frames if i == INJECTOR_CMD.frame_id]
+    sent_before = [
+        INJECTOR_CMD.decode(commands[bisect.bisect_left(commands, (t,)) - 1][1], decode_choices=False)["Mode"]
+        for t, _ in dtos
+    ]
+    assert [d[5] for _, d in dtos] == sent_before
 
 
 def test_the_accepted_value_is_persisted_across_a_restart(run: Session) -> None:
     assert run.results["after_restart"] == 2.5
-    after = run.of("INJECTOR_CMD", run.marks["restarted"] + 2.0, run.marks["end"])
-    assert after and after[-1][1]["PhiCommand"] == pytest.approx(0.4, abs=2e-4)
+    after = run.of("INJECTOR_CMD", run.marks["open_loop_again"], run.marks["end"])
+    open_loop = [v["PhiCommand"] for _, v in after if v["Mode"] == OPEN_LOOP]
+    assert open_loop, f"no open-loop command after the restart: modes {sorted({v['Mode'] for _, v in after})}"
+    assert set(open_loop) == {pytest.approx(0.4, abs=2e-4)}
 
 
 if __name__ == "__main__":  # one master session, run by `as_master` in its own process
