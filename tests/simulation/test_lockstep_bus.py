@@ -65,6 +65,20 @@ def test_filters_drop_other_ids_without_ending_a_drain(channel: str) -> None:
         receiver.shutdown()
 
 
+def test_new_filters_apply_to_the_next_frames_and_ids_keep_their_kind(pair) -> None:
+    sender, receiver = pair
+    receiver.set_filters([{"can_id": 0xC2, "can_mask": 0x7FF, "extended": False}])
+    sender.send(can.Message(arbitration_id=0xC2, data=b"\x01", is_extended_id=True))  # same number
+    sender.send(frame(0xC2))
+    sender.send(frame(0x7F0))
+    assert [(m.arbitration_id, m.is_extended_id) for m in iter(lambda: receiver.recv(0.0), None)] == [
+        (0xC2, False)
+    ]
+    receiver.set_filters(None)  # accept everything from now on
+    sender.send(frame(0x7F0))
+    assert receiver.recv(0.0).arbitration_id == 0x7F0
+
+
 def test_channels_are_separate(channel: str) -> None:
     a = can.Bus(interface="lockstep", channel=channel)
     other = can.Bus(interface="lockstep", channel=channel + "-other")

@@ -178,6 +178,14 @@ def wait_for_open_loop(timeout_s: float) -> float:
     raise AssertionError(f"the restarted ECU did not reach OPEN_LOOP within {timeout_s} s")
 
 
+def log_tails(work: Path, lines: int = 25) -> str:
+    return "".join(
+        f"\n--- {log.name}:\n" + "\n".join(log.read_text(errors="replace").splitlines()[-lines:])
+        for log in sorted(work.glob("*.log"))
+        if not log.name.startswith("candump")
+    )
+
+
 def as_master(action: str, a2l_path: Path) -> dict[str, object]:
     """Run one master session in its own process (pyxcp's receive thread crashed this process
     once in the emulated guest; isolated, a crash is a failed check, not a lost suite)."""
@@ -227,7 +235,10 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
         session.marks["restarted"] = wait_for(
             DBC.get_message_by_name("INJECTOR_CMD").frame_id, START_TIMEOUT_S
         )
-        session.marks["open_loop_again"] = wait_for_open_loop(START_TIMEOUT_S)
+        try:
+            session.marks["open_loop_again"] = wait_for_open_loop(START_TIMEOUT_S)
+        except AssertionError as exc:  # say why: the guest's temporary files are gone afterwards
+            raise AssertionError(f"{exc}; engine exit status {engine.poll()}{log_tails(work)}") from None
         session.results.update(as_master("after-restart", a2l_path))
         time.sleep(2.0)
         session.marks["end"] = time.time()
