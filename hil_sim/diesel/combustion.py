@@ -111,7 +111,7 @@ class CombustionResult:
     motored: CylinderTrace
     heat_release_j: np.ndarray  # combustion heat per step
     pilot: InjectionEvent | None
-    main: InjectionEvent
+    main: InjectionEvent | None  # None: a fuel cut (the command injects no fuel), a motored cycle
     pilot_ignition_deg: float | None
     main_ignition_deg: float | None
     main_ignition_delay_ms: float | None
@@ -266,10 +266,10 @@ def burn_cycle(
     args = (injector, conditions, fuel, motored.pressure_pa, speed_rpm, variation.fuel_mass)
     main = _event(grid, injection.main_timing_deg_btdc, injection.main_pulse_ms, *args)
     if main is None:
-        raise ValueError(
-            f"main_pulse_ms = {injection.main_pulse_ms!r}: no longer than the injector's pulse loss "
-            f"({injector.pulse_loss_ms} ms), so it injects no fuel"
-        )
+        # a main pulse within the injector's pulse loss injects nothing: the ECU cuts the fuel (it
+        # sends pulse 0 before it has seen the engine turn), and a cut stops the pilot as well
+        no_heat = np.zeros(grid.crank_deg.size - 1)
+        return CombustionResult(motored, motored, no_heat, None, None, None, None, None, 0.0, 0.0)
     pilot = None
     if injection.has_pilot:
         pilot = _event(grid, injection.pilot_timing_deg_btdc, injection.pilot_pulse_ms, *args)

@@ -186,7 +186,8 @@ class DieselEngineModel:
         crank, volume = grid.crank_deg, grid.volume_m3
         pressure = burn.trace.pressure_pa
         events = [e for e in (burn.pilot, burn.main) if e is not None]
-        first_injection = min(e.start_deg for e in events)
+        # a fuel cut has no injection: the fit and the MFB origin stay at the commanded main timing
+        first_injection = min((e.start_deg for e in events), default=-injection.main_timing_deg_btdc)
         fit_end = first_injection - 5.0
         fit = (crank >= fit_end - _POLYTROPIC_FIT_DEG) & (crank <= fit_end)
         n = fit_polytropic_index(pressure[fit], volume[fit])

@@ -75,6 +75,25 @@ def test_the_ecu_pulse_sets_the_main_injection_unless_the_bench_fixes_it(make_ri
     assert bench.engine.diesel.truths[-1].main_pulse_ms == 0.5
 
 
+def test_a_fuel_cut_makes_motored_cycles_and_the_engine_runs_on(make_rig) -> None:
+    # an ECU that has not seen the engine turn yet sends pulse 0: the engine must not stop
+    rig = make_rig(load_scenario("diesel-blend-switch"))
+    rig.command(0.5)
+    rig.run_to(0.3)
+    rig.command(0.0)
+    rig.run_to(0.8)
+    cut = [t for t in rig.engine.diesel.truths if t.main_pulse_ms == 0.0]
+    assert len(cut) >= 4
+    assert all(t.misfire and t.fuel_mg == 0.0 and np.isnan(t.true_mfb75_deg) for t in cut)
+    assert all(t.imep_bar < 0.0 for t in cut)  # motored: only wall and pumping losses
+    pages = [TRUTH.decode(f.data) for f in rig.of("HIL_TRUTH")]
+    assert {p["TrueCycleCounter"] for p in pages if p["TruthPage"] == 1 and p["TrueMfb75"] == "SNA"}
+    rig.command(0.5)
+    rig.run_to(1.3)
+    assert not rig.engine.diesel.truths[-1].misfire
+    assert rig.engine.diesel.truths[-1].true_mfb75_deg > 0.0
+
+
 def test_the_blend_step_reaches_the_cylinder_and_lowers_alpha(make_rig) -> None:
     rig = make_rig(load_scenario("diesel-blend-switch"))
     rig.run_to(20.5, keep=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from hil_sim.diesel import Blend, DieselEngineModel, InjectionSettings, InjectorParameters
@@ -34,9 +35,15 @@ def test_a_pilot_too_short_to_lift_the_needle_is_no_pilot() -> None:
     assert with_dud_pilot.true_mfb75_deg == pytest.approx(without.true_mfb75_deg)
 
 
-def test_a_main_pulse_that_injects_nothing_is_refused() -> None:
-    with pytest.raises(ValueError, match="main_pulse_ms"):
-        DieselEngineModel(seed=0).cycle(1500.0, Blend(0.0), InjectionSettings(13.0, 0.05))
+def test_a_main_pulse_that_injects_nothing_is_a_fuel_cut_a_motored_cycle() -> None:
+    model = DieselEngineModel(seed=0)
+    for injection in (InjectionSettings(13.0, 0.05), InjectionSettings(4.0, 0.0, 24.0, 0.2)):
+        cut = model.cycle(1500.0, Blend(0.0), injection)  # the pilot is cut with the main
+        assert cut.misfire and cut.fuel_mass_mg == 0.0
+        assert np.isnan(cut.true_mfb75_deg) and np.isnan(cut.start_of_combustion_deg)
+        assert cut.imep_bar < 0.0 < cut.peak_pressure_bar
+    fired = model.cycle(1500.0, Blend(0.0), InjectionSettings(13.0, 0.5))
+    assert not fired.misfire and fired.peak_pressure_bar > cut.peak_pressure_bar
 
 
 @pytest.mark.parametrize(
