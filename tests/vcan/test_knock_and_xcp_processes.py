@@ -46,6 +46,7 @@ ERR_OUT_OF_RANGE = 0x22
 ERR_ACCESS_LOCKED = 0x25
 XCP_RESPONSE_ID = 0x7E1
 OPEN_LOOP = 1
+ENGINE_DURATION_S = 3600.0
 INJECTOR_CMD = DBC.get_message_by_name("INJECTOR_CMD")
 
 
@@ -213,9 +214,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
     session = Session()
     candump = CandumpLog(work)
     ecu = start(ecu_cmd(calibration, key, work), work / "ecu.log")
+    # the scenario's own 60 s end before the XCP sessions and the restart do in the emulated guest
+    # (4-5 minutes): the engine runs until it is stopped
     engine = start(
         [sys.executable, "-m", "hil_sim.cli", "--interface", "socketcan", "--channel", CHANNEL, "--fd",
-         "--scenario", "diesel-blend-switch"],
+         "--scenario", "diesel-blend-switch", "--duration", str(ENGINE_DURATION_S)],
         work / "engine.log",
     )  # fmt: skip
     try:
