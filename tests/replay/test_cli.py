@@ -97,7 +97,7 @@ def test_realtime_replay_plays_the_sensor_frames_onto_the_bus(captured: Capture,
 
 
 def test_record_writes_what_the_bus_carries(tmp_path: Path, capsys):
-    channel = f"rec-{uuid.uuid4().hex}"
+    channel = f"rec-{uuid.uuid4().hex}-bus"  # no trailing digits: .blf/.asc take them as the channel number
 
     def send() -> None:
         bus = can.Bus(interface="virtual", channel=channel)

@@ -39,7 +39,7 @@ def send_later(
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
 def test_recorded_frames_read_back(tmp_path: Path, suffix: str):
-    channel = f"rec-{uuid.uuid4().hex}"
+    channel = f"rec-{uuid.uuid4().hex}-bus"  # no trailing digits: .blf/.asc take them as the channel number
     bus = can.Bus(interface="virtual", channel=channel)
     done = StopRequest()
     sender = send_later(channel, 40, done)
@@ -57,7 +57,7 @@ def test_recorded_frames_read_back(tmp_path: Path, suffix: str):
 
 
 def test_an_interface_outage_is_counted_and_recording_resumes(tmp_path: Path):
-    channel = f"rec-{uuid.uuid4().hex}"
+    channel = f"rec-{uuid.uuid4().hex}-bus"  # no trailing digits: .blf/.asc take them as the channel number
     bus = FaultyBus(can.Bus(interface="virtual", channel=channel))
     bus.down = True
     threading.Timer(0.2, lambda: setattr(bus, "down", False)).start()
