@@ -310,14 +310,18 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
         if periods
         else "DAQ: no DTO"
     )
-    assert len(dtos) >= 0.8 * (stop - start) / 0.025
+    # one DTO per release the ECU ran (each sends INJECTOR_CMD, then fires the event); the emulated
+    # guest skips releases now and then (overruns), so the releases, not the clock, set the count
+    commands = [(t, d) for t, i, d in run.frames if i == INJECTOR_CMD.frame_id]
+    released = sum(1 for t, _ in commands if dtos and dtos[0][0] - 0.02 <= t <= dtos[-1][0])
+    assert len(dtos) >= 0.5 * (stop - start) / 0.025
+    assert abs(len(dtos) - released) <= 2
     assert all(len(d) == 6 for _, d in dtos)  # PID, FLOAT32 α̂, UBYTE mode: nothing padded
     assert periods[len(periods) // 2] == pytest.approx(0.025, abs=0.003)
     status = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", start, stop)]
     streamed = [struct.unpack_from("<f", d, 1)[0] for _, d in dtos]
     assert status and min(status) - 1e-3 <= min(streamed) <= max(streamed) <= max(status) + 1e-3
     # the mode streamed is the one the same release sent in INJECTOR_CMD just before its DAQ event
-    commands = [(t, d) for t, i, d in run.frames if i == INJECTOR_CMD.frame_id]
     sent_before = [
         INJECTOR_CMD.decode(commands[bisect.bisect_left(commands, (t,)) - 1][1], decode_choices=False)["Mode"]
         for t, _ in dtos
@@ -330,7 +334,7 @@ def test_the_accepted_value_is_persisted_across_a_restart(run: Session) -> None:
     after = run.of("INJECTOR_CMD", run.marks["open_loop_again"], run.marks["end"])
     open_loop = [v["PhiCommand"] for _, v in after if v["Mode"] == OPEN_LOOP]
     assert open_loop, f"no open-loop command after the restart: modes {sorted({v['Mode'] for _, v in after})}"
-    assert set(open_loop) == {pytest.approx(0.4, abs=2e-4)}
+    assert open_loop == pytest.approx([0.4] * len(open_loop), abs=2e-4)
 
 
 if __name__ == "__main__":  # one master session, run by `as_master` in its own process
