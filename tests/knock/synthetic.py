@@ -1,4 +1,5 @@
-"""Synthetic knock-sensor windows: damped resonance bursts at known crank angles plus noise."""
+"""Synthetic knock-sensor windows (damped resonance bursts at known crank angles plus noise), and
+[knock] section data: a speed × load table and a blend-map point."""
 
 from __future__ import annotations
 
@@ -8,6 +9,17 @@ from ecu_runtime.calibration.knock_section import KnockSection
 
 FS_HZ = 60_000.0
 RESONANCES_HZ = (6_800.0, 11_500.0, 15_200.0)
+
+TABLE = {"speed_rpm": [1200.0, 1500.0], "load_imep_bar": [3.0, 5.0, 7.0], "values": [[0.6, 0.7, 0.8]] * 2}
+POINT = {
+    "speed_rpm": 1500.0,
+    "main_timing_deg_btdc": 13.0,
+    "pilot_pulse_ms": 0.0,
+    "knock_int": [18.1, 48.6, 57.4],
+    "mfb75_deg": [6.4, 5.1, 4.0],
+    "knock_int_spread": 4.0,
+    "mfb75_spread_deg": 0.8,
+}
 
 
 def section(**changes: object) -> KnockSection:

@@ -11,18 +11,8 @@ from ecu_runtime.calibration.knock_section import KnockSection, SpeedLoadTable
 from ecu_runtime.calibration.loading import _describe_all
 from ecu_runtime.knock.maps import SpeedLoadLookup
 
-from .synthetic import section
+from .synthetic import POINT, TABLE, section
 
-TABLE = {"speed_rpm": [1200.0, 1500.0], "load_imep_bar": [3.0, 5.0, 7.0], "values": [[0.6, 0.7, 0.8]] * 2}
-POINT = {
-    "speed_rpm": 1500.0,
-    "main_timing_deg_btdc": 13.0,
-    "pilot_pulse_ms": 0.0,
-    "knock_int": [18.1, 48.6, 57.4],
-    "mfb75_deg": [6.4, 5.1, 4.0],
-    "knock_int_spread": 4.0,
-    "mfb75_spread_deg": 0.8,
-}
 BLEND_MAP = {
     "classes": [0.0, 0.5, 1.0],
     "speed_scale_rpm": 300.0,

@@ -89,11 +89,16 @@ def ecu_cmd(calibration: Path, key: Path, state: Path) -> list[str]:
     ]  # fmt: skip
 
 
+def vcan_master() -> Master:
+    """pyxcp on vcan0 with this module's key; 5 s answer timeout for the emulated guest."""
+    return Master("can", config=pyxcp_config("socketcan", CHANNEL, secret=SECRET, timeout_s=5.0))
+
+
 def xcp_session(a2l: str) -> dict[str, object]:
     """The master's part: connect, identify, locked, unlock, read, write, refused write, checksum."""
     results: dict[str, object] = {}
     address = a2l_address(a2l, LAMBDA)
-    with Master("can", config=pyxcp_config("socketcan", CHANNEL, secret=SECRET, timeout_s=5.0)) as x:
+    with vcan_master() as x:
         x.connect()
         x.getCommModeInfo()
         results["id"] = x.identifier(1)
@@ -138,7 +143,7 @@ def daq_session(a2l: str) -> dict[str, object]:
     command by command with pyxcp; the DTOs are read from the bus's candump (pyxcp's own DAQ
     decoding is not needed for that, and its receive thread is the part that once crashed here)."""
     alpha, mode = a2l_address(a2l, "afr.alpha_hat"), a2l_address(a2l, "afr.mode")
-    with Master("can", config=pyxcp_config("socketcan", CHANNEL, secret=SECRET, timeout_s=5.0)) as x:
+    with vcan_master() as x:
         x.connect()
         x.getCommModeInfo()
         x.cond_unlock("DAQ")
@@ -160,7 +165,7 @@ def daq_session(a2l: str) -> dict[str, object]:
 
 
 def read_after_restart(a2l: str) -> dict[str, object]:
-    with Master("can", config=pyxcp_config("socketcan", CHANNEL, secret=SECRET, timeout_s=5.0)) as x:
+    with vcan_master() as x:
         x.connect()
         return {"after_restart": read_real(x, a2l_address(a2l, LAMBDA))}
 

@@ -14,9 +14,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import can
-from pyxcp.config import General, Transport
 from pyxcp.master import Master
-from traitlets.config import Config
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.codec import TxMessage
@@ -25,6 +23,7 @@ from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.runtime.timing import DeadlineMonitor
 from ecu_runtime.xcp.calibration_service import CalibrationService
 from ecu_runtime.xcp.can_transport import XcpCanTransport
+from ecu_runtime.xcp.client import pyxcp_config
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.mailbox import CalibrationMailbox
 from ecu_runtime.xcp.measurements import MeasurementRegistry, measurement_registry
@@ -113,21 +112,6 @@ def make_stack(
     return Stack(layout, registry, mailbox, service, slave, store, audit, afr, directory)
 
 
-def pyxcp_config(channel: str, secret: bytes | None = SECRET, timeout_s: float = 2.0) -> SimpleNamespace:
-    """pyxcp configured in code (no config file): CAN on python-can's virtual bus, seed & key in Python."""
-    config = Config()
-    config.Transport.layer = "CAN"
-    config.Transport.timeout = timeout_s
-    config.Transport.Can.interface = "virtual"
-    config.Transport.Can.channel = channel
-    config.Transport.Can.can_id_master = 0x7E0
-    config.Transport.Can.can_id_slave = 0x7E1
-    config.General.disable_error_handling = True
-    if secret is not None:
-        config.General.seed_n_key_function = lambda resource, seed: compute_key(secret, bytes(seed))
-    return SimpleNamespace(general=General(config=config), transport=Transport(config=config))
-
-
 @contextmanager
 def served(slave: XcpSlave, channel: str) -> Iterator[XcpCanTransport]:
     """The slave answering on ``channel`` from a thread of its own."""
@@ -146,7 +130,7 @@ def served(slave: XcpSlave, channel: str) -> Iterator[XcpCanTransport]:
 
 @contextmanager
 def master(channel: str, secret: bytes | None = SECRET, policy: object = None) -> Iterator[Master]:
-    with Master("can", config=pyxcp_config(channel, secret), policy=policy) as x:
+    with Master("can", config=pyxcp_config("virtual", channel, secret=secret), policy=policy) as x:
         yield x
 
 

@@ -19,6 +19,7 @@ from ecu_runtime.xcp.layout import (
     ValueEncodingError,
     parameter_unit,
 )
+from tests.knock.synthetic import POINT, TABLE
 
 
 @pytest.fixture(scope="module")
@@ -162,16 +163,6 @@ def test_only_parameter_bytes_are_owned(layout):
 
 # -- nested sections, number-or-table fields and lists of points (the optional [knock] section) ----
 
-TABLE = {"speed_rpm": [1200.0, 1500.0], "load_imep_bar": [3.0, 5.0, 7.0], "values": [[0.6, 0.7, 0.8]] * 2}
-POINT = {
-    "speed_rpm": 1500.0,
-    "main_timing_deg_btdc": 13.0,
-    "pilot_pulse_ms": 0.0,
-    "knock_int": [18.1, 48.6, 57.4],
-    "mfb75_deg": [6.4, 5.1, 4.0],
-    "knock_int_spread": 4.0,
-    "mfb75_spread_deg": 0.8,
-}
 KNOCK = {
     "sample_rate_hz": 60000.0,
     "band_low_hz": 3000.0,

@@ -99,15 +99,23 @@ def open_loop(r: Rig) -> bool:
     return status is not None and status.mode is Mode.OPEN_LOOP
 
 
+def unlock(x) -> None:
+    x.connect()
+    x.getCommModeInfo()
+    x.cond_unlock("CALPAG")
+
+
+def write_open_loop_lambda(r: Rig, x, value: float) -> None:
+    x.push(r.xcp.layout.by_path["references.open_loop_lambda"].address, 0, struct.pack("<d", value))
+
+
 def test_a_write_changes_the_injector_command_at_a_step_boundary(calibration, tmp_path):
     with rig(calibration, tmp_path) as r:
         r.run_until(lambda: open_loop(r))
         with master(r.channel) as x:
-            x.connect()
-            x.getCommModeInfo()
-            x.cond_unlock("CALPAG")
+            unlock(x)
             r.phi_commands()
-            x.push(r.xcp.layout.by_path["references.open_loop_lambda"].address, 0, struct.pack("<d", 1.25))
+            write_open_loop_lambda(r, x, 1.25)
         r.run_until(lambda: r.runtime.afr.status.lambda_reference == 1.25)
         r.phi_commands()  # up to the switch
         time.sleep(0.05)
@@ -122,11 +130,9 @@ def test_every_command_is_the_old_or_the_new_value(calibration, tmp_path):
     with rig(calibration, tmp_path) as r:
         r.run_until(lambda: open_loop(r))
         with master(r.channel) as x:
-            x.connect()
-            x.getCommModeInfo()
-            x.cond_unlock("CALPAG")
+            unlock(x)
             r.phi_commands()
-            x.push(r.xcp.layout.by_path["references.open_loop_lambda"].address, 0, struct.pack("<d", 1.25))
+            write_open_loop_lambda(r, x, 1.25)
             r.run_until(lambda: r.runtime.afr.status.lambda_reference == 1.25)
             time.sleep(0.05)
         phis = r.phi_commands()
@@ -177,10 +183,8 @@ def test_a_restart_runs_the_persisted_calibration(calibration, tmp_path):
     with rig(calibration, tmp_path) as r:
         r.run_until(lambda: open_loop(r))
         with master(r.channel) as x:
-            x.connect()
-            x.getCommModeInfo()
-            x.cond_unlock("CALPAG")
-            x.push(r.xcp.layout.by_path["references.open_loop_lambda"].address, 0, struct.pack("<d", 1.25))
+            unlock(x)
+            write_open_loop_lambda(r, x, 1.25)
     with rig(calibration, tmp_path) as r:
         r.run_until(lambda: open_loop(r))
         assert r.runtime.afr.status.lambda_reference == 1.25
