@@ -17,6 +17,7 @@ recorded by the observer must replay offline like the live ECU.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import signal
@@ -263,28 +264,42 @@ def regeneration_runs(times: list[float], gap_s: float = 0.2) -> list[tuple[floa
     return runs
 
 
+def miss_times(status: list[tuple[float, dict]]) -> list[float]:
+    """Times of the ECU_STATUS frames whose DeadlineMisses counter moved (100 ms resolution)."""
+    return [t for (_, a), (t, b) in itertools.pairwise(status) if b["DeadlineMisses"] != a["DeadlineMisses"]]
+
+
+MISS_SHADOW_S = (-0.2, 1.5)
+"""Truth samples this close to a counted deadline miss are left out: a skipped release on the
+emulated CPU (a guest stall, not the loop) disturbs λ for about the exhaust delay plus the loop's
+recovery, ≈ 1 s. The rest of the regeneration is judged."""
+MIN_JUDGED_SAMPLES = 40  # 1 s of 25 ms HIL_TRUTH frames
+
+
 def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
     run: Observed, report_figure
 ) -> None:
     """Mean true λ (HIL_TRUTH) over each regeneration after its first second (the 1.3 → 1 transition),
-    for the regenerations the ECU ran on time: ECU_STATUS.DeadlineMisses did not move during them
-    (on the emulated CPU an overrun now and then skips a release, which a closed loop feels)."""
+    leaving out the samples in the shadow of a deadline miss (ECU_STATUS.DeadlineMisses moved)."""
     since, until = phase1(run)
     runs = regeneration_runs([t for t, v in run.of("INJECTOR_CMD", since, until) if v["Mode"] == 2])
     assert len(runs) >= 2, f"expected two regenerations, got {runs}"
     target = run.of("LNT_REGEN_REQUEST", since, until)[-1][1]["TargetLambda"]
     truth = [(t, v["TrueLambda"]) for t, v in run.of("HIL_TRUTH", since, until) if v["TruthPage"] == 0]
-    status = run.of("ECU_STATUS", since, until)
-    means = []
+    misses = miss_times(run.of("ECU_STATUS", since, until))
+    before, after = MISS_SHADOW_S
+    means, left_out = [], 0
     for first, last in runs:
-        misses = [v["DeadlineMisses"] for t, v in status if first - 0.2 <= t <= last + 0.2]
-        settled = [lam for t, lam in truth if first + 1.0 <= t <= last]
-        if settled and misses and misses[0] == misses[-1]:
-            means.append(float(np.mean(settled)))
+        settled = [(t, lam) for t, lam in truth if first + 1.0 <= t <= last]
+        judged = [lam for t, lam in settled if not any(m + before <= t <= m + after for m in misses)]
+        left_out += len(settled) - len(judged)
+        if len(judged) >= MIN_JUDGED_SAMPLES:
+            means.append(float(np.mean(judged)))
     report_figure(
-        f"regenerations: {len(runs)}, on time {len(means)}, mean true λ {[round(m, 3) for m in means]}"
+        f"regenerations: {len(runs)}, judged {len(means)}, mean true λ {[round(m, 3) for m in means]} "
+        f"(target {target:.3f}; {left_out} samples left out near {len(misses)} deadline misses)"
     )
-    assert means, "no regeneration without an overrun"
+    assert means, "no regeneration with a second of samples clear of deadline misses"
     for mean in means:
         assert abs(mean - target) <= REGEN_LAMBDA_TOLERANCE
 
