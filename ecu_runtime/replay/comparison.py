@@ -3,7 +3,8 @@
 The live ECU's INJECTOR_CMD (every 25 ms) gives its mode sequence, its ECU_STATUS (every 100 ms)
 its α̂ trajectory; the replayed runtime's frames give the same, decoded the same way (so both carry
 the DBC's 1e-4 quantisation of AlphaHat). Each live frame is paired with the replay frame nearest
-in time, within half a period, which is how a live release and the replayed one correspond.
+in time, within half of that message's period, which is how a live release and the replayed one
+correspond (the 100 ms status task's phase on the 25 ms grid depends on where the log starts).
 """
 
 from __future__ import annotations
@@ -62,19 +63,20 @@ def compare_live(
     replay_cmd: Columns,
     live_status: Columns,
     replay_status: Columns,
-    period_s: float,
+    command_period_s: float,
+    status_period_s: float,
 ) -> LiveComparison:
     live_sequence, live_starts = mode_runs(live_cmd.t, live_cmd.values["Mode"])
     replay_sequence, replay_starts = mode_runs(replay_cmd.t, replay_cmd.values["Mode"])
     same = live_sequence == replay_sequence
     shift = float(np.max(np.abs(live_starts - replay_starts))) if same and live_sequence else None
-    i_live, i_replay = pair_nearest(live_cmd.t, replay_cmd.t, period_s / 2)
+    i_live, i_replay = pair_nearest(live_cmd.t, replay_cmd.t, command_period_s / 2)
     agreement = (
         float(np.mean(live_cmd.values["Mode"][i_live] == replay_cmd.values["Mode"][i_replay]))
         if len(i_live)
         else 0.0
     )
-    s_live, s_replay = pair_nearest(live_status.t, replay_status.t, period_s / 2)
+    s_live, s_replay = pair_nearest(live_status.t, replay_status.t, status_period_s / 2)
     alpha_live = live_status.values["AlphaHat"][s_live]
     alpha_replay = replay_status.values["AlphaHat"][s_replay]
     diff = np.abs(alpha_live - alpha_replay)

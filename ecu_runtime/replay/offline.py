@@ -307,4 +307,5 @@ def _compare(
         decode_columns(status, frames.ecu["ECU_STATUS"], origin),
         replay_columns(status),
         period,
+        status.cycle_time / 1000.0,  # GenMsgCycleTime, ms
     )

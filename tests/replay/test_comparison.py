@@ -31,7 +31,7 @@ def test_a_replay_that_differs_is_reported():
     replay_cmd = columns([x + 0.001 for x in t], Mode=[0, 1, 1, 2])
     live_status = columns([0.0, 0.1], AlphaHat=[1.0, 0.9])
     replay_status = columns([0.0005, 0.1005], AlphaHat=[1.0, 0.93])
-    result = compare_live(live_cmd, replay_cmd, live_status, replay_status, 0.025)
+    result = compare_live(live_cmd, replay_cmd, live_status, replay_status, 0.025, 0.1)
     assert result.same_mode_sequence  # same order of modes, one step later
     assert result.transition_time_max_diff_s == pytest.approx(0.026)
     assert result.mode_agreement == 0.75
@@ -43,6 +43,16 @@ def test_different_mode_order_is_not_the_same_sequence():
     live = columns([0.0, 0.025], Mode=[1, 2])
     replay = columns([0.0, 0.025], Mode=[1, 3])
     status = columns([], AlphaHat=[])
-    result = compare_live(live, replay, status, status, 0.025)
+    result = compare_live(live, replay, status, status, 0.025, 0.1)
     assert not result.same_mode_sequence and result.transition_time_max_diff_s is None
     assert result.alpha_hat_compared == 0 and result.alpha_hat_max_abs_diff is None
+
+
+def test_status_frames_pair_within_half_the_status_period():
+    """The replay's 100 ms status task can sit on another 25 ms release than the live one's."""
+    cmd = columns([0.0, 0.025], Mode=[1, 1])
+    live_status = columns([0.0, 0.1, 0.2], AlphaHat=[1.0, 0.9, 0.8])
+    replay_status = columns([0.025, 0.125, 0.225], AlphaHat=[1.0, 0.91, 0.8])
+    result = compare_live(cmd, cmd, live_status, replay_status, 0.025, 0.1)
+    assert result.alpha_hat_compared == 3
+    assert result.alpha_hat_max_abs_diff == pytest.approx(0.01)

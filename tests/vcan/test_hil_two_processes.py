@@ -359,9 +359,12 @@ def test_a_candump_log_of_the_run_decodes_with_cantools_and_our_dbc(run: Observe
 def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsys, report_figure) -> None:
     assert replay_tool(["replay", str(run.recording), "--calibration", str(CALIBRATION), "--json"]) == 0
     live = json.loads(capsys.readouterr().out)["live"]
+    assert live["alpha_hat_compared"] > 0, "no ECU_STATUS of the replay paired with a live one"
     report_figure(
         f"replay of the recorded phase: same mode sequence {live['same_mode_sequence']}, commands with the "
-        f"same mode {100 * live['mode_agreement']:.1f} %, |Δα̂| max {live['alpha_hat_max_abs_diff']:.4f}"
+        f"same mode {100 * live['mode_agreement']:.1f} %, |Δα̂| max {live['alpha_hat_max_abs_diff']:.4f} "
+        f"mean {live['alpha_hat_mean_abs_diff']:.4f} over {live['alpha_hat_compared']} status frames, "
+        f"final α̂ live {live['alpha_hat_final_live']:.4f} replay {live['alpha_hat_final_replay']:.4f}"
     )
     # The live ECU ran on an emulated CPU that stalls (see the release coverage figure): a stall
     # that made it go LIMP for a few steps live is not in the log's timing, so the sequences can
