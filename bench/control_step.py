@@ -56,9 +56,7 @@ def main() -> None:
     report("whole AFR step", time_calls(whole_step, args.steps))
 
     gains = table.lookup(1500.0)
-    report(
-        "  gain lookup (interpolation)", time_calls(lambda k: table.lookup_into(speeds[k], gains), args.steps)
-    )
+    report("  gain lookup (interpolation)", time_calls(lambda k: table.lookup(speeds[k]), args.steps))
     estimator, adapter = controller.estimator, controller.adapter
     report(
         "  estimator predict/update",

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
-import numpy as np
+from ecu_runtime.control.plant import Matrix3, Vector3, step_lags
 
 
 class Scheme(StrEnum):
@@ -94,13 +94,14 @@ class FuelGainAdapter:
         self.sigma_base = sigma_base
         self.inhibit_steps = math.ceil(inhibit_after_transition_s / sample_time_s - 1e-9)
         self._inhibit_left = 0
-        self._regressor = np.zeros(3)
+        self._regressor: Vector3 = (0.0, 0.0, 0.0)
         self.z = 0.0
 
     def reset_regressor(self, fuel_air_ratio: float) -> None:
         """Start the regressor filter settled at a measured fuel/air ratio."""
-        self._regressor[:] = self.sigma_base * fuel_air_ratio
-        self.z = float(self._regressor[2])
+        settled = self.sigma_base * fuel_air_ratio
+        self._regressor = (settled, settled, settled)
+        self.z = settled
 
     def adopt(self, old: FuelGainAdapter) -> None:
         """Continue ``old``'s estimation under new settings: α̂ clamped into the new bounds, the
@@ -108,7 +109,8 @@ class FuelGainAdapter:
         left of the inhibit window, at most the new window."""
         self.alpha_hat = min(max(old.alpha_hat, self.alpha_min), self.alpha_max)
         scale = self.sigma_base / old.sigma_base
-        self._regressor = old._regressor * scale
+        r0, r1, r2 = old._regressor
+        self._regressor = (r0 * scale, r1 * scale, r2 * scale)
         self.z = old.z * scale
         self._inhibit_left = min(old._inhibit_left, self.inhibit_steps)
 
@@ -120,17 +122,13 @@ class FuelGainAdapter:
     def inhibited(self) -> bool:
         return self._inhibit_left > 0
 
-    def step(
-        self, x3: float | None, fuel_air_prev: float, gain: float, A: np.ndarray, B: np.ndarray
-    ) -> float:
+    def step(self, x3: float | None, fuel_air_prev: float, gain: float, A: Matrix3, B: Vector3) -> float:
         """Advance z(k) with the last measured fuel/air ratio, then take the gradient step (3.15)–(3.16).
 
         `x3` is the Φ measured by the sensor, or None when it is not valid (α̂ is then frozen).
         """
-        regressor = A @ self._regressor
-        regressor += B * (self.sigma_base * fuel_air_prev)
-        self._regressor = regressor
-        z = float(regressor[2])
+        self._regressor = step_lags(A, B, self._regressor, self.sigma_base * fuel_air_prev)
+        z = self._regressor[2]
         self.z = z
         if self._inhibit_left > 0:
             self._inhibit_left -= 1

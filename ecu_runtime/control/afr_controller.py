@@ -11,12 +11,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
-
 from ecu_runtime.control.adaptation import AdaptationGains, FuelGainAdapter
 from ecu_runtime.control.estimator import StateEstimator
 from ecu_runtime.control.fueling import FuelCommand, InjectorModel, ethanol_content_percent, fuel_command
 from ecu_runtime.control.gain_table import GainTable, ScheduledGains
+from ecu_runtime.control.plant import Vector3
 from ecu_runtime.control.tracker import LqIntegralTracker
 
 
@@ -57,7 +56,6 @@ class AfrController:
         self.Kr = Kr
         self.alpha_blend = alpha_blend
         self.blend_ethanol_percent = blend_ethanol_percent
-        self._scheduled: ScheduledGains = table.lookup(float(table.speeds_rpm[0]))
         self._u_prev = 0.0
         self._fuel_air_prev = 0.0
         self._started = False
@@ -73,7 +71,7 @@ class AfrController:
     ) -> AfrStepResult:
         """Run one sample. `lambda_measured` is None when the sensor is not valid; with
         `adapt` False α̂ is frozen (the regressor keeps running)."""
-        g = self.table.lookup_into(speed_rpm, self._scheduled)
+        g = self.table.lookup(speed_rpm)
         if lambda_measured is not None and not lambda_measured > 0.0:
             lambda_measured = None
         y = None if lambda_measured is None else 1.0 / lambda_measured
@@ -127,7 +125,7 @@ class AfrController:
         self._fuel_air_prev = fuel_air
         self._started = True
 
-    def _transition(self, closed_loop: bool, x_hat: np.ndarray, r: float, g: ScheduledGains) -> None:
+    def _transition(self, closed_loop: bool, x_hat: Vector3, r: float, g: ScheduledGains) -> None:
         if closed_loop:
             self.tracker.engage(x_hat, r, self._u_prev, g.Kx, g.Ke, self.Kr)
         else:

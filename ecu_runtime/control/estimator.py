@@ -11,36 +11,34 @@ With no valid measurement the update is skipped and the estimate coasts on the m
 
 from __future__ import annotations
 
-import numpy as np
+from ecu_runtime.control.plant import Matrix3, Vector3, step_lags
 
 
 class StateEstimator:
     """Holds x̂ between 25 ms steps; A, B and Kf are passed in per step (speed scheduled)."""
 
-    __slots__ = ("_prediction", "x_hat")
+    __slots__ = ("x_hat",)
 
     def __init__(self) -> None:
-        self.x_hat = np.zeros(3)
-        self._prediction = np.zeros(3)
+        self.x_hat: Vector3 = (0.0, 0.0, 0.0)
 
     def reset(self, phi: float) -> None:
         """Start at the steady state of a measured Φ: all three lags settled at it."""
-        self.x_hat[:] = phi
+        self.x_hat = (phi, phi, phi)
 
-    def step(
-        self, y: float | None, u_prev: float, A: np.ndarray, B: np.ndarray, Kf: np.ndarray
-    ) -> np.ndarray:
+    def step(self, y: float | None, u_prev: float, A: Matrix3, B: Vector3, Kf: Vector3) -> Vector3:
         """Advance one sample with the last applied Φ command and this sample's measured Φ (or None)."""
-        prediction = np.dot(A, self.x_hat, out=self._prediction)
-        prediction += B * u_prev
+        prediction = step_lags(A, B, self.x_hat, u_prev)
         if y is None:
-            self.x_hat[:] = prediction
+            self.x_hat = prediction
         else:
-            innovation = y - prediction[2]
-            np.add(prediction, Kf * innovation, out=self.x_hat)
+            p0, p1, p2 = prediction
+            k0, k1, k2 = Kf
+            innovation = y - p2
+            self.x_hat = (p0 + k0 * innovation, p1 + k1 * innovation, p2 + k2 * innovation)
         return self.x_hat
 
     @property
     def phi_sensor(self) -> float:
         """x̂3: the Φ the oxygen sensor is estimated to read, filtered."""
-        return float(self.x_hat[2])
+        return self.x_hat[2]

@@ -42,17 +42,17 @@ class SpeedDesignParameters:
 
 
 class ScheduledGains:
-    """Plant matrices and gains at one speed, as views into one interpolated row."""
+    """Plant matrices and gains at one speed, as plain floats sliced from one interpolated row."""
 
     __slots__ = ("A", "B", "Ke", "Kf", "Kx", "row")
 
-    def __init__(self, row: np.ndarray) -> None:
+    def __init__(self, row: tuple[float, ...]) -> None:
         self.row = row
-        self.A = row[_A].reshape(3, 3)
+        self.A = (row[0:3], row[3:6], row[6:9])  # row-major 3×3, rows as the estimator takes them
         self.B = row[_B]
         self.Kf = row[_KF]
         self.Kx = row[_KX]
-        self.Ke = float(row[_KE])
+        self.Ke = row[_KE]
 
 
 def design_row(params: SpeedDesignParameters, speed_rpm: float) -> np.ndarray:
@@ -84,24 +84,16 @@ class GainTable:
         self._speed_min = float(self.speeds_rpm[0])
         self._spacing = float(self.speeds_rpm[1] - self.speeds_rpm[0])
         self._last_cell = count - 2
-        self._scratch = np.empty(ROW_LENGTH)
+        # Per cell: the low row and the step to the high one, as floats (19 numpy element
+        # operations cost more than 19 float multiply-adds on the 25 ms path).
+        self._low = [tuple(float(v) for v in row) for row in self.rows[:-1]]
+        self._delta = [tuple(float(v) for v in row) for row in np.diff(self.rows, axis=0)]
 
     def lookup(self, speed_rpm: float) -> ScheduledGains:
-        """Interpolated gains at `speed_rpm`; a fresh object, safe to keep."""
-        return ScheduledGains(self._interpolate(speed_rpm, np.empty(ROW_LENGTH)))
-
-    def lookup_into(self, speed_rpm: float, gains: ScheduledGains) -> ScheduledGains:
-        """Interpolate into an existing `ScheduledGains` (no allocation on the 25 ms path)."""
-        self._interpolate(speed_rpm, gains.row)
-        gains.Ke = float(gains.row[_KE])
-        return gains
-
-    def _interpolate(self, speed_rpm: float, out: np.ndarray) -> np.ndarray:
+        """Gains at `speed_rpm`, interpolated linearly in its cell (clamped to the table's ends)."""
         position = (speed_rpm - self._speed_min) / self._spacing
         cell = min(max(int(position), 0), self._last_cell)
         weight = min(max(position - cell, 0.0), 1.0)
-        low, high = self.rows[cell], self.rows[cell + 1]
-        np.subtract(high, low, out=self._scratch)
-        self._scratch *= weight
-        np.add(low, self._scratch, out=out)
-        return out
+        return ScheduledGains(
+            tuple([low + weight * step for low, step in zip(self._low[cell], self._delta[cell], strict=True)])
+        )

@@ -14,6 +14,9 @@ from scipy.signal import cont2discrete
 
 N_STATES = 3
 
+Vector3 = tuple[float, float, float]
+Matrix3 = tuple[Vector3, Vector3, Vector3]
+
 
 @dataclass(frozen=True)
 class TimeConstants:
@@ -58,3 +61,16 @@ def discretise(taus: TimeConstants, sample_time_s: float) -> DiscretePlant:
     Ac, Bc, Cc = continuous_model(taus)
     A, B, C, _, _ = cont2discrete((Ac, Bc, Cc, np.zeros((1, 1))), sample_time_s, method="zoh")
     return DiscretePlant(A=A, B=B, C=C, sample_time_s=sample_time_s)
+
+
+def step_lags(A: Matrix3, B: Vector3, x: Vector3, u: float) -> Vector3:
+    """x(k+1) = A x(k) + B u(k) in plain floats: on three states a numpy call costs more than the
+    arithmetic, and this runs twice in every 25 ms step (estimator and α regressor)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    x0, x1, x2 = x
+    b0, b1, b2 = B
+    return (
+        a00 * x0 + a01 * x1 + a02 * x2 + b0 * u,
+        a10 * x0 + a11 * x1 + a12 * x2 + b1 * u,
+        a20 * x0 + a21 * x1 + a22 * x2 + b2 * u,
+    )

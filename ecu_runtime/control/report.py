@@ -90,17 +90,19 @@ def table_rows(table: GainTable) -> list[TableRow]:
     for speed in table.speeds_rpm:
         g = table.lookup(float(speed))
         A_aug, B_aug = augment(
-            DiscretePlant(A=g.A, B=g.B[:, np.newaxis], C=C, sample_time_s=table.sample_time_s)
+            DiscretePlant(
+                A=np.array(g.A), B=np.array(g.B)[:, np.newaxis], C=C, sample_time_s=table.sample_time_s
+            )
         )
         K = np.concatenate([g.Kx, [g.Ke]])[np.newaxis, :]
         rows.append(
             TableRow(
                 speed_rpm=float(speed),
-                Kf=g.Kf.copy(),
-                Kx=g.Kx.copy(),
+                Kf=np.array(g.Kf),
+                Kx=np.array(g.Kx),
                 Ke=g.Ke,
                 closed_loop_radius=float(max(abs(np.linalg.eigvals(A_aug - B_aug @ K)))),
-                estimator_radius=float(max(abs(estimator_eigenvalues(g.A, C, g.Kf)))),
+                estimator_radius=float(max(abs(estimator_eigenvalues(np.array(g.A), C, np.array(g.Kf))))),
             )
         )
     return rows

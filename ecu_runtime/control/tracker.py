@@ -11,7 +11,11 @@ integration anti-windup).
 
 from __future__ import annotations
 
-import numpy as np
+from ecu_runtime.control.plant import Vector3
+
+
+def _dot3(a: Vector3, b: Vector3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 class LqIntegralTracker:
@@ -28,11 +32,9 @@ class LqIntegralTracker:
         self.engaged = False
         self.saturated = False
 
-    def engage(
-        self, x_hat: np.ndarray, r: float, u_prev: float, Kx: np.ndarray, Ke: float, Kr: float
-    ) -> None:
+    def engage(self, x_hat: Vector3, r: float, u_prev: float, Kx: Vector3, Ke: float, Kr: float) -> None:
         """Choose e so that −Kx x̂ − Ke e + Kr r equals the command applied just before."""
-        self.e = (Kr * r - float(np.dot(Kx, x_hat)) - u_prev) / Ke
+        self.e = (Kr * r - _dot3(Kx, x_hat) - u_prev) / Ke
         self.engaged = True
 
     def adopt(self, old: LqIntegralTracker) -> None:
@@ -47,9 +49,9 @@ class LqIntegralTracker:
         self.engaged = False
         self.saturated = False
 
-    def step(self, x_hat: np.ndarray, y: float, r: float, Kx: np.ndarray, Ke: float, Kr: float) -> float:
+    def step(self, x_hat: Vector3, y: float, r: float, Kx: Vector3, Ke: float, Kr: float) -> float:
         """The saturated Φ command for this sample, then e(k+1) with anti-windup."""
-        u_free = Kr * r - float(np.dot(Kx, x_hat)) - Ke * self.e
+        u_free = Kr * r - _dot3(Kx, x_hat) - Ke * self.e
         u = min(max(u_free, self.u_min), self.u_max)
         self.saturated = u != u_free
         error = y - r

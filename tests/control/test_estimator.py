@@ -30,7 +30,7 @@ def test_converges_to_true_state_without_noise():
 def test_coasts_on_model_without_measurement():
     estimator = StateEstimator()
     estimator.reset(0.8)
-    before = estimator.x_hat.copy()
+    before = np.array(estimator.x_hat)
     estimator.step(None, 0.9, PLANT.A, B, KALMAN.Kf)
     np.testing.assert_allclose(estimator.x_hat, PLANT.A @ before + B * 0.9)
 

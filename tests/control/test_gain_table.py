@@ -40,7 +40,7 @@ def test_interpolation_within_one_percent_of_exact_design_at_midpoints(table, pa
 
 def test_interpolation_is_continuous_across_a_breakpoint(table):
     below, above = table.lookup(1499.999).row, table.lookup(1500.001).row
-    assert np.max(np.abs(below - above)) < 1e-5
+    assert np.max(np.abs(np.subtract(below, above))) < 1e-5
 
 
 def test_speeds_outside_table_are_clamped(table):
@@ -48,9 +48,10 @@ def test_speeds_outside_table_are_clamped(table):
     np.testing.assert_array_equal(table.lookup(9000.0).row, table.lookup(5500.0).row)
 
 
-def test_lookup_into_reuses_the_object(table):
-    gains = table.lookup(1000.0)
-    same = table.lookup_into(2000.0, gains)
-    assert same is gains
-    np.testing.assert_allclose(gains.Kx, table.lookup(2000.0).Kx)
-    assert gains.Ke == pytest.approx(table.lookup(2000.0).Ke)
+def test_lookup_gives_the_gains_as_plain_floats_sliced_from_the_row(table):
+    gains = table.lookup(2000.0)
+    row = np.asarray(gains.row)
+    np.testing.assert_array_equal(np.array(gains.A), row[0:9].reshape(3, 3))
+    assert (gains.B, gains.Kf, gains.Kx) == (tuple(row[9:12]), tuple(row[12:15]), tuple(row[15:18]))
+    assert gains.Ke == row[18]
+    assert all(type(v) is float for v in gains.row)
