@@ -45,6 +45,7 @@ def capture_scenario(
     seed: int | None = None,
     transport: str = "lockstep",
     wake_lateness_s: Callable[[int], float] | None = None,
+    step_time_s: Callable[[int], float] | None = None,
 ) -> Capture:
     """Run `scenario` to its end in lockstep and write all bus traffic to `path` (any python-can writer).
 
@@ -52,6 +53,8 @@ def capture_scenario(
     `wake_lateness_s(k)` (0 <= it < one period) makes the ECU wake up that late at release k >= 1,
     as a real-time one does: the engine runs on to the wake-up before the ECU drains, and the ECU's
     frames carry the wake-up time. The runtime's own clock still reads the release time.
+    `step_time_s(k)` makes release k's step take that long in simulated time; longer than a
+    period, it overruns and the executive skips to the next aligned release (a stalled ECU).
     """
     db = load_contract()
     channel = f"capture-{uuid.uuid4().hex}"
@@ -87,6 +90,8 @@ def capture_scenario(
 
         recorder = Recorder(runtime.afr, truth, round(scenario.duration_s / period) + 1, period)
         runtime.executive.tasks.append(recorder)
+        if step_time_s is not None:
+            runtime.executive.tasks.append(StepTime(clock, step_time_s, period))
         runtime.executive.run(duration_s=scenario.duration_s)
         listen()
     finally:
@@ -94,6 +99,18 @@ def capture_scenario(
             bus.shutdown()
     path = Path(path)
     return Capture(path, write_log(path, frames), recorder.trace())
+
+
+class StepTime:
+    """The last task of a captured release: its step takes `step_time_s(k)` of simulated time."""
+
+    period_steps = 1
+
+    def __init__(self, clock: SimulatedClock, step_time_s: Callable[[int], float], period_s: float) -> None:
+        self._clock, self._step_time_s, self._period = clock, step_time_s, period_s
+
+    def on_step(self, now_s: float) -> None:
+        self._clock.elapse_to(now_s + self._step_time_s(round(now_s / self._period)))
 
 
 def _copy(msg: can.Message, timestamp: float) -> can.Message:

@@ -4,9 +4,9 @@ The replay's releases follow the live ECU's when its INJECTOR_CMD frames are in 
 replay's 25 ms grid takes the phase of those commands, and each replayed release takes the frames
 logged before the live ECU sent its command for that release, so it drains what the live one
 drained (up to frames that arrived during the live step itself, between its drain and its send).
-Releases the live ECU skipped (overruns) take the frames up to their grid time. Without live
-commands the grid starts at the first frame. The simulated clock never sleeps, so the replay
-runs as fast as the runtime's step allows.
+Releases the live ECU skipped (an overrun: no command logged for them) are skipped too, so the
+controller steps when the live one did. Without live commands the grid starts at the first frame.
+The simulated clock never sleeps, so the replay runs as fast as the runtime's step allows.
 
 What is measured comes from the log where the log has it: the true α and λ from HIL_TRUTH frames
 (virtual-engine logs) for the same metrics `sim` reports, the speed from ENGINE_SPEED; without
@@ -45,6 +45,8 @@ PROGRESS_EVERY_STEPS = 400
 EARLY_MARGIN_S = 0.001
 """How much earlier than the later commands the first one may come and still be on time."""
 EARLY_PERCENTILE = 5.0
+SKIP_MARGIN = 1e-3
+"""Fraction of a period past the last skipped release where a replayed step ends (float-safe)."""
 
 
 @dataclass(frozen=True)
@@ -99,14 +101,45 @@ def release_origin(command_times_s: np.ndarray, first_frame_s: float, period_s: 
     return first + phase
 
 
-def live_horizons(command_times_s: np.ndarray, releases: int, period_s: float) -> np.ndarray:
+def live_horizons(
+    command_times_s: np.ndarray, releases: int, period_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Per release k: the time the live ECU sent its command for it (nearest within half a
-    period of k·T), else k·T; never decreasing."""
+    period of k·T), else k·T, never decreasing; and whether it sent one (ran release k)."""
     grid = np.arange(releases) * period_s
     on_grid, command = pair_nearest(grid, command_times_s, period_s / 2)
     horizons = grid.copy()
     horizons[on_grid] = command_times_s[command]
-    return np.maximum.accumulate(horizons)
+    ran = np.zeros(releases, dtype=bool)
+    ran[on_grid] = True
+    return np.maximum.accumulate(horizons), ran
+
+
+class LiveSkips:
+    """The last task of each replayed release: where the live ECU ran no release for a while (it
+    overran and skipped to the next aligned one, so no command is logged), simulated time passes
+    to just before its next release; the executive's own overrun rule then skips the same ones,
+    and the controller steps exactly when the live one did."""
+
+    period_steps = 1
+
+    def __init__(self, clock: SimulatedClock, ran: np.ndarray, period_s: float) -> None:
+        self._clock = clock
+        self._period = period_s
+        self._releases = len(ran)
+        self._next_ran = [self._releases] * self._releases
+        """Per release k, the next one after it that the live ECU ran (len(ran): none)."""
+        upcoming = self._releases
+        for k in range(self._releases - 1, -1, -1):
+            self._next_ran[k] = upcoming
+            if ran[k]:
+                upcoming = k
+
+    def on_step(self, now_s: float) -> None:
+        k = round(now_s / self._period)
+        following = self._next_ran[k] if k < self._releases else k + 1
+        if k + 1 < following < self._releases:
+            self._clock.elapse_to((following - 1 + SKIP_MARGIN) * self._period)
 
 
 @dataclass(frozen=True)
@@ -118,6 +151,8 @@ class ReleaseSchedule:
     duration_s: float
     horizons_s: list[float] | None
     """Per release, the time up to which it takes frames (the live ECU's), or None: its own time."""
+    live_ran: np.ndarray | None
+    """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
 
 
 def release_schedule(
@@ -133,14 +168,16 @@ def release_schedule(
     else:
         last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
     releases = max(last_release, 0) + 1
-    horizons = None
+    horizons, ran = None, None
     if len(command_times) and follow_live:
-        horizons = live_horizons(command_times, releases, period_s).tolist()
+        horizon_array, ran = live_horizons(command_times, releases, period_s)
+        horizons = horizon_array.tolist()
     return ReleaseSchedule(
         origin_s=origin,
         times_s=[m.timestamp - origin for m in frames.sensor],
         duration_s=(releases - 0.5) * period_s,
         horizons_s=horizons,
+        live_ran=ran,
     )
 
 
@@ -175,6 +212,8 @@ def replay_offline(
         runtime.executive.tasks.append(recorder)
         if on_runtime is not None:
             on_runtime(runtime)
+        if schedule.live_ran is not None:
+            runtime.executive.tasks.append(LiveSkips(clock, schedule.live_ran, period))
         started = time.perf_counter()
         timing = runtime.executive.run(duration_s=duration)
         loop_wall = time.perf_counter() - started

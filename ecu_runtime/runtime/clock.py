@@ -67,3 +67,8 @@ class SimulatedClock:
         if self.on_advance is not None:
             self.on_advance(t_s)
         self._now = t_s
+
+    def elapse_to(self, t_s: float) -> None:
+        """Let time pass to `t_s` within a step (no co-simulation runs): a step that takes that
+        long, as a stalled live ECU's did. Past a release, the executive skips it as an overrun."""
+        self._now = max(self._now, t_s)

@@ -163,6 +163,25 @@ def test_a_late_waking_live_ecu_is_followed_release_by_release(calibration: Cali
     assert np.max(np.abs(on_grid.trace.alpha_hat - capture.trace.alpha_hat)) > 1e-3
 
 
+def test_releases_the_live_ecu_skipped_are_skipped_in_replay(calibration: Calibration, tmp_path: Path):
+    """A live ECU stalled at three releases (steps of 30, 30 and 60 ms: overruns that skip one,
+    one and two releases); the replay steps exactly when it did, so modes and α̂ stay identical."""
+    stalls = {50: 0.03, 200: 0.03, 333: 0.06}
+    scenario = hil_sim.load_scenario(str(SCENARIO))
+    capture = capture_scenario(
+        calibration, scenario, tmp_path / "stalled.log", step_time_s=lambda k: stalls.get(k, 0.0)
+    )
+    log = read_log(capture.path)
+    followed = replay_offline(calibration, log)
+    assert len(followed.trace.t) == len(capture.trace.t)
+    np.testing.assert_array_equal(followed.trace.t, capture.trace.t)
+    np.testing.assert_array_equal(followed.trace.mode, capture.trace.mode)
+    np.testing.assert_array_equal(followed.trace.alpha_hat, capture.trace.alpha_hat)
+    assert followed.timing.overruns == 3
+    on_grid = replay_offline(calibration, log, follow_live=False)
+    assert len(on_grid.trace.t) == len(capture.trace.t) + 4
+
+
 def test_the_services_safe_last_command_is_no_release_to_replay(
     calibration: Calibration, captured: Capture, replayed: ReplayResult, tmp_path: Path
 ):
