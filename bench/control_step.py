@@ -43,9 +43,10 @@ def main() -> None:
     )
 
     rng = np.random.default_rng(0)
-    lambdas = 1.3 * (1.0 + 0.05 * rng.standard_normal(args.steps))
-    speeds = 600.0 + 4900.0 * rng.random(args.steps)
-    regen = (np.arange(args.steps) // 160) % 10 == 9  # 4 s of regeneration every 40 s
+    # Python floats and bools, as the runtime passes decoded CAN values (numpy scalars are slower)
+    lambdas = (1.3 * (1.0 + 0.05 * rng.standard_normal(args.steps))).tolist()
+    speeds = (600.0 + 4900.0 * rng.random(args.steps)).tolist()
+    regen = ((np.arange(args.steps) // 160) % 10 == 9).tolist()  # 4 s of regeneration every 40 s
 
     controller = build_controller(cal, table)
 

@@ -4,9 +4,9 @@ One run serves every check (the processes take tens of seconds to start under em
 observer here is a black box: it uses python-can, cantools, crccheck and the DBC only, never the
 runtime's internals, and judges the ECU by what is on the bus and in its log:
 
-1. ECU started, engine started with a 60 s scenario (fuel switch at 8 s, regenerations at ≈ 3 s
-   and ≈ 36 s); at 46 s the observer injects a burst of bad-checksum LAMBDA frames and, with
-   `cansend`, a short LAMBDA and a bad-checksum one.
+1. ECU started, then (once it sends) the engine with a 60 s scenario (fuel switch at 8 s,
+   regenerations at ≈ 4 s and ≈ 35 s); at 46 s the observer injects a burst of bad-checksum
+   LAMBDA frames and, with `cansend`, a short LAMBDA and a bad-checksum one.
 2. The engine process is killed: the ECU must go LIMP and keep sending; a new engine process is
    started and the ECU must recover.
 3. `ip link set vcan0 down`, then up: the ECU must survive and resume.
@@ -169,9 +169,12 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
         ],
         ecu_log,
     )
-    engine = start(engine_cmd(SCENARIO), work / "engine.log")
+    engine = None
     try:
+        # The engine starts once the ECU runs: its scenario clock starts with the process, and a
+        # slow ECU start under emulation would otherwise miss the first regeneration (≈ 4 s in).
         observed.marks["ecu_up"] = wait_or_explain(MSG["INJECTOR_CMD"].frame_id, ecu_log)
+        engine = start(engine_cmd(SCENARIO), work / "engine.log")
         observed.marks["engine_up"] = wait_or_explain(MSG["HIL_TRUTH"].frame_id, work / "engine.log")
         time.sleep(46.0)
         observed.marks["burst"] = time.time()
@@ -201,14 +204,20 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
         time.sleep(0.5)
     finally:
         for proc in (ecu, engine):
-            if proc.poll() is None:
+            if proc is not None and proc.poll() is None:
                 proc.kill()
         log_text = first_log + candump.stop()
+    keep_records(observed, work, log_text, ecu_log)
+    yield observed
+
+
+def keep_records(observed: Observed, work: Path, log_text: str, ecu_log: Path) -> None:
+    """The bus log, the ECU's JSON log lines, and the first phase as a rig log (candump format)."""
     observed.candump = work / "run.log"
     observed.candump.write_text(log_text)
     observed.frames = parse_candump(log_text)
     observed.ecu_log = [json.loads(line) for line in ecu_log.read_text().splitlines() if line.startswith("{")]
-    observed.recording = work / "phase1.log"  # the first phase as a rig log, in candump's own format
+    observed.recording = work / "phase1.log"
     observed.recording.write_text(
         "".join(
             line + "\n"
@@ -216,7 +225,6 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
             if float(line.split()[0].strip("()")) < observed.marks["burst"]
         )
     )
-    yield observed
 
 
 def phase1(run: Observed) -> tuple[float, float]:
