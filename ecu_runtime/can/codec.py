@@ -16,7 +16,7 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 from cantools.database.utils import create_encode_decode_formats
 
 from ecu_runtime.can.contract import ContractError
-from ecu_runtime.can.e2e import COUNTER_MODULO, protect
+from ecu_runtime.can.e2e import COUNTER_MODULO, e2e_checksum
 
 SNA = "SNA"
 CHECKSUM = "Checksum"
@@ -63,32 +63,6 @@ def raw_decoder(
         return unpack(data[::-1])
 
     return decode_raw
-
-
-def raw_encoder(message: Message) -> Callable[[Mapping[str, float | str]], bytes]:
-    """Payload of physical values (value-table names allowed), every signal given, for hot paths.
-
-    Equal to ``message.encode(values, scaling=True, padding=False, strict=False)`` (the tests
-    compare them over every message) at a fifth of its cost: a number becomes raw by its signal's
-    scale and offset (what cantools' integer conversion computes, without its method calls), a
-    value-table name through the signal's own conversion, then one pack with the compiled Intel
-    layout (`raw_decoder`'s twin).
-    """
-    if message.is_multiplexed() or any(s.byte_order != "little_endian" for s in message.signals):
-        raise ContractError(f"{message.name}: the send path takes plain Intel messages only")
-    if any(s.is_float for s in message.signals):
-        raise ContractError(f"{message.name}: the send path takes integer signals only")
-    pack = create_encode_decode_formats(message.signals, message.length).little_endian.pack
-    fields = [(s.name, s.offset, s.scale, s.conversion.choice_to_number) for s in message.signals]
-
-    def encode(values: Mapping[str, float | str]) -> bytes:
-        raw: dict[str, int] = {}
-        for name, offset, scale, choice_to_number in fields:
-            value = values[name]
-            raw[name] = choice_to_number(value) if value.__class__ is str else round((value - offset) / scale)
-        return pack(raw)[::-1]
-
-    return encode
 
 
 def physical_decoder(
@@ -141,18 +115,25 @@ def require_e2e_layout(message: Message) -> None:
 class TxMessage:
     """One transmitted message: encodes signal values and fills Checksum and its own rolling Counter.
 
-    `encode` is the hot path (cantools with strict=False); values outside the DBC range are
-    saturated to it, because a raw field that wraps (or lands on the SNA code) is worse on the
-    bus than a clipped value. `check_ranges` reports what would have been saturated.
+    `encode` is the hot path (every 25 ms): each value goes to its raw code in one pass (value-table
+    names through the signal's own conversion; numbers saturated to the DBC range, because a raw
+    field that wraps, or lands on the SNA code, is worse on the bus than a clipped value; then
+    scale and offset as cantools computes them), then one pack with the compiled Intel layout.
+    Equal to cantools' ``Message.encode`` for every in-range value (tested on every message).
+    `check_ranges` reports what would have been saturated.
     """
 
     def __init__(self, message: Message) -> None:
         require_e2e_layout(message)
+        if message.is_multiplexed() or any(s.byte_order != "little_endian" for s in message.signals):
+            raise ContractError(f"{message.name}: the send path takes plain Intel messages only")
+        if any(s.is_float for s in message.signals):
+            raise ContractError(f"{message.name}: the send path takes integer signals only")
         self.message = message
         self.frame_id: int = message.frame_id
         self.is_fd: bool = message.is_fd
         self.counter = 0
-        self._encode = raw_encoder(message)
+        self._pack = create_encode_decode_formats(message.signals, message.length).little_endian.pack
         self._limits: dict[str, tuple[float, float, str | None]] = {
             s.name: (
                 s.minimum if s.minimum is not None else -math.inf,
@@ -162,27 +143,30 @@ class TxMessage:
             for s in message.signals
             if s.name not in E2E_SIGNALS
         }
+        self._fields = [
+            (s.name, *self._limits[s.name][:2], sna_raw(s), s.offset, s.scale, s.conversion.choice_to_number)
+            for s in message.signals
+            if s.name not in E2E_SIGNALS
+        ]
 
     def encode(self, values: Mapping[str, float | str]) -> bytes:
         """Payload with Checksum and Counter; every non-E2E signal must be given (KeyError otherwise).
 
         NaN encodes as SNA where the signal has one; elsewhere it is the caller's bug (ValueError).
         """
-        out: dict[str, float | str] = {CHECKSUM: 0, COUNTER: 0}
-        for name, (lo, hi, sna) in self._limits.items():
+        raw: dict[str, int] = {CHECKSUM: 0, COUNTER: self.counter}
+        for name, lo, hi, sna, offset, scale, choice_to_number in self._fields:
             value = values[name]
-            if not isinstance(value, str):
-                if math.isnan(value):
-                    if sna is None:
-                        raise ValueError(f"{self.message.name}.{name}: NaN and no SNA code")
-                    value = sna
-                elif value < lo:
-                    value = lo
-                elif value > hi:
-                    value = hi
-            out[name] = value
-        data = bytearray(self._encode(out))
-        protect(self.frame_id, data, self.counter)
+            if value.__class__ is str:
+                raw[name] = choice_to_number(value)
+            elif math.isnan(value):
+                if sna is None:
+                    raise ValueError(f"{self.message.name}.{name}: NaN and no SNA code")
+                raw[name] = sna
+            else:
+                raw[name] = round(((lo if value < lo else hi if value > hi else value) - offset) / scale)
+        data = bytearray(self._pack(raw)[::-1])
+        data[0] = e2e_checksum(self.frame_id, data)
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return bytes(data)
 

@@ -8,7 +8,7 @@ import random
 import cantools
 import pytest
 
-from ecu_runtime.can.codec import TxMessage, decode, is_sna, raw_decoder, raw_encoder
+from ecu_runtime.can.codec import TxMessage, decode, is_sna, raw_decoder
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import checksum_ok, counter_of
 
@@ -103,16 +103,26 @@ def test_raw_decoder_refuses_a_multiplexed_message(db: cantools.database.Databas
         raw_decoder(db.get_message_by_name("HIL_TRUTH"))
 
 
-def test_raw_encoder_equals_cantools_encode_on_every_message(db: cantools.database.Database) -> None:
+def test_encode_equals_cantools_encode_on_every_message_it_can_send(db: cantools.database.Database) -> None:
     rng = random.Random(11)
-    for message in (m for m in db.messages if not m.is_multiplexed()):
-        encode = raw_encoder(message)
-        for _ in range(100):
+    senders = [
+        m for m in db.messages if not m.is_multiplexed() and {"Checksum", "Counter"} <= set(m.signal_tree)
+    ]
+    assert {m.name for m in senders} >= {"INJECTOR_CMD", "ECU_STATUS", "ECU_KNOCK"}
+    for message in senders:
+        tx = TxMessage(message)
+        for k in range(100):
             values: dict[str, float | str] = {}
             for sig in message.signals:
+                if sig.name in ("Checksum", "Counter"):
+                    continue
                 if sig.choices and rng.random() < 0.5:
                     values[sig.name] = str(rng.choice(list(sig.choices.values())))
                 else:
                     values[sig.name] = rng.uniform(sig.minimum, sig.maximum)
-            expected = message.encode(values, scaling=True, padding=False, strict=False)
-            assert encode(values) == expected, message.name
+            data = tx.encode(values)
+            expected = message.encode(
+                {**values, "Checksum": data[0], "Counter": k % 16}, scaling=True, padding=False, strict=False
+            )
+            assert data == expected, message.name
+            assert checksum_ok(message.frame_id, data), message.name

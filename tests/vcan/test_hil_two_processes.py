@@ -313,10 +313,13 @@ def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
 
 
 def test_a_burst_of_bad_checksum_lambda_frames_and_malformed_frames_change_nothing(run: Observed) -> None:
-    """The burst claims λ 0.7 (rich): taken, it would pull α̂ far off within the burst."""
+    """The burst claims λ 0.7 (rich) for 100 ms while the engine runs lean at 1.3. Taken, it would
+    pull the ECU's λ estimate (x̂3 trusts the sensor with Kf ≈ 0.65) to ≈ 0.83 within a step; in
+    steady open loop the estimate stays above 1.12 (seeds 1-4 and 21 of this scenario in
+    lockstep, a minute each). α̂ is no witness here: it wanders by up to 1.7 % in half a second."""
     burst = run.marks["burst"]
-    alpha = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", burst - 1.0, burst + 2.0)]
-    assert alpha and max(alpha) - min(alpha) < 0.01 * max(alpha)
+    during = run.of("ECU_STATUS", burst, burst + 0.5)
+    assert during and min(v["LambdaEstimate"] for _, v in during) > 1.0
     assert all(v["Mode"] != 2 for _, v in run.of("INJECTOR_CMD", burst, burst + 1.0))
     rx = run.event("summary")["rx"]["LAMBDA"]
     assert rx["checksum_errors"] >= 51 and rx["malformed"] >= 1
