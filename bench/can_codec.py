@@ -1,6 +1,6 @@
 """Cost of the CAN layer per frame: what the closed loop pays ~10 times per 25 ms step.
 
-Prints µs per call (median, p99, max) for TX encode+protect, checksum checks (anycrc in C and,
+Prints µs per call (median, p99, max) for TX encode+protect, checksum checks (fastcrc, compiled, and,
 in the same run, crccheck's pure-Python CRC for comparison), the full RX validity path
 (`on_frame`), dispatch, and a virtual-bus send+drain. Informative only, never gating.
 Run: python bench/can_codec.py
@@ -51,8 +51,8 @@ def main() -> None:
 
     data = injector.encode(INJECTOR)
     body = data[1:] + b"\x00"
-    report("checksum_ok (anycrc, C)", time_calls(lambda k: checksum_ok(0x100, data), n))
-    report("  CRC-8 of 8 bytes, anycrc", time_calls(lambda k: crc8_j1850(body), n))
+    report("checksum_ok (fastcrc)", time_calls(lambda k: checksum_ok(0x100, data), n))
+    report("  CRC-8 of 8 bytes, fastcrc", time_calls(lambda k: crc8_j1850(body), n))
     report("  CRC-8 of 8 bytes, crccheck (pure Python)", time_calls(lambda k: Crc8SaeJ1850.calc(body), n))
 
     config = ValidityConfig()

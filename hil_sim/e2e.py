@@ -7,14 +7,14 @@ Implemented here rather than shared with the runtime, so the two sides check eac
 
 from __future__ import annotations
 
-import anycrc
+from fastcrc import crc8 as _crc8_algorithms
 
 __all__ = ["COUNTER_MODULUS", "checksum", "crc8"]
 
 COUNTER_MODULUS = 16
 
-crc8 = anycrc.Model("CRC8-SAE-J1850").calc
-"""CRC-8 SAE J1850 of a byte string (C implementation; check value 0x4B for b"123456789")."""
+crc8 = _crc8_algorithms.sae_j1850
+"""CRC-8 SAE J1850 of a byte string (fastcrc, compiled; check value 0x4B for b"123456789")."""
 
 
 def checksum(data: bytes | bytearray, frame_id: int) -> int:

@@ -187,6 +187,11 @@ class VirtualEngine:
             air_g_per_s=self._air_at(max(self._tick, 0)),
         )
 
+    def step_truth(self) -> tuple[float, float, float, bool]:
+        """(α, exhaust λ, speed, regeneration active) now: the part of `truth` a closed-loop trace
+        records every 25 ms, without building all of it."""
+        return self._alpha, 1.0 / self._phi_mix, self._speed_rpm, self._lnt.active
+
     @property
     def stats(self) -> EngineStats:
         return EngineStats(

@@ -25,7 +25,7 @@ from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.simulation.recorder import Recorder, Trace, TruthSample
+from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
 
 LOG_CHANNEL = "vcan0"
 
@@ -84,11 +84,9 @@ def capture_scenario(
         clock.on_advance = advance
         runtime = build_runtime(cal, ecu_bus, clock, db)
 
-        def truth() -> TruthSample:
-            s = engine.truth
-            return TruthSample(s.alpha, s.lambda_exhaust, s.speed_rpm, s.regen_active)
-
-        recorder = Recorder(runtime.afr, truth, round(scenario.duration_s / period) + 1, period)
+        recorder = Recorder(
+            runtime.afr, engine_truth(engine), round(scenario.duration_s / period) + 1, period
+        )
         runtime.executive.tasks.append(recorder)
         if step_time_s is not None:
             runtime.executive.tasks.append(StepTime(clock, step_time_s, period))

@@ -28,7 +28,7 @@ from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.knock_record import CYCLE_MODULUS, KnockRecorder, KnockTrace, join
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
-from ecu_runtime.simulation.recorder import Recorder, Trace, TruthSample
+from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
 
 
 @dataclass(frozen=True)
@@ -81,11 +81,7 @@ def run_scenario(
         period = cal.plant.sample_time_s
         steps = round(scenario.duration_s / period) + 1
 
-        def truth() -> TruthSample:
-            s = engine.truth
-            return TruthSample(s.alpha, s.lambda_exhaust, s.speed_rpm, s.regen_active)
-
-        recorder = Recorder(runtime.afr, truth, steps, period)
+        recorder = Recorder(runtime.afr, engine_truth(engine), steps, period)
         runtime.executive.tasks.append(recorder)
         knock = KnockRecorder() if runtime.knock is not None and engine.diesel is not None else None
         if knock is not None:
