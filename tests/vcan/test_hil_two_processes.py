@@ -41,15 +41,29 @@ from tests.vcan.test_vcan_can_utils import CandumpLog
 ROOT = Path(__file__).resolve().parents[2]
 DBC = cantools.database.load_file(ROOT / "dbc" / "engine.dbc")
 SCENARIO = Path(__file__).resolve().parent / "scenarios" / "hil-vcan-60s.toml"
-CALIBRATION = ROOT / "calibrations" / "lean_burn_e85.toml"
-START_TIMEOUT_S = 240.0  # a Python start under TCG emulation takes 15-35 s; both start at once
+SHIPPED_CALIBRATION = ROOT / "calibrations" / "lean_burn_e85.toml"
+START_TIMEOUT_S = 240.0  # a Python start under TCG emulation takes 15-35 s
 MSG = {name: DBC.get_message_by_name(name) for name in ("INJECTOR_CMD", "ECU_STATUS", "HIL_TRUTH", "LAMBDA")}
-MSG_BY_ID = {m.frame_id: m for m in DBC.messages}
-REGEN_LAMBDA_TOLERANCE = 0.05
-"""|mean true λ − TargetLambda| over a regeneration. The issue asks 0.03; measured here 1.02-1.034:
-the loop regulates Φ = 1/λ, and with the paper's W/V it passes ≈ 3x the sensor's 5 % noise into
-the command, so Φ varies by σ ≈ 0.15 around 1 and the mean of λ = 1/Φ sits ≈ σ² ≈ 2 % lean of
-the target (Jensen). Reported in the issue note; this bound catches a loop that does not track."""
+SENSOR_MATCHED_V = 0.05
+"""The Kalman measurement weight for the virtual engine's 5 % λ sensor (W/V = 20). The shipped
+calibration keeps the paper's Table 3-2 (W/V = 2000, Kf = [4.05, 3.23, 0.65]), which trusts this
+sensor so much that the closed loop passes ≈ 3× its noise into the command: the mean of λ = 1/Φ
+then sits lean of the target (Jensen), by more than 0.03 in 11 of 40 regenerations of this
+scenario in lockstep (seeds 1-20, max 0.057). With V = 0.05 (Kf = [0.27, 0.35, 0.19]) the same 40
+are within 0.011. A deployment sets V for its sensor; this run does, through the calibration file."""
+REGEN_LAMBDA_TOLERANCE = 0.03
+"""|mean true λ − TargetLambda| over a regeneration after its first second: the issue's figure."""
+MIN_LAMBDA_ESTIMATE = 1.0
+"""During the bad-checksum burst (see its test)."""
+
+
+def sensor_matched_calibration(directory: Path) -> Path:
+    """The shipped calibration with `SENSOR_MATCHED_V`, written to `directory`."""
+    text = SHIPPED_CALIBRATION.read_text()
+    assert "V = 0.0005" in text
+    path = directory / "lean_burn_e85_sensor_matched.toml"
+    path.write_text(text.replace("V = 0.0005", f"V = {SENSOR_MATCHED_V}", 1))
+    return path
 
 
 def checksum_ok(frame_id: int, data: bytes) -> bool:
@@ -64,6 +78,7 @@ class Observed:
     ecu_returncode: int | None = None
     candump: Path | None = None
     recording: Path | None = None
+    calibration: Path | None = None
 
     def of(self, name: str, since: float = -math.inf, until: float = math.inf) -> list[tuple[float, dict]]:
         message = DBC.get_message_by_name(name)
@@ -150,7 +165,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
     on every frame would itself load the emulated CPU and disturb the processes under test)."""
     work = tmp_path_factory.mktemp("hil")
     (work / "after-link").mkdir()
-    observed = Observed()
+    observed = Observed(calibration=sensor_matched_calibration(work))
     candump = CandumpLog(work)
     first_log = ""
     ecu_log = work / "ecu.log"
@@ -165,7 +180,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
             "--channel",
             CHANNEL,
             "--calibration",
-            str(CALIBRATION),
+            str(observed.calibration),
         ],
         ecu_log,
     )
@@ -314,12 +329,12 @@ def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
 
 def test_a_burst_of_bad_checksum_lambda_frames_and_malformed_frames_change_nothing(run: Observed) -> None:
     """The burst claims λ 0.7 (rich) for 100 ms while the engine runs lean at 1.3. Taken, it would
-    pull the ECU's λ estimate (x̂3 trusts the sensor with Kf ≈ 0.65) to ≈ 0.83 within a step; in
-    steady open loop the estimate stays above 1.12 (seeds 1-4 and 21 of this scenario in
-    lockstep, a minute each). α̂ is no witness here: it wanders by up to 1.7 % in half a second."""
+    pull the ECU's λ estimate (x̂3, Kf3 = 0.19 per step) to ≈ 0.9 within the burst's four steps; in
+    steady open loop the estimate stays above 1.12 (seeds 1-4 and 21 of this scenario in lockstep,
+    a minute each). α̂ is no witness here: it wanders by up to 1.7 % in half a second."""
     burst = run.marks["burst"]
     during = run.of("ECU_STATUS", burst, burst + 0.5)
-    assert during and min(v["LambdaEstimate"] for _, v in during) > 1.0
+    assert during and min(v["LambdaEstimate"] for _, v in during) > MIN_LAMBDA_ESTIMATE
     assert all(v["Mode"] != 2 for _, v in run.of("INJECTOR_CMD", burst, burst + 1.0))
     rx = run.event("summary")["rx"]["LAMBDA"]
     assert rx["checksum_errors"] >= 51 and rx["malformed"] >= 1
@@ -368,7 +383,7 @@ def test_a_candump_log_of_the_run_decodes_with_cantools_and_our_dbc(run: Observe
 
 
 def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsys, report_figure) -> None:
-    assert replay_tool(["replay", str(run.recording), "--calibration", str(CALIBRATION), "--json"]) == 0
+    assert replay_tool(["replay", str(run.recording), "--calibration", str(run.calibration), "--json"]) == 0
     live = json.loads(capsys.readouterr().out)["live"]
     assert live["alpha_hat_compared"] > 0, "no ECU_STATUS of the replay paired with a live one"
     report_figure(
