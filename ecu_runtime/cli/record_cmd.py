@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import can
-
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.cli.output import emit
+from ecu_runtime.replay.log_writer import open_log_writer
 from ecu_runtime.replay.recording import record
 from ecu_runtime.service.signals import StopRequest, stop_on_signals
 
@@ -34,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--duration must be > 0")
     bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))
     try:
-        writer = can.Logger(args.output)
+        writer = open_log_writer(args.output)
         try:
             stop = StopRequest()
             with stop_on_signals(stop):

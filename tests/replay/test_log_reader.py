@@ -9,6 +9,7 @@ import can
 import pytest
 
 from ecu_runtime.replay.log_reader import read_log
+from ecu_runtime.replay.log_writer import write_log
 
 
 def frames(n: int = 30) -> list[can.Message]:
@@ -113,3 +114,20 @@ def test_unknown_format_and_missing_file_are_clear_errors(tmp_path: Path):
         read_log(tmp_path / "x.xyz")
     with pytest.raises(FileNotFoundError, match="no such log file"):
         read_log(tmp_path / "missing.log")
+
+
+def test_blf_keeps_frames_whose_channel_number_does_not_fit(tmp_path: Path):
+    """python-can's BLF writer fails on "virtual-70000" (70000 does not fit BLF's 16-bit channel):
+    such a frame goes on the default channel, the others keep their number, nothing is lost."""
+    frames = [
+        can.Message(
+            timestamp=1.0 + k, arbitration_id=0x0C0, data=bytes([k]), is_extended_id=False, channel=name
+        )
+        for k, name in enumerate(["vcan0", "virtual-70000", "can3"])
+    ]
+    path = tmp_path / "channels.blf"
+    assert write_log(path, frames) == 3
+    back = read_log(path).frames
+    assert [bytes(m.data) for m in back] == [b"\x00", b"\x01", b"\x02"]
+    assert [m.channel for m in back] == [0, 0, 3]
+    assert frames[1].channel == "virtual-70000"  # the caller's frame is not changed
