@@ -119,7 +119,8 @@ class LiveSkips:
     """The last task of each replayed release: where the live ECU ran no release for a while (it
     overran and skipped to the next aligned one, so no command is logged), simulated time passes
     to just before its next release; the executive's own overrun rule then skips the same ones,
-    and the controller steps exactly when the live one did."""
+    and the controller steps exactly when the live one did. A command lost on its way to the log
+    (a send error) looks the same, and its release is skipped too: the log cannot tell them apart."""
 
     period_steps = 1
 
