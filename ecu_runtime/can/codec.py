@@ -134,17 +134,16 @@ class TxMessage:
         self.is_fd: bool = message.is_fd
         self.counter = 0
         self._pack = create_encode_decode_formats(message.signals, message.length).little_endian.pack
-        self._limits: dict[str, tuple[float, float, str | None]] = {
+        self._limits: dict[str, tuple[float, float]] = {
             s.name: (
                 s.minimum if s.minimum is not None else -math.inf,
                 s.maximum if s.maximum is not None else math.inf,
-                SNA if sna_raw(s) is not None else None,
             )
             for s in message.signals
             if s.name not in E2E_SIGNALS
         }
         self._fields = [
-            (s.name, *self._limits[s.name][:2], sna_raw(s), s.offset, s.scale, s.conversion.choice_to_number)
+            (s.name, *self._limits[s.name], sna_raw(s), s.offset, s.scale, s.conversion.choice_to_number)
             for s in message.signals
             if s.name not in E2E_SIGNALS
         ]
@@ -181,7 +180,7 @@ class TxMessage:
     def check_ranges(self, values: Mapping[str, float | str]) -> list[str]:
         """Problems of `values` against the DBC (missing, unknown, outside min/max, unknown choice)."""
         problems = [f"{name}: unknown signal" for name in values if name not in self._limits]
-        for name, (lo, hi, _) in self._limits.items():
+        for name, (lo, hi) in self._limits.items():
             if name not in values:
                 problems.append(f"{name}: missing")
                 continue

@@ -89,20 +89,19 @@ def table_rows(table: GainTable) -> list[TableRow]:
     C = np.array([[0.0, 0.0, 1.0]])
     for speed in table.speeds_rpm:
         g = table.lookup(float(speed))
+        A, Kf = np.array(g.A), np.array(g.Kf)
         A_aug, B_aug = augment(
-            DiscretePlant(
-                A=np.array(g.A), B=np.array(g.B)[:, np.newaxis], C=C, sample_time_s=table.sample_time_s
-            )
+            DiscretePlant(A=A, B=np.array(g.B)[:, np.newaxis], C=C, sample_time_s=table.sample_time_s)
         )
         K = np.concatenate([g.Kx, [g.Ke]])[np.newaxis, :]
         rows.append(
             TableRow(
                 speed_rpm=float(speed),
-                Kf=np.array(g.Kf),
+                Kf=Kf,
                 Kx=np.array(g.Kx),
                 Ke=g.Ke,
                 closed_loop_radius=float(max(abs(np.linalg.eigvals(A_aug - B_aug @ K)))),
-                estimator_radius=float(max(abs(estimator_eigenvalues(np.array(g.A), C, np.array(g.Kf))))),
+                estimator_radius=float(max(abs(estimator_eigenvalues(A, C, Kf)))),
             )
         )
     return rows
