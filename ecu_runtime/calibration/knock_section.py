@@ -20,6 +20,7 @@ MFB75, and with a pilot, the rule's sustained rise is often missing (docs/knock.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable, Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
@@ -53,6 +54,27 @@ Mfb75Resolution = Literal["degree", "interpolated"]
 BlendSmoothing = Literal["mean", "median", "ewma"]
 PositiveReal = Annotated[Real, Field(gt=0)]
 Share = Annotated[Real, Field(gt=0, lt=1)]
+
+
+def _reference_point_problems(
+    points: Sequence[Any], fields: tuple[str, ...], needed: int, per: str, key: Callable[[Any], tuple]
+) -> list[str]:
+    """A reference-point map's cross-field rules: each point's ``fields`` have ``needed`` entries
+    (one per ``per``), and no two points sit at the same operating point ``key``."""
+    problems = []
+    seen: dict[tuple, int] = {}
+    for index, point in enumerate(points):
+        for name in fields:
+            count = len(getattr(point, name))
+            if count != needed:
+                problems.append(
+                    f"points[{index}].{name}: needs {needed} entries (one per {per}), has {count}"
+                )
+        at = key(point)
+        if at in seen:
+            problems.append(f"points[{index}]: same operating point {at!r} as points[{seen[at]}]")
+        seen.setdefault(at, index)
+    return problems
 
 
 def _strictly_increasing(name: str, values: tuple[float, ...]) -> None:
@@ -182,21 +204,15 @@ class BlendMapSection(Section):
 
     @model_validator(mode="after")
     def _check_points(self) -> BlendMapSection:
-        needed = len(self.classes)
-        problems = []
-        seen: dict[tuple[float, float, float], int] = {}
-        for index, point in enumerate(self.points):
-            for name in ("knock_int", "mfb75_deg"):
-                count = len(getattr(point, name))
-                if count != needed:
-                    problems.append(
-                        f"points[{index}].{name}: needs {needed} entries (one per class), has {count}"
-                    )
-            key = (point.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms)
-            if key in seen:
-                problems.append(f"points[{index}]: same operating point {key!r} as points[{seen[key]}]")
-            seen.setdefault(key, index)
-        raise_cross_field(problems)
+        raise_cross_field(
+            _reference_point_problems(
+                self.points,
+                ("knock_int", "mfb75_deg"),
+                len(self.classes),
+                "class",
+                lambda p: (p.speed_rpm, p.main_timing_deg_btdc, p.pilot_pulse_ms),
+            )
+        )
         return self
 
 
@@ -260,20 +276,15 @@ class CumulativeMapSection(Section):
 
     @model_validator(mode="after")
     def _check_points(self) -> CumulativeMapSection:
-        needed = len(self.fractions)
-        problems = []
-        seen: dict[tuple[float, float, float, float], int] = {}
-        for index, point in enumerate(self.points):
-            count = len(point.crossing_gains)
-            if count != needed:
-                problems.append(
-                    f"points[{index}].crossing_gains: needs {needed} entries (one per fraction), has {count}"
-                )
-            key = (point.speed_rpm, point.load_imep_bar, point.main_timing_deg_btdc, point.pilot_pulse_ms)
-            if key in seen:
-                problems.append(f"points[{index}]: same operating point {key!r} as points[{seen[key]}]")
-            seen.setdefault(key, index)
-        raise_cross_field(problems)
+        raise_cross_field(
+            _reference_point_problems(
+                self.points,
+                ("crossing_gains",),
+                len(self.fractions),
+                "fraction",
+                lambda p: (p.speed_rpm, p.load_imep_bar, p.main_timing_deg_btdc, p.pilot_pulse_ms),
+            )
+        )
         return self
 
 
