@@ -36,7 +36,7 @@ from ecu_runtime.replay.capture import capture_scenario
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import LogContents, read_log
 from ecu_runtime.replay.log_writer import write_log
-from ecu_runtime.replay.offline import NO_TRUTH, ReplayResult, release_schedule, replay_offline
+from ecu_runtime.replay.offline import NO_TRUTH, LiveInputs, ReplayResult, release_schedule, replay_offline
 from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
@@ -120,7 +120,7 @@ def straightforward(cal: Calibration, log: LogContents) -> tuple[float, np.ndarr
     db = load_contract()
     period = cal.plant.sample_time_s
     frames = sort_frames(log.frames, db)
-    schedule = release_schedule(frames, log.frames[-1].timestamp, period, follow_live=False)
+    schedule = release_schedule(frames, log.frames[-1].timestamp, period, LiveInputs.IGNORED)
     times = schedule.times_s
     channel = f"bench-{uuid.uuid4().hex}"
     feeder = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)

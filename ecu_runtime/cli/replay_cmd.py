@@ -20,7 +20,7 @@ from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.replay.log_reader import LogContents, read_log
 from ecu_runtime.replay.log_writer import write_log
-from ecu_runtime.replay.offline import ReplayResult, replay_offline
+from ecu_runtime.replay.offline import LiveInputs, ReplayResult, replay_offline
 from ecu_runtime.replay.playback import play, playable
 from ecu_runtime.replay.progress import ProgressBar
 from ecu_runtime.service.signals import StopRequest, stop_on_signals
@@ -41,6 +41,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--frames-format", choices=FRAME_FORMATS, default="log", help="format of the frames log"
     )
     parser.add_argument("--json", action="store_true", help="the result as one JSON object on stdout")
+    parser.add_argument(
+        "--live-inputs",
+        choices=[m.value for m in LiveInputs],
+        default=LiveInputs.LATCHED.value,
+        help="how the logged live ECU took its inputs: latched at releases on the log clock's grid"
+        " (ecu-runtime run on SocketCAN), as they arrived (other ECUs), or ignore the live ECU",
+    )
     rig = parser.add_argument_group("real-time replay onto a bus (rig replay against a deployed ECU)")
     rig.add_argument(
         "--realtime", action="store_true", help="play the log's frames onto --interface/--channel"
@@ -70,7 +77,7 @@ def _run_offline(args: argparse.Namespace) -> int:
     load_s = time.perf_counter() - started
     progress = ProgressBar("replay")
     try:
-        result = replay_offline(cal, log, progress=progress)
+        result = replay_offline(cal, log, progress=progress, live=LiveInputs(args.live_inputs))
     finally:
         progress.close()
     total_s = time.perf_counter() - started
@@ -97,6 +104,7 @@ def offline_summary(
         "skipped": [dataclasses.asdict(s) for s in log.skipped],
         "truncated": log.truncated,
         "reordered": log.reordered,
+        "live_inputs": result.live_inputs,
         "origin_s": result.origin_s,
         "replayed_s": replayed,
         "load_s": load_s,
@@ -143,6 +151,7 @@ def offline_table(summary: dict[str, Any]) -> str:
         rows += [
             ("same mode sequence as live", "yes" if live["same_mode_sequence"] else "NO"),
             ("mode agreement with live", f"{100 * live['mode_agreement']:.2f} %"),
+            ("commands equal to live", f"{100 * live['command_agreement']:.2f} %"),
             ("alpha_hat vs live, max", _num(live["alpha_hat_max_abs_diff"], "{:.4f}")),
         ]
     rows.append(("task faults", str(summary["task_faults"])))

@@ -100,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         realtime=RealtimeOptions(args.rt_priority, args.cpu, args.mlockall, GcPolicy(args.gc)),
         require_realtime=args.require_rt,
         duration_s=args.duration,
+        latch_inputs=args.interface in KERNEL_TIMESTAMPED,
     )
     stop = StopRequest()
     try:
@@ -116,6 +117,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     return 0
+
+
+KERNEL_TIMESTAMPED = ("socketcan",)
+"""Interfaces whose frames carry the kernel's CLOCK_REALTIME receive time: the inputs are latched
+at releases on that clock's grid (`runtime.input_latch`), so a bus log replays step for step."""
 
 
 def _digest(path: str) -> str:

@@ -25,6 +25,7 @@ from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.runtime.input_latch import BusClockGrid
 from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
 
 LOG_CHANNEL = "vcan0"
@@ -46,6 +47,7 @@ def capture_scenario(
     transport: str = "lockstep",
     wake_lateness_s: Callable[[int], float] | None = None,
     step_time_s: Callable[[int], float] | None = None,
+    latched: bool = False,
 ) -> Capture:
     """Run `scenario` to its end in lockstep and write all bus traffic to `path` (any python-can writer).
 
@@ -55,6 +57,8 @@ def capture_scenario(
     frames carry the wake-up time. The runtime's own clock still reads the release time.
     `step_time_s(k)` makes release k's step take that long in simulated time; longer than a
     period, it overruns and the executive skips to the next aligned release (a stalled ECU).
+    `latched`: the ECU latches its inputs at its releases (`runtime.input_latch`, on the grid of
+    simulated time), as `ecu-runtime run` on SocketCAN does; else it takes what it drains.
     """
     db = load_contract()
     channel = f"capture-{uuid.uuid4().hex}"
@@ -82,7 +86,8 @@ def capture_scenario(
             engine.advance_to(woke[0])
 
         clock.on_advance = advance
-        runtime = build_runtime(cal, ecu_bus, clock, db)
+        grid = BusClockGrid(round(period * 1e9), 0) if latched else None
+        runtime = build_runtime(cal, ecu_bus, clock, db, grid=grid)
 
         recorder = Recorder(
             runtime.afr, engine_truth(engine), round(scenario.duration_s / period) + 1, period

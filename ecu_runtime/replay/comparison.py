@@ -27,6 +27,9 @@ class LiveComparison:
     commands_compared: int
     mode_agreement: float
     """Fraction of paired INJECTOR_CMD frames with the same mode."""
+    command_agreement: float
+    """Fraction of paired INJECTOR_CMD frames equal in every signal (as decoded, so to the DBC's
+    resolution): the same command, not just the same mode."""
     alpha_hat_compared: int
     alpha_hat_max_abs_diff: float | None
     alpha_hat_mean_abs_diff: float | None
@@ -71,11 +74,11 @@ def compare_live(
     same = live_sequence == replay_sequence
     shift = float(np.max(np.abs(live_starts - replay_starts))) if same and live_sequence else None
     i_live, i_replay = pair_nearest(live_cmd.t, replay_cmd.t, command_period_s / 2)
-    agreement = (
-        float(np.mean(live_cmd.values["Mode"][i_live] == replay_cmd.values["Mode"][i_replay]))
-        if len(i_live)
-        else 0.0
-    )
+    equal = {
+        name: live_cmd.values[name][i_live] == replay_cmd.values[name][i_replay] for name in live_cmd.values
+    }
+    agreement = float(np.mean(equal["Mode"])) if len(i_live) else 0.0
+    identical = float(np.mean(np.logical_and.reduce(list(equal.values())))) if len(i_live) else 0.0
     s_live, s_replay = pair_nearest(live_status.t, replay_status.t, status_period_s / 2)
     alpha_live = live_status.values["AlphaHat"][s_live]
     alpha_replay = replay_status.values["AlphaHat"][s_replay]
@@ -88,6 +91,7 @@ def compare_live(
         transition_time_max_diff_s=shift,
         commands_compared=len(i_live),
         mode_agreement=agreement,
+        command_agreement=identical,
         alpha_hat_compared=len(diff),
         alpha_hat_max_abs_diff=float(diff.max()) if len(diff) else None,
         alpha_hat_mean_abs_diff=float(diff.mean()) if len(diff) else None,

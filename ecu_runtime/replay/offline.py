@@ -1,12 +1,15 @@
 """Offline replay: a log's sensor frames through the runtime of `build_runtime`, in simulated time.
 
-The replay's releases follow the live ECU's when its INJECTOR_CMD frames are in the log: the
-replay's 25 ms grid takes the phase of those commands, and each replayed release takes the frames
-logged before the live ECU sent its command for that release, so it drains what the live one
-drained (up to frames that arrived during the live step itself, between its drain and its send).
-Releases the live ECU skipped (an overrun: no command logged for them) are skipped too, so the
-controller steps when the live one did. Without live commands the grid starts at the first frame.
-The simulated clock never sleeps, so the replay runs as fast as the runtime's step allows.
+With the live ECU's INJECTOR_CMD frames in the log, the replay's releases follow the live ones, as
+`LiveInputs` says the live ECU took its inputs. `ecu-runtime run` on SocketCAN latches them
+(`runtime.input_latch`): its releases lie on the period grid of the bus timestamps' clock and each
+takes the frames stamped up to it, so the replay puts its releases on the same grid points and
+gives each exactly the live step's inputs (LATCHED, the default). An ECU that takes what has
+arrived when it drains (ARRIVAL: one without the latch) is followed up to the time it sent its
+command, which is exact but for frames arriving during its step. Releases the live ECU skipped
+(an overrun: no command logged for them) are skipped too, so the controller steps when the live
+one did. Without live commands the grid starts at the first frame. The simulated clock never
+sleeps, so the replay runs as fast as the runtime's step allows.
 
 What is measured comes from the log where the log has it: the true α and λ from HIL_TRUTH frames
 (virtual-engine logs) for the same metrics `sim` reports, the speed from ENGINE_SPEED; without
@@ -17,6 +20,7 @@ replay is also compared with it (`comparison`).
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import time
 from collections.abc import Callable
@@ -35,6 +39,7 @@ from ecu_runtime.replay.log_reader import LogContents
 from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S, ReplayBus
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.runtime.input_latch import BusClockGrid
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
@@ -47,6 +52,17 @@ EARLY_MARGIN_S = 0.001
 EARLY_PERCENTILE = 5.0
 SKIP_MARGIN = 1e-3
 """Fraction of a period past the last skipped release where a replayed step ends (float-safe)."""
+
+
+class LiveInputs(enum.Enum):
+    """How the live ECU of a log took its inputs, which the replay's releases follow."""
+
+    LATCHED = "latched"
+    """At each release on the grid of the log's clock, the frames stamped up to it."""
+    ARRIVAL = "arrival"
+    """What had arrived when it drained: taken as the frames logged before its command."""
+    IGNORED = "ignored"
+    """Not followed: releases on the commands' phase, each taking frames up to its own time."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +89,8 @@ class ReplayResult:
     live_safe_command: bool
     """The log ends with `ecu-runtime run`'s safe last command, left out of schedule and comparison."""
     loop_wall_s: float
+    live_inputs: str
+    """How the replay followed the live ECU (`LiveInputs`), or "none" without its commands."""
 
 
 def release_origin(command_times_s: np.ndarray, first_frame_s: float, period_s: float) -> float:
@@ -102,11 +120,12 @@ def release_origin(command_times_s: np.ndarray, first_frame_s: float, period_s: 
 
 
 def live_horizons(
-    command_times_s: np.ndarray, releases: int, period_s: float
+    command_times_s: np.ndarray, releases: int, period_s: float, delay_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per release k: the time the live ECU sent its command for it (nearest within half a
-    period of k·T), else k·T, never decreasing; and whether it sent one (ran release k)."""
-    grid = np.arange(releases) * period_s
+    period of k·T + its typical delay), else that time, never decreasing; and whether it sent
+    one (ran release k)."""
+    grid = np.arange(releases) * period_s + delay_s
     on_grid, command = pair_nearest(grid, command_times_s, period_s / 2)
     horizons = grid.copy()
     horizons[on_grid] = command_times_s[command]
@@ -151,28 +170,34 @@ class ReleaseSchedule:
     """The sensor frames' times relative to the origin."""
     duration_s: float
     horizons_s: list[float] | None
-    """Per release, the time up to which it takes frames (the live ECU's), or None: its own time."""
+    """Per release, the time up to which it takes frames (an ARRIVAL live ECU's command), or
+    None: its own time."""
     live_ran: np.ndarray | None
     """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
 
 
 def release_schedule(
-    frames: SortedFrames, last_frame_s: float, period_s: float, follow_live: bool
+    frames: SortedFrames, last_frame_s: float, period_s: float, live: LiveInputs
 ) -> ReleaseSchedule:
     """The replay's releases: on the live ECU's, up to its last command; else from the first frame
     to the release that takes the last one (the first at or after its time)."""
     command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
     origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
+    delay = 0.0
+    if len(command_times) and live is LiveInputs.LATCHED:
+        grid_origin = BusClockGrid(round(period_s * 1e9), 0).cut_s(origin)
+        origin, delay = grid_origin, origin - grid_origin
     command_times -= origin
     if len(command_times):
-        last_release = round(command_times[-1] / period_s)
+        last_release = round((command_times[-1] - delay) / period_s)
     else:
         last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
     releases = max(last_release, 0) + 1
     horizons, ran = None, None
-    if len(command_times) and follow_live:
-        horizon_array, ran = live_horizons(command_times, releases, period_s)
-        horizons = horizon_array.tolist()
+    if len(command_times) and live is not LiveInputs.IGNORED:
+        horizon_array, ran = live_horizons(command_times, releases, period_s, delay)
+        if live is LiveInputs.ARRIVAL:
+            horizons = horizon_array.tolist()
     return ReleaseSchedule(
         origin_s=origin,
         times_s=[m.timestamp - origin for m in frames.sensor],
@@ -188,13 +213,13 @@ def replay_offline(
     db: cantools.database.Database | None = None,
     progress: Callable[[float], None] | None = None,
     on_runtime: Callable[[Runtime], None] | None = None,
-    follow_live: bool = True,
+    live: LiveInputs = LiveInputs.LATCHED,
 ) -> ReplayResult:
     """Replay `log` through a fresh runtime built from `cal`; ValueError if it has no sensor frames.
 
     `progress(fraction)` is called every few hundred releases; `on_runtime(runtime)` once the
-    runtime is built, before the run (extra tasks, instrumentation). With `follow_live` False the
-    releases take frames up to their grid time even when live commands are logged.
+    runtime is built, before the run (extra tasks, instrumentation); `live`: how the live ECU of
+    the log took its inputs, if its commands are logged.
     """
     db = db if db is not None else load_contract()
     period = cal.plant.sample_time_s
@@ -202,7 +227,7 @@ def replay_offline(
     if not frames.sensor:
         raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
     safe_command_dropped = _drop_safe_last_command(frames, db)
-    schedule = release_schedule(frames, log.frames[-1].timestamp, period, follow_live)
+    schedule = release_schedule(frames, log.frames[-1].timestamp, period, live)
     origin, duration = schedule.origin_s, schedule.duration_s
     clock = SimulatedClock()
     bus = ReplayBus(frames.sensor, schedule.times_s, period, clock.now, schedule.horizons_s)
@@ -258,6 +283,7 @@ def replay_offline(
         comparison=_compare(frames, bus.sent, db, origin, period),
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
+        live_inputs=live.value if frames.ecu["INJECTOR_CMD"] else "none",
     )
 
 

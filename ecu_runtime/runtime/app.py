@@ -16,7 +16,7 @@ import can
 import cantools
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import bus_counters, drain, send
+from ecu_runtime.can.bus import FrameSink, bus_counters, drain, send
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
@@ -24,6 +24,7 @@ from ecu_runtime.control.from_calibration import build_controller
 from ecu_runtime.runtime.afr_task import AfrTask, SensorReader
 from ecu_runtime.runtime.clock import Clock
 from ecu_runtime.runtime.executive import Executive, StepTask
+from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
 from ecu_runtime.runtime.knock_task import KnockTask
 from ecu_runtime.runtime.modes import ModeManager, ModeSettings
 from ecu_runtime.runtime.status_task import StatusTask
@@ -49,10 +50,15 @@ class FrameRouter:
     """Routes drained frames to the event task that owns their id, else to the RX monitors.
 
     A failing event task is counted and never stops the drain (nor the 25 ms step after it).
+    With a `latch`, the monitors' frames pass through it (held until their release).
     """
 
-    def __init__(self, dispatcher: RxDispatcher, event_tasks: Sequence[EventTask] = ()) -> None:
+    def __init__(
+        self, dispatcher: RxDispatcher, event_tasks: Sequence[EventTask] = (), latch: InputLatch | None = None
+    ) -> None:
         self.dispatcher = dispatcher
+        self.latch = latch
+        self._sensor_sink: FrameSink = latch if latch is not None else dispatcher
         self.handlers: dict[int, EventTask] = {}
         self.event_faults = 0
         for task in event_tasks:
@@ -66,7 +72,7 @@ class FrameRouter:
     def on_message(self, msg: can.Message, t_s: float) -> None:
         task = self.handlers.get(msg.arbitration_id)
         if task is None:
-            self.dispatcher.on_message(msg, t_s)
+            self._sensor_sink.on_message(msg, t_s)
             return
         try:
             task.on_frame(msg, t_s)
@@ -77,7 +83,8 @@ class FrameRouter:
 
 
 class CanInputStage:
-    """Before every step: drain what arrived up to now (stamped now), then age validity.
+    """Before every step: drain what arrived up to now (stamped now), then age validity; with
+    the router's latch, the sensor frames are those stamped up to the step's release instead.
 
     Between steps, `idle` (the real-time clock's wait) takes frames one by one as they arrive,
     stamped on arrival, so an event task answers within its own execution time of its last
@@ -90,6 +97,8 @@ class CanInputStage:
         self.now = now
 
     def before_step(self, now_s: float) -> None:
+        if self.router.latch is not None:
+            self.router.latch.release(now_s)
         drain(self.bus, self.router, now_s)
         self.router.dispatcher.poll(now_s)
 
@@ -147,7 +156,10 @@ def build_runtime(
     validity: ValidityConfig | None = None,
     extra_tasks: Sequence[StepTask] = (),
     event_tasks: Sequence[EventTask] = (),
+    grid: BusClockGrid | None = None,
 ) -> Runtime:
+    """With a `grid`, the releases lie on it and the sensor inputs are latched at them
+    (`input_latch`): what `ecu-runtime run` does on SocketCAN, whose timestamps it is for."""
     db = db if db is not None else load_contract()
     config = validity if validity is not None else ValidityConfig()
     monitors = {
@@ -172,8 +184,15 @@ def build_runtime(
     status = StatusTask(afr, deadlines, TxMessage(db.get_message_by_name("ECU_STATUS")), transmit)
     knock = KnockTask(cal.knock, db, transmit) if cal.knock is not None else None
     events = [*event_tasks, *([knock] if knock is not None else [])]
-    inputs = CanInputStage(bus, FrameRouter(dispatcher, events), clock.now)
+    latch = InputLatch(dispatcher, grid) if grid is not None else None
+    inputs = CanInputStage(bus, FrameRouter(dispatcher, events, latch), clock.now)
     executive = Executive(
-        clock, cal.plant.sample_time_s, inputs, [afr, status, *extra_tasks], deadlines, idle=inputs.idle
+        clock,
+        cal.plant.sample_time_s,
+        inputs,
+        [afr, status, *extra_tasks],
+        deadlines,
+        idle=inputs.idle,
+        first_release=grid.first_release if grid is not None else None,
     )
     return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock)

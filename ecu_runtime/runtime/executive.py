@@ -50,7 +50,10 @@ class Executive:
         deadlines: DeadlineMonitor | None = None,
         stopwatch: Callable[[], float] = time.perf_counter,
         idle: Idle | None = None,
+        first_release: Callable[[float], float] | None = None,
     ) -> None:
+        """`first_release(now)`, if given, places the first release (and with it the grid);
+        else it is the time `run` is first called."""
         if period_s <= 0:
             raise ValueError(f"period must be > 0 s, got {period_s}")
         self.clock = clock
@@ -60,6 +63,7 @@ class Executive:
         self.deadlines = deadlines if deadlines is not None else DeadlineMonitor()
         self.stopwatch = stopwatch
         self.idle = idle
+        self.first_release = first_release
         self.faults = TaskFaults()
         self.release_index = 0
         self.start_s: float | None = None
@@ -70,7 +74,8 @@ class Executive:
         A later call continues the same aligned schedule from the next pending release.
         """
         if self.start_s is None:
-            self.start_s = self.clock.now()
+            now = self.clock.now()
+            self.start_s = self.first_release(now) if self.first_release is not None else now
         next_release = self.start_s + self.release_index * self.period_s
         end_s = None if duration_s is None else next_release + duration_s
         while not (stop is not None and stop()):

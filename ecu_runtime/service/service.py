@@ -24,6 +24,7 @@ from ecu_runtime.calibration import Calibration
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import Clock, RealTimeClock
 from ecu_runtime.runtime.executive import StepTask
+from ecu_runtime.runtime.input_latch import BusClockGrid
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.service.bus_health import BusHealthTask
 from ecu_runtime.service.logs import log_event
@@ -46,6 +47,9 @@ class ServiceSettings:
     """Refuse to run (RealtimeSetupError) if any requested real-time option failed."""
     duration_s: float | None = None
     """Stop after this long; None: until a stop request."""
+    latch_inputs: bool = False
+    """Releases on the grid of the bus's CLOCK_REALTIME timestamps, sensor inputs latched at
+    them (`runtime.input_latch`): for SocketCAN, so that a bus log replays step for step."""
 
 
 class Closable(Protocol):
@@ -75,7 +79,8 @@ def run_service(
     extra: list[StepTask] = [health]
     if notifier.watchdog_s is not None:
         extra.append(WatchdogTask(notifier, cal.plant.sample_time_s))
-    runtime = build_runtime(cal, bus, clock, db, extra_tasks=extra)
+    grid = BusClockGrid.of_system_clock(cal.plant.sample_time_s) if settings.latch_inputs else None
+    runtime = build_runtime(cal, bus, clock, db, extra_tasks=extra, grid=grid)
     attachment = attach(runtime) if attach is not None else None
     reports = apply_realtime(settings.realtime)
     try:
@@ -88,6 +93,8 @@ def run_service(
             duration_s=settings.duration_s,
             systemd=notifier.enabled,
             watchdog_s=notifier.watchdog_s,
+            input_latch="bus-clock grid" if grid is not None else "off",
+            bus_clock_offset_s=grid.offset_ns / 1e9 if grid is not None else None,
         )
         started = time.monotonic()
         try:

@@ -20,7 +20,7 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.log_writer import write_log
-from ecu_runtime.replay.offline import ReplayResult, release_origin, replay_offline
+from ecu_runtime.replay.offline import LiveInputs, ReplayResult, release_origin, replay_offline
 from ecu_runtime.simulation.lockstep import run_scenario
 from tests.replay.conftest import SCENARIO
 
@@ -50,7 +50,7 @@ def test_replay_matches_the_live_ecu_frames_in_the_log(replayed: ReplayResult):
     live = replayed.comparison
     assert live.same_mode_sequence
     assert live.live_mode_sequence[:3] == ["INIT", "OPEN_LOOP", "REGEN"]
-    assert live.mode_agreement == 1.0 and live.commands_compared == 800
+    assert live.mode_agreement == 1.0 and live.command_agreement == 1.0 and live.commands_compared == 800
     assert live.alpha_hat_compared == 200 and live.alpha_hat_max_abs_diff == 0.0
     assert live.transition_time_max_diff_s < 1e-9
 
@@ -147,20 +147,36 @@ def test_without_live_commands_the_replay_starts_at_the_first_frame():
     assert release_origin(np.zeros(0), 999.0, 0.025) == 999.0
 
 
-def test_a_late_waking_live_ecu_is_followed_release_by_release(calibration: Calibration, tmp_path: Path):
-    """A live ECU that wakes 0-8 ms late drains the frames up to its wake-up; the replay, taking
-    each release's frames up to the live command of that release, drains the same ones."""
+@pytest.mark.parametrize("latched", [False, True])
+def test_a_late_waking_live_ecu_is_followed_release_by_release(
+    calibration: Calibration, tmp_path: Path, latched: bool
+):
+    """A live ECU that wakes 0-8 ms late drains the frames up to its wake-up. Without the latch
+    it uses them all, and the replay following it up to its commands (ARRIVAL) drains the same
+    ones; latched, it holds those stamped after the release for the next one, and so does the
+    replay on the grid (LATCHED). Either way the replay is bit for bit the live run, and the
+    other way of following is not (nor, unlatched, ignoring the live ECU; latched, that takes
+    frames up to the commands' typical 4 ms delay, where this engine sends none)."""
     lateness = np.random.default_rng(7).uniform(0.0, 0.008, size=1000)
     scenario = hil_sim.load_scenario(str(SCENARIO))
     capture = capture_scenario(
-        calibration, scenario, tmp_path / "late.log", wake_lateness_s=lambda k: float(lateness[k])
+        calibration,
+        scenario,
+        tmp_path / "late.log",
+        wake_lateness_s=lambda k: float(lateness[k]),
+        latched=latched,
     )
     log = read_log(capture.path)
-    followed = replay_offline(calibration, log)
+    live, other = (
+        (LiveInputs.LATCHED, LiveInputs.ARRIVAL) if latched else (LiveInputs.ARRIVAL, LiveInputs.LATCHED)
+    )
+    followed = replay_offline(calibration, log, live=live)
+    assert followed.live_inputs == live.value
     np.testing.assert_array_equal(followed.trace.mode, capture.trace.mode)
     np.testing.assert_array_equal(followed.trace.alpha_hat, capture.trace.alpha_hat)
-    on_grid = replay_offline(calibration, log, follow_live=False)
-    assert np.max(np.abs(on_grid.trace.alpha_hat - capture.trace.alpha_hat)) > 1e-3
+    for mismatched in (other,) if latched else (other, LiveInputs.IGNORED):
+        replayed = replay_offline(calibration, log, live=mismatched)
+        assert np.max(np.abs(replayed.trace.alpha_hat - capture.trace.alpha_hat)) > 1e-3
 
 
 def test_releases_the_live_ecu_skipped_are_skipped_in_replay(calibration: Calibration, tmp_path: Path):
@@ -178,7 +194,7 @@ def test_releases_the_live_ecu_skipped_are_skipped_in_replay(calibration: Calibr
     np.testing.assert_array_equal(followed.trace.mode, capture.trace.mode)
     np.testing.assert_array_equal(followed.trace.alpha_hat, capture.trace.alpha_hat)
     assert followed.timing.overruns == 3
-    on_grid = replay_offline(calibration, log, follow_live=False)
+    on_grid = replay_offline(calibration, log, live=LiveInputs.IGNORED)
     assert len(on_grid.trace.t) == len(capture.trace.t) + 4
 
 

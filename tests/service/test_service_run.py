@@ -75,10 +75,13 @@ def rig() -> Iterator[tuple[str, list[tuple[float, can.Message]]]]:
     listen_bus.shutdown()
 
 
-def start_service(cal: Calibration, bus: can.BusABC, stop: StopRequest) -> tuple[threading.Thread, dict]:
+def start_service(
+    cal: Calibration, bus: can.BusABC, stop: StopRequest, settings: ServiceSettings | None = None
+) -> tuple[threading.Thread, dict]:
     result: dict = {}
+    settings = settings if settings is not None else ServiceSettings()
     thread = threading.Thread(
-        target=lambda: result.update(run_service(cal, bus, stop, ServiceSettings(), db=DB)), daemon=True
+        target=lambda: result.update(run_service(cal, bus, stop, settings, db=DB)), daemon=True
     )
     thread.start()
     return thread, result
@@ -88,12 +91,15 @@ def modes(commands: list[tuple[float, can.Message]]) -> list[str]:
     return [str(decode(INJECTOR_CMD, bytes(m.data))["Mode"]) for _, m in commands]
 
 
-def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, rig, caplog):
+@pytest.mark.parametrize("latch_inputs", [False, True])
+def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, rig, caplog, latch_inputs):
+    """Also with the input latch on a bus whose stamps are not on its clock (the engine's own
+    time, kept by the virtual bus): such frames are never held, and the loop runs as without."""
     caplog.set_level(logging.INFO)
     channel, commands = rig
     bus = open_bus(BusConfig("virtual", channel, receive_ids=receive_ids(DB)))
     stop = StopRequest()
-    thread, summary = start_service(calibration, bus, stop)
+    thread, summary = start_service(calibration, bus, stop, ServiceSettings(latch_inputs=latch_inputs))
     time.sleep(2.5)
     stop.request("SIGTERM")
     thread.join(timeout=5)
@@ -117,6 +123,8 @@ def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, r
     assert summary["rx"]["LAMBDA"]["accepted"] > 150
     safe = [r.fields for r in caplog.records if getattr(r, "event", "") == "safe_command"]
     assert safe and safe[0]["sent"] and safe[0]["mode"] == "LIMP"
+    running = [r.fields for r in caplog.records if getattr(r, "event", "") == "running"]
+    assert running[0]["input_latch"] == ("bus-clock grid" if latch_inputs else "off")
 
 
 def test_an_interface_outage_is_counted_and_the_loop_resumes(calibration, rig, caplog):

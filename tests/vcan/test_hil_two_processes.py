@@ -388,7 +388,8 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
     assert live["alpha_hat_compared"] > 0, "no ECU_STATUS of the replay paired with a live one"
     report_figure(
         f"replay of the recorded phase: same mode sequence {live['same_mode_sequence']}, commands with the "
-        f"same mode {100 * live['mode_agreement']:.1f} %, |Δα̂| max {live['alpha_hat_max_abs_diff']:.4f} "
+        f"same mode {100 * live['mode_agreement']:.1f} %, equal {100 * live['command_agreement']:.1f} %, "
+        f"|Δα̂| max {live['alpha_hat_max_abs_diff']:.4f} "
         f"mean {live['alpha_hat_mean_abs_diff']:.4f} over {live['alpha_hat_compared']} status frames, "
         f"final α̂ live {live['alpha_hat_final_live']:.4f} replay {live['alpha_hat_final_replay']:.4f}"
     )

@@ -1,0 +1,119 @@
+"""Inputs latched at releases on the bus clock's grid: what a live step uses follows from the log."""
+
+from __future__ import annotations
+
+import time
+import uuid
+
+import can
+import pytest
+
+from ecu_runtime.calibration import Calibration
+from ecu_runtime.can.codec import TxMessage
+from ecu_runtime.can.contract import load_contract
+from ecu_runtime.runtime.app import build_runtime
+from ecu_runtime.runtime.clock import RealTimeClock, SimulatedClock
+from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
+
+PERIOD_NS = 25_000_000
+DB = load_contract()
+
+
+class Sink:
+    def __init__(self) -> None:
+        self.got: list[tuple[float, float]] = []
+        """(frame stamp, time passed on)"""
+
+    def on_message(self, msg: can.Message, t_s: float) -> None:
+        self.got.append((msg.timestamp, t_s))
+
+
+def frame(stamp_s: float) -> can.Message:
+    return can.Message(timestamp=stamp_s, arbitration_id=0x100, data=bytes(8), is_extended_id=False)
+
+
+def test_the_grid_lies_on_multiples_of_the_period_of_the_bus_clock():
+    grid = BusClockGrid(PERIOD_NS, offset_ns=1_700_000_000_012_345_678)
+    first = grid.first_release(1234.5)
+    assert first >= 1234.5 and first - 1234.5 < 0.025
+    assert (round(first * 1e9) + grid.offset_ns) % PERIOD_NS == 0
+    cut = grid.cut_s(first)
+    assert cut == pytest.approx((round(first * 1e9) + grid.offset_ns) / 1e9, abs=1e-6)
+    assert grid.cut_s(first - 1e-9) == cut, "a clock read a hair below the release still takes it"
+    assert grid.cut_s(first + 0.0249) == cut
+    assert grid.cut_s(first + 0.0251) == pytest.approx(cut + 0.025, abs=1e-6)
+
+
+def test_the_system_grid_offset_is_wall_minus_monotonic_time():
+    grid = BusClockGrid.of_system_clock(0.025)
+    assert grid.period_ns == PERIOD_NS
+    assert grid.offset_ns / 1e9 == pytest.approx(time.time() - time.monotonic(), abs=1e-3)
+
+
+def test_frames_stamped_after_the_release_wait_for_the_next_one_in_order():
+    sink = Sink()
+    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0))
+    latch.release(0.0251)  # release 1 at 25 ms, woken 0.1 ms late
+    for stamp in (0.0249, 0.025, 0.0252, 0.031, 0.05):
+        latch.on_message(frame(stamp), 0.0252)
+    assert [s for s, _ in sink.got] == [0.0249, 0.025]
+    assert latch.held == 3
+    latch.release(0.0503)
+    assert [s for s, _ in sink.got] == [0.0249, 0.025, 0.0252, 0.031, 0.05]
+    assert sink.got[2][1] == 0.0503, "a held frame is stamped with the step that takes it"
+    assert latch.held == 0
+
+
+def test_a_stamp_off_the_grids_clock_is_passed_on_at_once_never_held_for_good():
+    sink = Sink()
+    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0))
+    latch.release(1000.0)
+    latch.on_message(frame(5.0), 1000.0)  # another clock (a sender's own): far in the past
+    latch.on_message(frame(2e9), 1000.0)  # or far in the future
+    assert len(sink.got) == 2 and latch.held == 0
+    latch.on_message(frame(1000.01), 1000.001)  # held: it belongs to the next release
+    latch.on_message(frame(3e9), 1000.002)  # behind a held frame: held to keep the order
+    latch.release(1000.025)
+    assert [s for s, _ in sink.got][2:] == [1000.01, 3e9]
+
+
+def test_a_frame_arriving_after_the_release_is_used_at_the_next_step(calibration: Calibration):
+    """On a bus whose stamps are the grid's clock: the monitor sees a frame stamped 1 ms after a
+    release only at the next release, however soon it is drained."""
+    channel = f"latch-{uuid.uuid4().hex}"
+    ecu_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    tool = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    lam = TxMessage(DB.get_message_by_name("LAMBDA"))
+    clock = SimulatedClock()
+    try:
+        runtime = build_runtime(calibration, ecu_bus, clock, DB, grid=BusClockGrid(PERIOD_NS, 0))
+        monitor = runtime.monitors["LAMBDA"]
+        runtime.executive.run(duration_s=0.025)  # release 0
+        msg = lam.frame({"Lambda": 1.2, "SensorState": 1})
+        msg.timestamp = 0.026
+        tool.send(msg)
+        runtime.executive.inputs.before_step(0.0265)  # a late drain of release 1 (at 25 ms)
+        assert monitor.counters.frames == 0
+        runtime.executive.run(duration_s=0.025)  # release 1
+        runtime.executive.run(duration_s=0.025)  # release 2 takes it
+        assert monitor.counters.frames == 1
+    finally:
+        ecu_bus.shutdown()
+        tool.shutdown()
+
+
+def test_in_real_time_the_releases_lie_on_the_wall_clock_grid(calibration: Calibration):
+    """python-can's virtual bus stamps frames with time.time(), as SocketCAN does with the
+    kernel's CLOCK_REALTIME: the executive's releases fall on that clock's 25 ms grid."""
+    channel = f"latch-rt-{uuid.uuid4().hex}"
+    ecu_bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        grid = BusClockGrid.of_system_clock(calibration.plant.sample_time_s)
+        runtime = build_runtime(calibration, ecu_bus, RealTimeClock(), DB, grid=grid)
+        runtime.executive.run(duration_s=0.1)
+        start_ns = round(runtime.executive.start_s * 1e9) + grid.offset_ns
+        phase_ns = start_ns % PERIOD_NS
+        assert min(phase_ns, PERIOD_NS - phase_ns) < 1_000
+        assert runtime.executive.release_index >= 3
+    finally:
+        ecu_bus.shutdown()
