@@ -120,12 +120,11 @@ def release_origin(command_times_s: np.ndarray, first_frame_s: float, period_s: 
 
 
 def live_horizons(
-    command_times_s: np.ndarray, releases: int, period_s: float, delay_s: float = 0.0
+    command_times_s: np.ndarray, releases: int, period_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per release k: the time the live ECU sent its command for it (nearest within half a
-    period of k·T + its typical delay), else that time, never decreasing; and whether it sent
-    one (ran release k)."""
-    grid = np.arange(releases) * period_s + delay_s
+    period of k·T), else k·T, never decreasing; and whether it sent one (ran release k)."""
+    grid = np.arange(releases) * period_s
     on_grid, command = pair_nearest(grid, command_times_s, period_s / 2)
     horizons = grid.copy()
     horizons[on_grid] = command_times_s[command]
@@ -176,27 +175,40 @@ class ReleaseSchedule:
     """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
 
 
+def latched_releases(command_times_s: np.ndarray, period_s: float) -> tuple[float, np.ndarray]:
+    """Of a latched live ECU: the log time of its first release and, per release from there,
+    whether it ran (sent a command). A command belongs to the last grid point at or before it,
+    the release whose inputs it used (a wake-up a period or more late runs the latest due
+    release, so that holds for late steps too), unless the step stalled across the next grid
+    point before it sent the command: that one is taken for the next release."""
+    grid = BusClockGrid(round(period_s * 1e9), 0)
+    points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
+    index = points - points[0]
+    ran = np.zeros(int(index[-1]) + 1, dtype=bool)
+    ran[index] = True
+    return int(points[0]) * grid.period_ns / 1e9, ran
+
+
 def release_schedule(
     frames: SortedFrames, last_frame_s: float, period_s: float, live: LiveInputs
 ) -> ReleaseSchedule:
     """The replay's releases: on the live ECU's, up to its last command; else from the first frame
     to the release that takes the last one (the first at or after its time)."""
     command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
-    origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
-    delay = 0.0
-    if len(command_times) and live is LiveInputs.LATCHED:
-        grid_origin = BusClockGrid(round(period_s * 1e9), 0).cut_s(origin)
-        origin, delay = grid_origin, origin - grid_origin
-    command_times -= origin
-    if len(command_times):
-        last_release = round((command_times[-1] - delay) / period_s)
-    else:
-        last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
-    releases = max(last_release, 0) + 1
     horizons, ran = None, None
-    if len(command_times) and live is not LiveInputs.IGNORED:
-        horizon_array, ran = live_horizons(command_times, releases, period_s, delay)
-        if live is LiveInputs.ARRIVAL:
+    if len(command_times) and live is LiveInputs.LATCHED:
+        origin, ran = latched_releases(command_times, period_s)
+        releases = len(ran)
+    else:
+        origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
+        command_times -= origin
+        if len(command_times):
+            last_release = round(command_times[-1] / period_s)
+        else:
+            last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
+        releases = max(last_release, 0) + 1
+        if len(command_times) and live is LiveInputs.ARRIVAL:
+            horizon_array, ran = live_horizons(command_times, releases, period_s)
             horizons = horizon_array.tolist()
     return ReleaseSchedule(
         origin_s=origin,
@@ -280,7 +292,7 @@ def replay_offline(
         truth_dropped=truth.dropped,
         metrics=metrics,
         runtime_metrics=runtime_side_metrics(trace),
-        comparison=_compare(frames, bus.sent, db, origin, period),
+        comparison=_compare(frames, bus.sent, db, origin, period, live),
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
         live_inputs=live.value if frames.ecu["INJECTOR_CMD"] else "none",
@@ -359,16 +371,25 @@ def _compare(
     db: cantools.database.Database,
     origin: float,
     period: float,
+    live: LiveInputs,
 ) -> LiveComparison | None:
+    """Live and replayed frames decoded alike; a latched live ECU's commands are dated at their
+    releases (`latched_releases`), which is where the replayed ones are, so a command sent late
+    is compared with the replayed one of its own release, not with the next."""
     if not frames.ecu["INJECTOR_CMD"]:
         return None
     cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
+    live_cmd = decode_columns(cmd, frames.ecu["INJECTOR_CMD"], origin)
+    if live is LiveInputs.LATCHED:
+        grid = BusClockGrid(round(period * 1e9), 0)
+        points = np.array([grid.cut_s(t + origin) for t in live_cmd.t])
+        live_cmd = dataclasses.replace(live_cmd, t=points - origin)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:
         return decode_columns(message, [m for m in sent if m.arbitration_id == message.frame_id], origin)
 
     return compare_live(
-        decode_columns(cmd, frames.ecu["INJECTOR_CMD"], origin),
+        live_cmd,
         replay_columns(cmd),
         decode_columns(status, frames.ecu["ECU_STATUS"], origin),
         replay_columns(status),

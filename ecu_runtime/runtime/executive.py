@@ -2,9 +2,11 @@
 
 Each release k at t0 + k·T: wait for it on the injected clock (spending the wait in the `idle`
 hook, if given, which takes frames as they arrive), run the input stage (drain the frames
-received up to now, update validity), then every task whose period divides k. A step that
-ends after the next release is an overrun: the executive skips to the next *aligned* release
-instead of bursting through the missed ones (a late fuel command is replaced, not queued).
+received up to now, update validity), then every task whose period divides k, all given the
+release time (not the wake-up's, so that timers count the same in real and simulated time). A
+step that ends after the next release is an overrun: the executive skips to the next *aligned*
+release instead of bursting through the missed ones (a late fuel command is replaced, not
+queued); a wake-up a period or more late runs the latest due release and skips the others.
 A task that raises is counted and logged, and the loop goes on: bad input never stops it.
 """
 
@@ -89,15 +91,21 @@ class Executive:
     def _run_release(self, release_s: float, start_s: float) -> None:
         started = self.clock.now()
         wall = self.stopwatch()
-        self._guarded("inputs", self.inputs.before_step, started)
+        lateness = started - release_s
         k = self.release_index
+        if lateness >= self.period_s:
+            due = max(math.floor((started - start_s) / self.period_s), k + 1)
+            self.deadlines.record_late_wakeup(due - k)
+            k = self.release_index = due
+            release_s = start_s + k * self.period_s
+        self._guarded("inputs", self.inputs.before_step, release_s)
         for task in self.tasks:
             if k % task.period_steps == 0:
                 try:
-                    task.on_step(started)
+                    task.on_step(release_s)
                 except Exception as exc:  # the loop must outlive any fault in one task
-                    self._fault(type(task).__name__, exc, started)
-        self.deadlines.record(started - release_s, self.stopwatch() - wall)
+                    self._fault(type(task).__name__, exc, release_s)
+        self.deadlines.record(lateness, self.stopwatch() - wall)
         finished = self.clock.now()
         next_release = release_s + self.period_s
         if finished > next_release:

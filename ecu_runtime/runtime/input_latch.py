@@ -50,11 +50,14 @@ class BusClockGrid:
         grid_ns = -(-bus_ns // self.period_ns) * self.period_ns
         return (grid_ns - self.offset_ns) / 1e9
 
+    def point(self, now_s: float) -> int:
+        """Index on the bus clock of the last grid point at or before executive time `now_s` (a
+        step woken at its release may read a clock a hair below it, hence the resolution's slack)."""
+        return (round(now_s * 1e9) + self.offset_ns + RESOLUTION_NS) // self.period_ns
+
     def cut_s(self, now_s: float) -> float:
-        """Bus time of the last grid point at or before executive time `now_s` (a step woken at
-        its release may read a clock a hair below it, hence the resolution's slack)."""
-        bus_ns = round(now_s * 1e9) + self.offset_ns + RESOLUTION_NS
-        return (bus_ns // self.period_ns) * self.period_ns / 1e9
+        """Bus time of that grid point."""
+        return self.point(now_s) * self.period_ns / 1e9
 
 
 class InputLatch:

@@ -44,6 +44,8 @@ class TimingSummary:
     steps: int
     overruns: int
     skipped_releases: int
+    late_wakeups: int
+    """Releases woken a period or more late (run as the latest due one; the others skipped)."""
     lateness_p50_ms: float
     lateness_p99_ms: float
     lateness_max_ms: float
@@ -60,6 +62,7 @@ class DeadlineMonitor:
         self.execution = LatencyHistogram()
         self.overruns = 0
         self.skipped_releases = 0
+        self.late_wakeups = 0
 
     def record(self, lateness_s: float, execution_s: float) -> None:
         self.lateness.add(max(lateness_s, 0.0))
@@ -69,11 +72,16 @@ class DeadlineMonitor:
         self.overruns += 1
         self.skipped_releases += skipped
 
+    def record_late_wakeup(self, skipped: int) -> None:
+        self.late_wakeups += 1
+        self.skipped_releases += skipped
+
     def summary(self) -> TimingSummary:
         return TimingSummary(
             steps=self.execution.count,
             overruns=self.overruns,
             skipped_releases=self.skipped_releases,
+            late_wakeups=self.late_wakeups,
             lateness_p50_ms=self.lateness.percentile(50) * 1e3,
             lateness_p99_ms=self.lateness.percentile(99) * 1e3,
             lateness_max_ms=self.lateness.max_s * 1e3,

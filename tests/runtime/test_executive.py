@@ -108,3 +108,39 @@ def test_stop_request_ends_the_run():
 def test_non_positive_period_is_refused():
     with pytest.raises(ValueError, match="period"):
         Executive(SimulatedClock(), 0.0, Inputs(), [])
+
+
+class LateWakingClock(SimulatedClock):
+    """A simulated clock whose waits return late: by `late_s[k]` for the k-th wait."""
+
+    def __init__(self, late_s: dict[int, float]) -> None:
+        super().__init__()
+        self.late_s = late_s
+        self.waits = 0
+
+    def wait_until(self, t_s: float, idle=None) -> None:
+        super().wait_until(t_s, idle)
+        self._now = max(self._now, t_s + self.late_s.get(self.waits, 0.0))
+        self.waits += 1
+
+
+def test_tasks_are_given_the_release_time_not_the_late_wake_up():
+    clock = LateWakingClock({1: 0.004, 2: 0.011})
+    inputs, task = Inputs(), Task()
+    executive = Executive(clock, 0.025, inputs, [task])
+    executive.run(duration_s=0.1)
+    assert task.releases == pytest.approx([0.0, 0.025, 0.05, 0.075])
+    assert inputs.calls == task.releases
+    assert executive.deadlines.summary().lateness_max_ms == pytest.approx(11.0)
+
+
+def test_a_wake_up_a_period_late_runs_the_latest_due_release_and_skips_the_others():
+    """Woken 60 ms late for the release at 25 ms: it runs the one at 75 ms (what is due now), with
+    that release's inputs, and never the two it slept through."""
+    clock = LateWakingClock({1: 0.060})
+    task = Task()
+    executive = Executive(clock, 0.025, Inputs(), [task])
+    executive.run(duration_s=0.15)
+    assert task.releases == pytest.approx([0.0, 0.075, 0.1, 0.125])
+    summary = executive.deadlines.summary()
+    assert summary.late_wakeups == 1 and summary.skipped_releases == 2 and summary.overruns == 0

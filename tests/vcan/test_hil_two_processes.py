@@ -55,6 +55,9 @@ REGEN_LAMBDA_TOLERANCE = 0.03
 """|mean true λ − TargetLambda| over a regeneration after its first second: the issue's figure."""
 MIN_LAMBDA_ESTIMATE = 1.0
 """During the bad-checksum burst (see its test)."""
+ALPHA_HAT_REPLAY_TOLERANCE = 0.005
+"""|α̂ replay − α̂ live| at every paired ECU_STATUS of the replayed recording: 50 steps of the
+DBC's 1e-4 resolution, room for a few steps taken a release late (see the test)."""
 
 
 def sensor_matched_calibration(directory: Path) -> Path:
@@ -393,12 +396,13 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
         f"mean {live['alpha_hat_mean_abs_diff']:.4f} over {live['alpha_hat_compared']} status frames, "
         f"final α̂ live {live['alpha_hat_final_live']:.4f} replay {live['alpha_hat_final_replay']:.4f}"
     )
-    # Bit-identical for logs of the lockstep simulation (tests/replay). Here the live ECU ran on an
-    # emulated CPU: a stall that made it go LIMP for a few steps live is not in the log's timing,
-    # and a frame that arrived during a live step (2-3 ms under TCG, between its drain and its
-    # command) is taken one release early in replay. α̂ has no restoring force towards the live
-    # one (the replayed commands never reach the engine), so such differences stay: measured in
-    # four VM runs |Δα̂| mean 0.008-0.049, max 0.021-0.097 (with the skipped releases followed;
-    # before that up to 0.16 mean). Reported, not bounded: no tolerance is yet met reliably.
-    # The commands must agree almost everywhere.
-    assert live["mode_agreement"] >= 0.95
+    # The live ECU latches its inputs at releases on the grid of the kernel's timestamps and the
+    # replay takes the same frames at the same grid points, so it repeats the live steps however
+    # late the emulated CPU woke the ECU or however long a step took. Left to chance: a step that
+    # stalled across the next grid point before sending its command (its command dates it one
+    # release late) and frames stamped within the log's microsecond of a release. Before the
+    # latch, with frames that arrived during a live step taken one release early: |Δα̂| mean
+    # 0.008-0.049, max 0.021-0.097 in five VM runs; with it 0 over 711 status frames (one run).
+    assert live["same_mode_sequence"], (live["live_mode_sequence"], live["replay_mode_sequence"])
+    assert live["alpha_hat_max_abs_diff"] <= ALPHA_HAT_REPLAY_TOLERANCE
+    assert live["command_agreement"] >= 0.99
