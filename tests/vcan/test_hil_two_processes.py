@@ -402,7 +402,8 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
     # stalled across the next grid point before sending its command (its command dates it one
     # release late) and frames stamped within the log's microsecond of a release. Before the
     # latch, with frames that arrived during a live step taken one release early: |Δα̂| mean
-    # 0.008-0.049, max 0.021-0.097 in five VM runs; with it 0 over 711 status frames (one run).
+    # 0.008-0.049, max 0.021-0.097 in five VM runs; with it 100 % of the commands equal and |Δα̂|
+    # max 0.0001 and 0.0000 over 699 and 783 status frames (two runs, 2 and 9 live overruns).
     assert live["same_mode_sequence"], (live["live_mode_sequence"], live["replay_mode_sequence"])
     assert live["alpha_hat_max_abs_diff"] <= ALPHA_HAT_REPLAY_TOLERANCE
     assert live["command_agreement"] >= 0.99
