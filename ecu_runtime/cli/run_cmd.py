@@ -29,6 +29,9 @@ from ecu_runtime.xcp.security import load_secret
 
 EXIT_ERROR = 2
 START_ERRORS = (CalibrationError, ContractError, DesignError, BusOpenError, OSError, ValueError)
+KERNEL_TIMESTAMPED = ("socketcan",)
+"""Interfaces whose frames carry the kernel's CLOCK_REALTIME receive time: the inputs are latched
+at releases on that clock's grid (`runtime.input_latch`), so a bus log replays step for step."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -117,11 +120,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     return 0
-
-
-KERNEL_TIMESTAMPED = ("socketcan",)
-"""Interfaces whose frames carry the kernel's CLOCK_REALTIME receive time: the inputs are latched
-at releases on that clock's grid (`runtime.input_latch`), so a bus log replays step for step."""
 
 
 def _digest(path: str) -> str:

@@ -49,7 +49,8 @@ class ServiceSettings:
     """Stop after this long; None: until a stop request."""
     latch_inputs: bool = False
     """Releases on the grid of the bus's CLOCK_REALTIME timestamps, sensor inputs latched at
-    them (`runtime.input_latch`): for SocketCAN, so that a bus log replays step for step."""
+    them (`runtime.input_latch`): for SocketCAN, so that a bus log replays step for step. The
+    grid is read against time.monotonic, the default real-time clock's."""
 
 
 class Closable(Protocol):

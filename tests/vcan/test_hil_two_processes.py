@@ -386,6 +386,7 @@ def test_a_candump_log_of_the_run_decodes_with_cantools_and_our_dbc(run: Observe
 
 
 def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsys, report_figure) -> None:
+    assert run.event("running")["input_latch"] == "bus-clock grid", "on SocketCAN the ECU latches"
     assert replay_tool(["replay", str(run.recording), "--calibration", str(run.calibration), "--json"]) == 0
     live = json.loads(capsys.readouterr().out)["live"]
     assert live["alpha_hat_compared"] > 0, "no ECU_STATUS of the replay paired with a live one"
