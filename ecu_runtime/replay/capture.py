@@ -86,7 +86,7 @@ def capture_scenario(
             engine.advance_to(woke[0])
 
         clock.on_advance = advance
-        grid = BusClockGrid(round(period * 1e9), 0) if latched else None
+        grid = BusClockGrid.of_period(period) if latched else None
         runtime = build_runtime(cal, ecu_bus, clock, db, grid=grid)
 
         recorder = Recorder(

@@ -181,7 +181,7 @@ def latched_releases(command_times_s: np.ndarray, period_s: float) -> tuple[floa
     the release whose inputs it used (a wake-up a period or more late runs the latest due
     release, so that holds for late steps too), unless the step stalled across the next grid
     point before it sent the command: that one is taken for the next release."""
-    grid = BusClockGrid(round(period_s * 1e9), 0)
+    grid = BusClockGrid.of_period(period_s)
     points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
     index = points - points[0]
     ran = np.zeros(int(index[-1]) + 1, dtype=bool)
@@ -381,7 +381,7 @@ def _compare(
     cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
     live_cmd = decode_columns(cmd, frames.ecu["INJECTOR_CMD"], origin)
     if live is LiveInputs.LATCHED:
-        grid = BusClockGrid(round(period * 1e9), 0)
+        grid = BusClockGrid.of_period(period)
         points = np.array([grid.cut_s(t + origin) for t in live_cmd.t])
         live_cmd = dataclasses.replace(live_cmd, t=points - origin)
 

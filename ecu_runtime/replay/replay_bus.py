@@ -22,7 +22,10 @@ from collections.abc import Callable, Sequence
 
 import can
 
-TIME_TOLERANCE_S = 1e-6
+from ecu_runtime.runtime.input_latch import SLACK_S
+
+TIME_TOLERANCE_S = SLACK_S
+"""The live latch's slack: a replayed release takes what the latched live one took."""
 
 
 class ReplayBus(can.BusABC):

@@ -42,7 +42,13 @@ class BusClockGrid:
         for _ in range(OFFSET_SAMPLES):
             before, wall, after = time.monotonic_ns(), time.time_ns(), time.monotonic_ns()
             samples.append((after - before, wall - (before + after) // 2))
-        return cls(round(period_s * 1e9), min(samples)[1])
+        return cls.of_period(period_s, min(samples)[1])
+
+    @classmethod
+    def of_period(cls, period_s: float, offset_ns: int = 0) -> BusClockGrid:
+        """The grid of `period_s`; offset 0 where the frames carry the executive's own time
+        (simulated time, a log replayed in it)."""
+        return cls(round(period_s * 1e9), offset_ns)
 
     def first_release(self, now_s: float) -> float:
         """Executive time of the first grid point at or after `now_s`."""
