@@ -5,7 +5,7 @@ observer here is a black box: it uses python-can, cantools, crccheck and the DBC
 runtime's internals, and judges the ECU by what is on the bus and in its log:
 
 1. ECU started, then (once it sends) the engine with a 60 s scenario (fuel switch at 8 s,
-   regenerations at ≈ 4 s and ≈ 35 s); at 46 s the observer injects a burst of bad-checksum
+   regenerations at ≈ 2-7 s and ≈ 35-41 s in lockstep); at 50 s the observer injects a burst of bad-checksum
    LAMBDA frames and, with `cansend`, a short LAMBDA and a bad-checksum one.
 2. The engine process is killed: the ECU must go LIMP and keep sending; a new engine process is
    started and the ECU must recover.
@@ -54,6 +54,10 @@ are within 0.011. A deployment sets V for its sensor; this run does, through the
 REGEN_LAMBDA_TOLERANCE = 0.03
 """|mean true λ − TargetLambda| over a regeneration after its first second: the issue's figure."""
 MIN_LAMBDA_ESTIMATE = 1.0
+BURST_AFTER_S = 50.0
+"""After the engine came up: the end of the phase with the two regenerations (the second ends at
+38.9-40.9 s of the scenario in lockstep, seeds 1-5 and 21; one VM run of 46 s saw only one), and
+before the 60 s scenario ends with the kill 6 s later."""
 """During the bad-checksum burst (see its test)."""
 ALPHA_HAT_REPLAY_TOLERANCE = 0.02
 """|α̂ replay − α̂ live| at every paired ECU_STATUS of the replayed recording: 2 % of α, a
@@ -194,7 +198,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
         observed.marks["ecu_up"] = wait_or_explain(MSG["INJECTOR_CMD"].frame_id, ecu_log)
         engine = start(engine_cmd(SCENARIO), work / "engine.log")
         observed.marks["engine_up"] = wait_or_explain(MSG["HIL_TRUTH"].frame_id, work / "engine.log")
-        time.sleep(46.0)
+        time.sleep(BURST_AFTER_S)
         observed.marks["burst"] = time.time()
         bad_lambda_burst(50)
         subprocess.run(["cansend", CHANNEL, "0C2#0102"], check=True)  # wrong length
@@ -309,7 +313,10 @@ def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
     leaving out the samples in the shadow of a deadline miss (ECU_STATUS.DeadlineMisses moved)."""
     since, until = phase1(run)
     runs = regeneration_runs([t for t, v in run.of("INJECTOR_CMD", since, until) if v["Mode"] == 2])
-    assert len(runs) >= 2, f"expected two regenerations, got {runs}"
+    assert len(runs) >= 2, (
+        f"expected two regenerations, got {[(round(a - since, 1), round(b - since, 1)) for a, b in runs]}"
+        " (s after the engine came up)"
+    )
     target = run.of("LNT_REGEN_REQUEST", since, until)[-1][1]["TargetLambda"]
     truth = [(t, v["TrueLambda"]) for t, v in run.of("HIL_TRUTH", since, until) if v["TruthPage"] == 0]
     misses = miss_times(run.of("ECU_STATUS", since, until))
