@@ -143,8 +143,8 @@ def offline_table(summary: dict[str, Any]) -> str:
     metrics = summary["metrics"]
     if metrics is not None:
         rows += [
-            ("alpha error MAD (truth)", f"{metrics['alpha_error_mad']:.4f}"),
-            ("lambda MAD (truth)", f"{metrics['lambda_mad']:.4f}"),
+            ("alpha error MAD (truth)", _num(metrics["alpha_error_mad"], "{:.4f}")),
+            ("lambda MAD (truth)", _num(metrics["lambda_mad"], "{:.4f}")),
         ]
     live = summary["live"]
     if live is not None:

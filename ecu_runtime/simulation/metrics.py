@@ -4,7 +4,8 @@ Definitions (docs/simulation.md has the reasoning):
 - `fuel_switch_s`: the first sample where the true α leaves its initial value by more than 0.5 %.
 - `alpha_reach_time_s`: from the fuel switch until |α̂ − α|/α first comes within 2 %.
 - `alpha_settle_time_s`: from the fuel switch until |α̂ − α|/α ≤ 2 % for good (None if never).
-- `alpha_error_mad`: mean |α̂ − α| while the task runs (INIT excluded).
+- `alpha_error_mad`: mean |α̂ − α| while the task runs (INIT excluded); None, like the λ MADs,
+  for a run without such samples.
 - `lambda_mad`: mean |λ_true − λ_reference| in OPEN_LOOP and REGEN, excluding the inhibit window
   after each open/closed-loop transition; `lambda_mad_regen` the same over REGEN only.
 - `alpha_bias_pct`: mean (α̂ − α)/α over the last 20 % of the run, in %.
@@ -29,10 +30,10 @@ class Metrics:
     fuel_switch_s: float | None
     alpha_reach_time_s: float | None
     alpha_settle_time_s: float | None
-    alpha_error_mad: float
+    alpha_error_mad: float | None
     alpha_bias_pct: float
     alpha_deviation_after_settle_pct: float | None
-    lambda_mad: float
+    lambda_mad: float | None
     lambda_mad_regen: float | None
     regenerations: int
     limp_time_s: float
@@ -97,15 +98,20 @@ def compute_metrics(
         fuel_switch_s=None if switch is None else float(trace.t[switch]),
         alpha_reach_time_s=None if reached is None else float(trace.t[reached] - trace.t[switch]),
         alpha_settle_time_s=None if settled is None else float(trace.t[settled] - trace.t[switch]),
-        alpha_error_mad=float(np.mean(np.abs(trace.alpha_hat - trace.alpha_true)[running])),
+        alpha_error_mad=_mean(np.abs(trace.alpha_hat - trace.alpha_true)[running]),
         alpha_bias_pct=float(100.0 * np.mean(relative[tail])),
         alpha_deviation_after_settle_pct=(
             None if settled is None else float(100.0 * np.max(np.abs(relative[settled:]), initial=0.0))
         ),
-        lambda_mad=float(np.mean(lambda_error[controlled])),
-        lambda_mad_regen=float(np.mean(lambda_error[regen])) if regen.any() else None,
+        lambda_mad=_mean(lambda_error[controlled]),
+        lambda_mad_regen=_mean(lambda_error[regen]),
         regenerations=int(np.count_nonzero(closed[1:] & ~closed[:-1])),
         limp_time_s=float(np.count_nonzero(trace.mode == int(Mode.LIMP)) * trace.period_s),
         deadline_misses=deadline_misses,
         sim_speed_x=sim_speed_x,
     )
+
+
+def _mean(values: np.ndarray) -> float | None:
+    """None for a run with no such samples (a knock run that ends in INIT, a run without REGEN)."""
+    return float(np.mean(values)) if values.size else None

@@ -85,3 +85,8 @@ def test_alpha_bias_over_last_fifth():
     alpha_hat[400:] = 1.03
     m = compute_metrics(trace(n, alpha_hat=alpha_hat), 0.6, 0, None)
     assert m.alpha_bias_pct == pytest.approx(3.0)
+
+
+def test_a_run_that_never_leaves_init_has_no_mads_rather_than_nan():
+    m = compute_metrics(trace(30, mode=np.full(30, int(Mode.INIT))), 0.6, 0, None)
+    assert m.alpha_error_mad is None and m.lambda_mad is None and m.lambda_mad_regen is None
