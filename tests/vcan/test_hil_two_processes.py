@@ -299,6 +299,34 @@ def miss_times(status: list[tuple[float, dict]]) -> list[float]:
     return [t for (_, a), (t, b) in itertools.pairwise(status) if b["DeadlineMisses"] != a["DeadlineMisses"]]
 
 
+WATCHED = {
+    "INJECTOR_CMD": ("Mode",),
+    "ECU_STATUS": ("LambdaValid", "MafValid", "SpeedValid", "AdaptationActive"),
+    "LNT_REGEN_REQUEST": ("RegenRequest",),
+}
+
+
+def timeline(run: Observed, since: float, until: float, zero: float) -> str:
+    """Where the watched signals change, and each message's first frame and gaps over 0.5 s, as
+    lines `time after zero: what` (what a failed check needs, the guest's files being gone)."""
+    lines, last, seen = [], {}, {}
+    for t, frame_id, _ in run.frames:
+        if not since <= t < until:
+            continue
+        if frame_id not in seen:
+            lines.append((t, f"first 0x{frame_id:03X}"))
+        elif t - seen[frame_id] > 0.5:
+            lines.append((t, f"0x{frame_id:03X} after a gap of {t - seen[frame_id]:.2f} s"))
+        seen[frame_id] = t
+    for name, signals in WATCHED.items():
+        for t, values in run.of(name, since, until):
+            for key in signals:
+                if last.get((name, key)) != values[key]:
+                    last[(name, key)] = values[key]
+                    lines.append((t, f"{name}.{key} = {values[key]}"))
+    return "\n".join(f"{t - zero:8.3f} {what}" for t, what in sorted(lines))
+
+
 MISS_SHADOW_S = (-0.2, 1.5)
 """Truth samples this close to a counted deadline miss are left out: a skipped release on the
 emulated CPU (a guest stall, not the loop) disturbs λ for about the exhaust delay plus the loop's
@@ -315,7 +343,8 @@ def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
     runs = regeneration_runs([t for t, v in run.of("INJECTOR_CMD", since, until) if v["Mode"] == 2])
     assert len(runs) >= 2, (
         f"expected two regenerations, got {[(round(a - since, 1), round(b - since, 1)) for a, b in runs]}"
-        " (s after the engine came up)"
+        f" (s after the engine came up); the bus:\n{timeline(run, run.marks['ecu_up'] - 1.0, until, since)}"
+        f"\nECU: {run.event('summary')['rx']}"
     )
     target = run.of("LNT_REGEN_REQUEST", since, until)[-1][1]["TargetLambda"]
     truth = [(t, v["TrueLambda"]) for t, v in run.of("HIL_TRUTH", since, until) if v["TruthPage"] == 0]

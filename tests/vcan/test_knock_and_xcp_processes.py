@@ -50,6 +50,7 @@ ENGINE_DURATION_S = 3600.0
 MIN_VALID_KNOCK_FRACTION = 0.8
 """Of the cycles sent, answered with a complete window (see the test)."""
 INJECTOR_CMD = DBC.get_message_by_name("INJECTOR_CMD")
+ALPHA_HAT_LSB = DBC.get_message_by_name("ECU_STATUS").get_signal_by_name("AlphaHat").scale
 
 
 @dataclass
@@ -331,9 +332,17 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
     assert abs(len(dtos) - released) <= 2
     assert all(len(d) == 6 for _, d in dtos)  # PID, FLOAT32 α̂, UBYTE mode: nothing padded
     assert periods[len(periods) // 2] == pytest.approx(0.025, abs=0.003)
-    status = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", start, stop)]
-    streamed = [struct.unpack_from("<f", d, 1)[0] for _, d in dtos]
-    assert status and min(status) - 1e-3 <= min(streamed) <= max(streamed) <= max(status) + 1e-3
+    # the α̂ streamed is the one ECU_STATUS reports for the same release: the DAQ event runs after
+    # the status task, so the DTO that follows a status frame within half a period is its release's
+    # (α̂ moves by up to 1.7 % in half a second, so a range check between releases proves nothing)
+    streamed = [(t, struct.unpack_from("<f", d, 1)[0]) for t, d in dtos]
+    pairs = [
+        (v["AlphaHat"], next((a for u, a in streamed if t <= u < t + 0.0125), None))
+        for t, v in run.of("ECU_STATUS", dtos[0][0], dtos[-1][0])
+    ]
+    paired = [(reported, sent) for reported, sent in pairs if sent is not None]
+    assert len(paired) >= 0.9 * len(pairs) > 0
+    assert all(abs(reported - sent) <= ALPHA_HAT_LSB for reported, sent in paired), paired
     # the mode streamed is the one the same release sent in INJECTOR_CMD just before its DAQ event
     sent_before = [
         INJECTOR_CMD.decode(commands[bisect.bisect_left(commands, (t,)) - 1][1], decode_choices=False)["Mode"]
