@@ -19,6 +19,7 @@ from ecu_runtime.can.bus import BusConfig, BusOpenError, open_bus
 from ecu_runtime.can.contract import ContractError, load_contract
 from ecu_runtime.control.design import DesignError
 from ecu_runtime.runtime.app import Runtime, needs_fd, receive_ids
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, check_guard
 from ecu_runtime.service.logs import FORMATTERS, configure_logging, log_event
 from ecu_runtime.service.realtime_setup import GcPolicy, RealtimeOptions
 from ecu_runtime.service.service import ServiceSettings, run_service
@@ -52,6 +53,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--require-rt", action="store_true", help="exit (status 2) if a requested real-time option fails"
     )
+    parser.add_argument(
+        "--input-guard-ms",
+        type=float,
+        default=DEFAULT_GUARD_S * 1e3,
+        metavar="MS",
+        help="on socketcan: run each release this long after its grid point, for frames stamped "
+        "before it that the kernel hands over late (default %(default)g; a replay needs the same)",
+    )
     parser.add_argument("--log-format", choices=sorted(FORMATTERS), default="json", help="log line format")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: never)")
     parser.add_argument(
@@ -80,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
             log_event("calibration_refused", message, logging.WARNING)
         secret = load_secret(args.xcp_key_file) if args.xcp_key_file else None
         cal = state.working  # the last accepted calibration writes, else the file
+        check_guard(cal.plant.sample_time_s, args.input_guard_ms / 1e3)
         db = load_contract()
         fd = args.fd or needs_fd(cal)  # a knock calibration receives KNOCK_SAMPLES (CAN FD)
         ids = (*receive_ids(db, cal), DEFAULT_IDS.command)
@@ -104,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         require_realtime=args.require_rt,
         duration_s=args.duration,
         latch_inputs=args.interface in KERNEL_TIMESTAMPED,
+        input_guard_s=args.input_guard_ms / 1e3,
     )
     stop = StopRequest()
     try:

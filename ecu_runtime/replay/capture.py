@@ -25,7 +25,7 @@ from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import BusClockGrid
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
 from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
 
 LOG_CHANNEL = "vcan0"
@@ -37,6 +37,8 @@ class Capture:
     frames: int
     trace: Trace
     """The live runtime's own record of the run (what a replay is checked against)."""
+    late_frames: int
+    """Frames the latched ECU got after the drain of their release (`InputLatch.late_frames`)."""
 
 
 def capture_scenario(
@@ -48,6 +50,8 @@ def capture_scenario(
     wake_lateness_s: Callable[[int], float] | None = None,
     step_time_s: Callable[[int], float] | None = None,
     latched: bool = False,
+    guard_s: float = DEFAULT_GUARD_S,
+    delivery_delay_s: float = 0.0,
 ) -> Capture:
     """Run `scenario` to its end in lockstep and write all bus traffic to `path` (any python-can writer).
 
@@ -58,8 +62,12 @@ def capture_scenario(
     `step_time_s(k)` makes release k's step take that long in simulated time; longer than a
     period, it overruns and the executive skips to the next aligned release (a stalled ECU).
     `latched`: the ECU latches its inputs at its releases (`runtime.input_latch`, on the grid of
-    simulated time), as `ecu-runtime run` on SocketCAN does; else it takes what it drains.
+    simulated time, each release `guard_s` after its grid point), as `ecu-runtime run` on
+    SocketCAN does; else it takes what it drains. `delivery_delay_s` (< one period) hands the
+    engine's frames to the ECU that long after their stamps, as a loaded kernel does.
     """
+    if not 0.0 <= delivery_delay_s < cal.plant.sample_time_s:
+        raise ValueError(f"delivery delay {delivery_delay_s} s: needs 0 <= delay < one period")
     db = load_contract()
     channel = f"capture-{uuid.uuid4().hex}"
     engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
@@ -83,10 +91,10 @@ def capture_scenario(
             listen()
             late = 0.0 if wake_lateness_s is None else wake_lateness_s(round(t_s / period))
             woke[0] = t_s + late
-            engine.advance_to(woke[0])
+            engine.advance_to(max(woke[0] - delivery_delay_s, engine.now_s))
 
         clock.on_advance = advance
-        grid = BusClockGrid.of_period(period) if latched else None
+        grid = BusClockGrid.of_period(period, guard_s=guard_s) if latched else None
         runtime = build_runtime(cal, ecu_bus, clock, db, grid=grid)
 
         recorder = Recorder(
@@ -101,7 +109,8 @@ def capture_scenario(
         for bus in (engine_bus, ecu_bus, tap):
             bus.shutdown()
     path = Path(path)
-    return Capture(path, write_log(path, frames), recorder.trace())
+    late = runtime.latch.late_frames if runtime.latch is not None else 0
+    return Capture(path, write_log(path, frames), recorder.trace(), late)
 
 
 class StepTime:

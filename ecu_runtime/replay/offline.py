@@ -179,8 +179,9 @@ def latched_releases(command_times_s: np.ndarray, period_s: float) -> tuple[floa
     """Of a latched live ECU: the log time of its first release and, per release from there,
     whether it ran (sent a command). A command belongs to the last grid point at or before it,
     the release whose inputs it used (a wake-up a period or more late runs the latest due
-    release, so that holds for late steps too), unless the step stalled across the next grid
-    point before it sent the command: that one is taken for the next release."""
+    release, so that holds for late steps too; so does a release run a guard after its grid
+    point), unless the step stalled across the next grid point before it sent the command: that
+    one is taken for the next release."""
     grid = BusClockGrid.of_period(period_s)
     points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
     index = points - points[0]

@@ -97,9 +97,12 @@ class CanInputStage:
         self.now = now
 
     def before_step(self, now_s: float) -> None:
-        if self.router.latch is not None:
-            self.router.latch.release(now_s)
+        latch = self.router.latch
+        if latch is not None:
+            latch.release(now_s)
         drain(self.bus, self.router, now_s)
+        if latch is not None:
+            latch.drained()
         self.router.dispatcher.poll(now_s)
 
     def idle(self, timeout_s: float) -> None:
@@ -123,6 +126,8 @@ class Runtime:
     deadlines: DeadlineMonitor
     knock: KnockTask | None
     """The knock task, when the calibration has a [knock] section."""
+    latch: InputLatch | None
+    """The sensor inputs' latch, when the releases lie on a bus-clock grid."""
 
 
 def receive_ids(db: cantools.database.Database, cal: Calibration | None = None) -> tuple[int, ...]:
@@ -184,7 +189,7 @@ def build_runtime(
     status = StatusTask(afr, deadlines, TxMessage(db.get_message_by_name("ECU_STATUS")), transmit)
     knock = KnockTask(cal.knock, db, transmit) if cal.knock is not None else None
     events = [*event_tasks, *([knock] if knock is not None else [])]
-    latch = InputLatch(dispatcher, grid) if grid is not None else None
+    latch = InputLatch(dispatcher, grid, clock.now) if grid is not None else None
     inputs = CanInputStage(bus, FrameRouter(dispatcher, events, latch), clock.now)
     executive = Executive(
         clock,
@@ -195,4 +200,4 @@ def build_runtime(
         idle=inputs.idle,
         first_release=grid.first_release if grid is not None else None,
     )
-    return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock)
+    return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock, latch)

@@ -8,6 +8,14 @@ release the live one's inputs however late the live ECU woke or however long its
 (a frame that arrives while a step runs waits for the next release, live and in replay). It is
 what AUTOSAR schedule tables synchronised to the global time do, for the same reason.
 
+The kernel stamps a frame when the interface queues it; the receive softirq hands it to the
+sockets later, by microseconds on an idle box and by a millisecond or more on a loaded or
+emulated CPU (seen in the qemu guest). A step woken right at its grid point could therefore miss a
+frame stamped just before it, which the replay would give it. So the releases come a guard after
+their grid points (`DEFAULT_GUARD_S`), each still taking what is stamped up to its grid point; a
+frame that arrives after the step it belongs to has drained all the same is used by the next one,
+and counted (`InputLatch.late_frames`), so that a replay's disagreement can be told from a fault.
+
 The two clocks advance at the same rate (NTP slews both); their offset changes only if the wall
 clock is stepped, after which a replay can no longer tell the live releases from the log.
 """
@@ -16,6 +24,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -26,6 +35,17 @@ RESOLUTION_NS = 1_000
 """Logs keep microseconds: a frame stamped within one of a release counts as at the release."""
 SLACK_S = RESOLUTION_NS / 1e9
 OFFSET_SAMPLES = 5
+DEFAULT_GUARD_S = 0.002
+"""How long after its grid point a live release runs: well above the kernel's hand-over of an
+idle box, and above the ≈ 0.6 ms seen under host load in the qemu guest."""
+
+
+def check_guard(period_s: float, guard_s: float) -> None:
+    """ValueError unless 0 <= guard < half the period (a release must stay nearer its own grid point)."""
+    if not 0.0 <= guard_s < period_s / 2:
+        raise ValueError(
+            f"input guard {guard_s * 1e3:g} ms: needs 0 <= guard < half the {period_s * 1e3:g} ms period"
+        )
 
 
 @dataclass(frozen=True)
@@ -33,33 +53,37 @@ class BusClockGrid:
     period_ns: int
     offset_ns: int
     """Bus clock minus the executive's clock."""
+    guard_ns: int = 0
+    """Releases run this long after their grid points (see the module's docstring)."""
 
     @classmethod
-    def of_system_clock(cls, period_s: float) -> BusClockGrid:
+    def of_system_clock(cls, period_s: float, guard_s: float = DEFAULT_GUARD_S) -> BusClockGrid:
         """The grid for SocketCAN's timestamps (CLOCK_REALTIME) against time.monotonic, the
         offset read where the two readings bracket each other most tightly."""
         samples = []
         for _ in range(OFFSET_SAMPLES):
             before, wall, after = time.monotonic_ns(), time.time_ns(), time.monotonic_ns()
             samples.append((after - before, wall - (before + after) // 2))
-        return cls.of_period(period_s, min(samples)[1])
+        return cls.of_period(period_s, min(samples)[1], guard_s)
 
     @classmethod
-    def of_period(cls, period_s: float, offset_ns: int = 0) -> BusClockGrid:
+    def of_period(cls, period_s: float, offset_ns: int = 0, guard_s: float = 0.0) -> BusClockGrid:
         """The grid of `period_s`; offset 0 where the frames carry the executive's own time
         (simulated time, a log replayed in it)."""
-        return cls(round(period_s * 1e9), offset_ns)
+        check_guard(period_s, guard_s)
+        return cls(round(period_s * 1e9), offset_ns, round(guard_s * 1e9))
 
     def first_release(self, now_s: float) -> float:
-        """Executive time of the first grid point at or after `now_s`."""
-        bus_ns = round(now_s * 1e9) + self.offset_ns
+        """Executive time of the first release (a grid point plus the guard) at or after `now_s`."""
+        bus_ns = round(now_s * 1e9) + self.offset_ns - self.guard_ns
         grid_ns = -(-bus_ns // self.period_ns) * self.period_ns
-        return (grid_ns - self.offset_ns) / 1e9
+        return (grid_ns + self.guard_ns - self.offset_ns) / 1e9
 
     def point(self, now_s: float) -> int:
-        """Index on the bus clock of the last grid point at or before executive time `now_s` (a
-        step woken at its release may read a clock a hair below it, hence the resolution's slack)."""
-        return (round(now_s * 1e9) + self.offset_ns + RESOLUTION_NS) // self.period_ns
+        """Index on the bus clock of the last grid point a guard or more before executive time
+        `now_s`, the one the release there takes its inputs up to (a step woken at its release may
+        read a clock a hair below it, hence the resolution's slack)."""
+        return (round(now_s * 1e9) + self.offset_ns - self.guard_ns + RESOLUTION_NS) // self.period_ns
 
     def cut_s(self, now_s: float) -> float:
         """Bus time of that grid point."""
@@ -70,29 +94,45 @@ class InputLatch:
     """In front of the RX dispatcher: frames stamped after the current release wait for the
     release they belong to. Only frames stamped within two periods after it are held; a stamp
     further out is not on the grid's clock, and such a frame is passed on at once (it never waits
-    forever for a release that will not come)."""
+    forever for a release that will not come). A frame stamped up to a grid point whose step has
+    already drained is late: passed on to the next step, and counted with its age on arrival."""
 
-    def __init__(self, sink: FrameSink, grid: BusClockGrid) -> None:
+    def __init__(self, sink: FrameSink, grid: BusClockGrid, now: Callable[[], float]) -> None:
         self.sink = sink
         self.grid = grid
+        self.now = now
         self._cut_s = -float("inf")
+        self._taken_s = -float("inf")
+        """Frames stamped up to here belonged to a step that has drained."""
         self._hold_span_s = 2 * grid.period_ns / 1e9
         self._held: deque[can.Message] = deque()
+        self.late_frames = 0
+        self.late_age_max_s = 0.0
 
     @property
     def held(self) -> int:
         return len(self._held)
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
-        if self._held or self._cut_s + SLACK_S < msg.timestamp <= self._cut_s + self._hold_span_s:
+        stamp = msg.timestamp
+        if self._held or self._cut_s + SLACK_S < stamp <= self._cut_s + self._hold_span_s:
             self._held.append(msg)
-        else:
-            self.sink.on_message(msg, t_s)
+            return
+        if self._taken_s - self._hold_span_s < stamp <= self._taken_s + SLACK_S:
+            self.late_frames += 1
+            age = self.now() + self.grid.offset_ns / 1e9 - stamp
+            self.late_age_max_s = max(self.late_age_max_s, age)
+        self.sink.on_message(msg, t_s)
 
     def release(self, now_s: float) -> None:
         """At a step, before its drain: pass on the held frames its release takes."""
+        self._taken_s = self._cut_s
         self._cut_s = cut = self.grid.cut_s(now_s)
         held, on_message = self._held, self.sink.on_message
         limit = cut + SLACK_S
         while held and (held[0].timestamp <= limit or held[0].timestamp > cut + self._hold_span_s):
             on_message(held.popleft(), now_s)
+
+    def drained(self) -> None:
+        """After the step's drain: what is stamped up to its grid point and comes now is late."""
+        self._taken_s = self._cut_s

@@ -24,7 +24,7 @@ from ecu_runtime.calibration import Calibration
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import Clock, RealTimeClock
 from ecu_runtime.runtime.executive import StepTask
-from ecu_runtime.runtime.input_latch import BusClockGrid
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.service.bus_health import BusHealthTask
 from ecu_runtime.service.logs import log_event
@@ -51,6 +51,8 @@ class ServiceSettings:
     """Releases on the grid of the bus's CLOCK_REALTIME timestamps, sensor inputs latched at
     them (`runtime.input_latch`): for SocketCAN, so that a bus log replays step for step. The
     grid is read against time.monotonic, the default real-time clock's."""
+    input_guard_s: float = DEFAULT_GUARD_S
+    """With the latch: how long after its grid point each release runs (`runtime.input_latch`)."""
 
 
 class Closable(Protocol):
@@ -80,7 +82,11 @@ def run_service(
     extra: list[StepTask] = [health]
     if notifier.watchdog_s is not None:
         extra.append(WatchdogTask(notifier, cal.plant.sample_time_s))
-    grid = BusClockGrid.of_system_clock(cal.plant.sample_time_s) if settings.latch_inputs else None
+    grid = (
+        BusClockGrid.of_system_clock(cal.plant.sample_time_s, settings.input_guard_s)
+        if settings.latch_inputs
+        else None
+    )
     runtime = build_runtime(cal, bus, clock, db, extra_tasks=extra, grid=grid)
     attachment = attach(runtime) if attach is not None else None
     reports = apply_realtime(settings.realtime)
@@ -96,6 +102,7 @@ def run_service(
             watchdog_s=notifier.watchdog_s,
             input_latch="bus-clock grid" if grid is not None else "off",
             bus_clock_offset_s=grid.offset_ns / 1e9 if grid is not None else None,
+            input_guard_ms=grid.guard_ns / 1e6 if grid is not None else None,
         )
         started = time.monotonic()
         try:
@@ -168,6 +175,12 @@ def run_summary(
         },
         "rx": {name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
         "dispatch": dataclasses.asdict(runtime.dispatcher.counters),
+        "input_latch": None
+        if runtime.latch is None
+        else {
+            "late_frames": runtime.latch.late_frames,
+            "late_age_max_ms": round(runtime.latch.late_age_max_s * 1e3, 3),
+        },
         "bus": {
             "send_errors": bus.send_errors,
             "receive_errors": bus.receive_errors,

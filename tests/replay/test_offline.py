@@ -21,6 +21,7 @@ from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, ReplayResult, release_origin, replay_offline
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
 from ecu_runtime.simulation.lockstep import run_scenario
 from tests.replay.conftest import SCENARIO
 
@@ -177,6 +178,35 @@ def test_a_late_waking_live_ecu_is_followed_release_by_release(
     for mismatched in (other,) if latched else (other, LiveInputs.IGNORED):
         replayed = replay_offline(calibration, log, live=mismatched)
         assert np.max(np.abs(replayed.trace.alpha_hat - capture.trace.alpha_hat)) > 1e-3
+
+
+@pytest.mark.parametrize("guard_s", [DEFAULT_GUARD_S, 0.0])
+def test_frames_handed_over_late_still_reach_their_release_through_the_guard(
+    calibration: Calibration, tmp_path: Path, guard_s: float
+):
+    """The kernel hands every frame to the ECU's socket 1 ms after stamping it (a loaded CPU).
+    With the guard, the latched live ECU still takes each frame at the release it is stamped
+    for, and the replay is bit for bit the live run. Without one, the frames stamped in the last
+    millisecond before a release come after its drain: counted late, used a release later, and
+    the replay, which gives them to their own release, differs."""
+    scenario = hil_sim.load_scenario(str(SCENARIO))
+    capture = capture_scenario(
+        calibration,
+        scenario,
+        tmp_path / "handed-late.log",
+        latched=True,
+        guard_s=guard_s,
+        delivery_delay_s=0.001,
+    )
+    replayed = replay_offline(calibration, read_log(capture.path))
+    difference = np.max(np.abs(replayed.trace.alpha_hat - capture.trace.alpha_hat))
+    if guard_s > 0.001:
+        assert capture.late_frames == 0
+        np.testing.assert_array_equal(replayed.trace.mode, capture.trace.mode)
+        assert difference == 0.0
+    else:
+        assert capture.late_frames > 100
+        assert difference > 1e-3
 
 
 def test_releases_the_live_ecu_skipped_are_skipped_in_replay(calibration: Calibration, tmp_path: Path):

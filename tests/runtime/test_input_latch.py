@@ -13,7 +13,7 @@ from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.runtime.app import build_runtime
 from ecu_runtime.runtime.clock import RealTimeClock, SimulatedClock
-from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, InputLatch
 
 PERIOD_NS = 25_000_000
 DB = load_contract()
@@ -44,6 +44,48 @@ def test_the_grid_lies_on_multiples_of_the_period_of_the_bus_clock():
     assert grid.cut_s(first + 0.0251) == pytest.approx(cut + 0.025, abs=1e-6)
 
 
+def test_with_a_guard_the_releases_come_after_their_grid_points_and_take_inputs_up_to_them():
+    grid = BusClockGrid(PERIOD_NS, offset_ns=1_700_000_000_012_345_678, guard_ns=2_000_000)
+    first = grid.first_release(1234.5)
+    bus_ns = round(first * 1e9) + grid.offset_ns
+    assert first >= 1234.5 and first - 1234.5 < 0.025
+    assert bus_ns % PERIOD_NS == 2_000_000, "2 ms after a grid point"
+    cut = grid.cut_s(first)
+    assert cut == pytest.approx((bus_ns - 2_000_000) / 1e9, abs=1e-6), "inputs up to the grid point"
+    assert grid.cut_s(first - 1e-9) == cut
+    assert grid.cut_s(first - 0.0021) == pytest.approx(cut - 0.025, abs=1e-6)
+    assert grid.first_release(first - 1e-3) == first
+
+
+@pytest.mark.parametrize("guard_s", [-0.001, 0.0125, 0.03])
+def test_a_guard_outside_zero_to_half_a_period_is_refused(guard_s):
+    with pytest.raises(ValueError, match="input guard"):
+        BusClockGrid.of_period(0.025, guard_s=guard_s)
+
+
+def test_a_frame_that_comes_after_its_release_drained_is_counted_late_and_used_next():
+    sink = Sink()
+    now = [0.027]
+    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0, guard_ns=2_000_000), lambda: now[0])
+    latch.release(0.027)  # the release of the grid point at 25 ms
+    latch.on_message(frame(0.0248), 0.027)  # in time for it
+    latch.drained()
+    now[0] = 0.0275
+    latch.on_message(frame(0.0249), 0.0275)  # stamped before 25 ms, handed over after the drain
+    latch.on_message(frame(0.0251), 0.0275)  # belongs to the next release: held, not late
+    assert [s for s, _ in sink.got] == [0.0248, 0.0249]
+    assert latch.late_frames == 1
+    assert latch.late_age_max_s == pytest.approx(0.0026)
+    now[0] = 0.052
+    latch.release(0.052)
+    latch.on_message(frame(0.0247), 0.052)  # in the next drain, still late for 25 ms
+    latch.on_message(frame(0.0499), 0.052)  # in time for 50 ms
+    latch.drained()
+    assert [s for s, _ in sink.got][2:] == [0.0251, 0.0247, 0.0499]
+    assert latch.late_frames == 2
+    assert latch.late_age_max_s == pytest.approx(0.0273)
+
+
 def test_the_system_grid_offset_is_wall_minus_monotonic_time():
     grid = BusClockGrid.of_system_clock(0.025)
     assert grid.period_ns == PERIOD_NS
@@ -52,7 +94,7 @@ def test_the_system_grid_offset_is_wall_minus_monotonic_time():
 
 def test_frames_stamped_after_the_release_wait_for_the_next_one_in_order():
     sink = Sink()
-    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0))
+    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0), lambda: 0.0)
     latch.release(0.0251)  # release 1 at 25 ms, woken 0.1 ms late
     for stamp in (0.0249, 0.025, 0.0252, 0.031, 0.05):
         latch.on_message(frame(stamp), 0.0252)
@@ -66,7 +108,7 @@ def test_frames_stamped_after_the_release_wait_for_the_next_one_in_order():
 
 def test_a_stamp_off_the_grids_clock_is_passed_on_at_once_never_held_for_good():
     sink = Sink()
-    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0))
+    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0), lambda: 0.0)
     latch.release(1000.0)
     latch.on_message(frame(5.0), 1000.0)  # another clock (a sender's own): far in the past
     latch.on_message(frame(2e9), 1000.0)  # or far in the future
@@ -104,7 +146,7 @@ def test_a_frame_arriving_after_the_release_is_used_at_the_next_step(calibration
 
 def test_in_real_time_the_releases_lie_on_the_wall_clock_grid(calibration: Calibration):
     """python-can's virtual bus stamps frames with time.time(), as SocketCAN does with the
-    kernel's CLOCK_REALTIME: the executive's releases fall on that clock's 25 ms grid."""
+    kernel's CLOCK_REALTIME: the executive's releases fall on that clock's 25 ms grid, plus the guard."""
     channel = f"latch-rt-{uuid.uuid4().hex}"
     ecu_bus = can.Bus(interface="virtual", channel=channel)
     try:
@@ -112,8 +154,8 @@ def test_in_real_time_the_releases_lie_on_the_wall_clock_grid(calibration: Calib
         runtime = build_runtime(calibration, ecu_bus, RealTimeClock(), DB, grid=grid)
         runtime.executive.run(duration_s=0.1)
         start_ns = round(runtime.executive.start_s * 1e9) + grid.offset_ns
-        phase_ns = start_ns % PERIOD_NS
-        assert min(phase_ns, PERIOD_NS - phase_ns) < 1_000
+        assert abs(start_ns % PERIOD_NS - grid.guard_ns) < 1_000, "the guard after a grid point"
+        assert grid.guard_ns == round(DEFAULT_GUARD_S * 1e9)
         assert runtime.executive.release_index >= 3
     finally:
         ecu_bus.shutdown()

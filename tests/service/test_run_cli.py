@@ -132,3 +132,10 @@ def test_unusable_interface_is_one_error_line(run_in_process):
     assert code == 2
     assert [line["event"] for line in lines] == ["start", "error"]
     assert "no-such-interface" in lines[-1]["msg"]
+
+
+def test_an_input_guard_outside_half_a_period_is_one_error_line(run_in_process):
+    code, lines = run_in_process("--calibration", str(SHIPPED), "--input-guard-ms", "12.5")
+    assert code == 2
+    assert [line["event"] for line in lines] == ["error"]
+    assert "input guard 12.5 ms" in lines[0]["msg"]

@@ -426,6 +426,12 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
     assert replay_tool(["replay", str(run.recording), "--calibration", str(run.calibration), "--json"]) == 0
     live = json.loads(capsys.readouterr().out)["live"]
     assert live["alpha_hat_compared"] > 0, "no ECU_STATUS of the replay paired with a live one"
+    latch, timing = run.event("summary")["input_latch"], run.event("summary")["timing"]
+    report_figure(
+        f"live ECU (input guard {run.event('running')['input_guard_ms']} ms): {latch['late_frames']} frames "
+        f"handed over after their release had drained (oldest {latch['late_age_max_ms']} ms), "
+        f"{timing['overruns']} overruns, {timing['late_wakeups']} wake-ups a period late"
+    )
     report_figure(
         f"replay of the recorded phase: same mode sequence {live['same_mode_sequence']}, commands with the "
         f"same mode {100 * live['mode_agreement']:.1f} %, equal {100 * live['command_agreement']:.1f} %, "
