@@ -23,6 +23,7 @@ from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, ReplayResult, replay_offline
 from ecu_runtime.replay.playback import play, playable
 from ecu_runtime.replay.progress import ProgressBar
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
 from ecu_runtime.service.signals import StopRequest, stop_on_signals
 from ecu_runtime.simulation.plots import plot_run
 
@@ -47,6 +48,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=LiveInputs.LATCHED.value,
         help="how the logged live ECU took its inputs: latched at releases on the log clock's grid"
         " (ecu-runtime run on SocketCAN), as they arrived (other ECUs), or ignore the live ECU",
+    )
+    parser.add_argument(
+        "--input-guard-ms",
+        type=float,
+        default=DEFAULT_GUARD_S * 1e3,
+        metavar="MS",
+        help="with latched: the live ECU's --input-guard-ms (default %(default)g; 0 for a log of"
+        " `sim`-like lockstep runs)",
     )
     rig = parser.add_argument_group("real-time replay onto a bus (rig replay against a deployed ECU)")
     rig.add_argument(
@@ -77,7 +86,8 @@ def _run_offline(args: argparse.Namespace) -> int:
     load_s = time.perf_counter() - started
     progress = ProgressBar("replay")
     try:
-        result = replay_offline(cal, log, progress=progress, live=LiveInputs(args.live_inputs))
+        live, guard_s = LiveInputs(args.live_inputs), args.input_guard_ms / 1e3
+        result = replay_offline(cal, log, progress=progress, live=live, input_guard_s=guard_s)
     finally:
         progress.close()
     total_s = time.perf_counter() - started

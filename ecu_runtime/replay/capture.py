@@ -49,7 +49,7 @@ def capture_scenario(
     transport: str = "lockstep",
     wake_lateness_s: Callable[[int], float] | None = None,
     step_time_s: Callable[[int], float] | None = None,
-    latched: bool = False,
+    latched: bool = True,
     guard_s: float = DEFAULT_GUARD_S,
     delivery_delay_s: float = 0.0,
 ) -> Capture:
@@ -61,10 +61,11 @@ def capture_scenario(
     frames carry the wake-up time. The runtime's own clock still reads the release time.
     `step_time_s(k)` makes release k's step take that long in simulated time; longer than a
     period, it overruns and the executive skips to the next aligned release (a stalled ECU).
-    `latched`: the ECU latches its inputs at its releases (`runtime.input_latch`, on the grid of
-    simulated time, each release `guard_s` after its grid point), as `ecu-runtime run` on
-    SocketCAN does; else it takes what it drains. `delivery_delay_s` (< one period) hands the
-    engine's frames to the ECU that long after their stamps, as a loaded kernel does.
+    `latched` (the default): the ECU latches its inputs at its releases (`runtime.input_latch`, on
+    the grid of simulated time, each release `guard_s` after its grid point), as `ecu-runtime run`
+    on SocketCAN does, so the log replays with `replay`'s defaults; else it takes what it drains.
+    `delivery_delay_s` (< one period) hands the engine's frames to the ECU that long after their
+    stamps, as a loaded kernel does.
     """
     if not 0.0 <= delivery_delay_s < cal.plant.sample_time_s:
         raise ValueError(f"delivery delay {delivery_delay_s} s: needs 0 <= delay < one period")

@@ -39,7 +39,7 @@ from ecu_runtime.replay.log_reader import LogContents
 from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S, ReplayBus
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import BusClockGrid
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
@@ -169,20 +169,23 @@ class ReleaseSchedule:
     """The sensor frames' times relative to the origin."""
     duration_s: float
     horizons_s: list[float] | None
-    """Per release, the time up to which it takes frames (an ARRIVAL live ECU's command), or
-    None: its own time."""
+    """Per release, the time up to which it takes frames (an ARRIVAL live ECU's command, a
+    LATCHED one's grid point), or None: its own time."""
     live_ran: np.ndarray | None
     """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
 
 
-def latched_releases(command_times_s: np.ndarray, period_s: float) -> tuple[float, np.ndarray]:
-    """Of a latched live ECU: the log time of its first release and, per release from there,
-    whether it ran (sent a command). A command belongs to the last grid point at or before it,
-    the release whose inputs it used (a wake-up a period or more late runs the latest due
-    release, so that holds for late steps too; so does a release run a guard after its grid
-    point), unless the step stalled across the next grid point before it sent the command: that
-    one is taken for the next release."""
-    grid = BusClockGrid.of_period(period_s)
+def latched_releases(
+    command_times_s: np.ndarray, period_s: float, guard_s: float = DEFAULT_GUARD_S
+) -> tuple[float, np.ndarray]:
+    """Of a latched live ECU whose releases ran `guard_s` after their grid points: the log time
+    of its first grid point and, per grid point from there, whether it ran (sent a command). A
+    command belongs to the last grid point a guard or more before it, the release whose inputs
+    it used (a wake-up a period or more late runs the latest due release, so that holds for late
+    steps too), unless the step stalled past the next release before it sent the command: that
+    one is taken for the next release. (One that stalled past the next grid point only, into
+    the guard, is still dated right.)"""
+    grid = BusClockGrid.of_period(period_s, guard_s=guard_s)
     points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
     index = points - points[0]
     ran = np.zeros(int(index[-1]) + 1, dtype=bool)
@@ -191,15 +194,22 @@ def latched_releases(command_times_s: np.ndarray, period_s: float) -> tuple[floa
 
 
 def release_schedule(
-    frames: SortedFrames, last_frame_s: float, period_s: float, live: LiveInputs
+    frames: SortedFrames,
+    last_frame_s: float,
+    period_s: float,
+    live: LiveInputs,
+    guard_s: float = DEFAULT_GUARD_S,
 ) -> ReleaseSchedule:
     """The replay's releases: on the live ECU's, up to its last command; else from the first frame
-    to the release that takes the last one (the first at or after its time)."""
+    to the release that takes the last one (the first at or after its time). A latched live ECU
+    ran its releases `guard_s` after its grid points, each taking the frames up to its point."""
     command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
     horizons, ran = None, None
     if len(command_times) and live is LiveInputs.LATCHED:
-        origin, ran = latched_releases(command_times, period_s)
+        first_point, ran = latched_releases(command_times, period_s, guard_s)
+        origin = first_point + guard_s  # the live release times, each taking inputs a guard before
         releases = len(ran)
+        horizons = (np.arange(releases) * period_s - guard_s).tolist()
     else:
         origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
         command_times -= origin
@@ -227,12 +237,14 @@ def replay_offline(
     progress: Callable[[float], None] | None = None,
     on_runtime: Callable[[Runtime], None] | None = None,
     live: LiveInputs = LiveInputs.LATCHED,
+    input_guard_s: float = DEFAULT_GUARD_S,
 ) -> ReplayResult:
     """Replay `log` through a fresh runtime built from `cal`; ValueError if it has no sensor frames.
 
     `progress(fraction)` is called every few hundred releases; `on_runtime(runtime)` once the
     runtime is built, before the run (extra tasks, instrumentation); `live`: how the live ECU of
-    the log took its inputs, if its commands are logged.
+    the log took its inputs, if its commands are logged, and `input_guard_s` how long after its
+    grid points a latched one ran its releases (`ecu-runtime run --input-guard-ms`).
     """
     db = db if db is not None else load_contract()
     period = cal.plant.sample_time_s
@@ -240,7 +252,7 @@ def replay_offline(
     if not frames.sensor:
         raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
     safe_command_dropped = _drop_safe_last_command(frames, db)
-    schedule = release_schedule(frames, log.frames[-1].timestamp, period, live)
+    schedule = release_schedule(frames, log.frames[-1].timestamp, period, live, input_guard_s)
     origin, duration = schedule.origin_s, schedule.duration_s
     clock = SimulatedClock()
     bus = ReplayBus(frames.sensor, schedule.times_s, period, clock.now, schedule.horizons_s)
@@ -293,7 +305,7 @@ def replay_offline(
         truth_dropped=truth.dropped,
         metrics=metrics,
         runtime_metrics=runtime_side_metrics(trace),
-        comparison=_compare(frames, bus.sent, db, origin, period, live),
+        comparison=_compare(frames, bus.sent, db, origin, period, live, input_guard_s),
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
         live_inputs=live.value if frames.ecu["INJECTOR_CMD"] else "none",
@@ -373,6 +385,7 @@ def _compare(
     origin: float,
     period: float,
     live: LiveInputs,
+    guard_s: float,
 ) -> LiveComparison | None:
     """Live and replayed frames decoded alike; a latched live ECU's commands are dated at their
     releases (`latched_releases`), which is where the replayed ones are, so a command sent late
@@ -382,9 +395,9 @@ def _compare(
     cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
     live_cmd = decode_columns(cmd, frames.ecu["INJECTOR_CMD"], origin)
     if live is LiveInputs.LATCHED:
-        grid = BusClockGrid.of_period(period)
+        grid = BusClockGrid.of_period(period, guard_s=guard_s)
         points = np.array([grid.cut_s(t + origin) for t in live_cmd.t])
-        live_cmd = dataclasses.replace(live_cmd, t=points - origin)
+        live_cmd = dataclasses.replace(live_cmd, t=points + guard_s - origin)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:
         return decode_columns(message, [m for m in sent if m.arbitration_id == message.frame_id], origin)

@@ -8,6 +8,7 @@ agree to the DBC's quantisation of HIL_TRUTH (1e-4 in α and λ).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -40,7 +41,8 @@ def test_the_capture_is_the_lockstep_simulation(calibration: Calibration, captur
 def test_replay_reproduces_modes_and_alpha_hat_exactly(captured: Capture, replayed: ReplayResult):
     live, replay = captured.trace, replayed.trace
     assert len(replay.t) == len(live.t) == 800
-    np.testing.assert_array_equal(replay.t, live.t)
+    assert replayed.origin_s == pytest.approx(DEFAULT_GUARD_S), "the live ECU's first release"
+    np.testing.assert_allclose(replayed.origin_s + replay.t, live.t, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(replay.mode, live.mode)
     np.testing.assert_array_equal(replay.alpha_hat, live.alpha_hat)
     np.testing.assert_array_equal(replay.pulse_ms, live.pulse_ms)
@@ -176,8 +178,37 @@ def test_a_late_waking_live_ecu_is_followed_release_by_release(
     np.testing.assert_array_equal(followed.trace.mode, capture.trace.mode)
     np.testing.assert_array_equal(followed.trace.alpha_hat, capture.trace.alpha_hat)
     for mismatched in (other,) if latched else (other, LiveInputs.IGNORED):
-        replayed = replay_offline(calibration, log, live=mismatched)
-        assert np.max(np.abs(replayed.trace.alpha_hat - capture.trace.alpha_hat)) > 1e-3
+        replayed = replay_offline(calibration, log, live=mismatched).trace.alpha_hat
+        n = min(len(replayed), len(capture.trace.alpha_hat))
+        assert np.max(np.abs(replayed[:n] - capture.trace.alpha_hat[:n])) > 1e-3
+
+
+def replayed_identically(
+    calibration: Calibration, path: Path, **options: Any
+) -> tuple[Capture, ReplayResult]:
+    """A capture of SCENARIO made with `options`, and its replay with the defaults, which must
+    have the live run's modes and α̂ exactly."""
+    capture = capture_scenario(calibration, hil_sim.load_scenario(str(SCENARIO)), path, **options)
+    followed = replay_offline(calibration, read_log(capture.path))
+    np.testing.assert_array_equal(followed.trace.mode, capture.trace.mode)
+    np.testing.assert_array_equal(followed.trace.alpha_hat, capture.trace.alpha_hat)
+    return capture, followed
+
+
+def test_a_command_sent_within_the_next_releases_guard_is_dated_to_its_own_release(
+    calibration: Calibration, tmp_path: Path
+):
+    """A latched live ECU woken 24 ms late at a few releases sends those commands 1 ms into the
+    next grid period, before the next release (2 ms after its grid point). The replay, knowing
+    the guard, dates them to their own releases and is bit for bit the live run; dating by the
+    grid point alone (a guard of 0) puts them on the next one and skips their own."""
+    late = {100: 0.024, 101: 0.024, 400: 0.024}
+    capture, followed = replayed_identically(
+        calibration, tmp_path / "into-the-guard.log", wake_lateness_s=lambda k: late.get(k, 0.0)
+    )
+    assert followed.comparison.command_agreement == 1.0
+    misdated = replay_offline(calibration, read_log(capture.path), input_guard_s=0.0)
+    assert misdated.comparison.command_agreement < 1.0
 
 
 @pytest.mark.parametrize("guard_s", [DEFAULT_GUARD_S, 0.0])
@@ -213,18 +244,12 @@ def test_releases_the_live_ecu_skipped_are_skipped_in_replay(calibration: Calibr
     """A live ECU stalled at three releases (steps of 30, 30 and 60 ms: overruns that skip one,
     one and two releases); the replay steps exactly when it did, so modes and α̂ stay identical."""
     stalls = {50: 0.03, 200: 0.03, 333: 0.06}
-    scenario = hil_sim.load_scenario(str(SCENARIO))
-    capture = capture_scenario(
-        calibration, scenario, tmp_path / "stalled.log", step_time_s=lambda k: stalls.get(k, 0.0)
+    capture, followed = replayed_identically(
+        calibration, tmp_path / "stalled.log", step_time_s=lambda k: stalls.get(k, 0.0)
     )
-    log = read_log(capture.path)
-    followed = replay_offline(calibration, log)
-    assert len(followed.trace.t) == len(capture.trace.t)
-    np.testing.assert_array_equal(followed.trace.t, capture.trace.t)
-    np.testing.assert_array_equal(followed.trace.mode, capture.trace.mode)
-    np.testing.assert_array_equal(followed.trace.alpha_hat, capture.trace.alpha_hat)
+    np.testing.assert_allclose(followed.origin_s + followed.trace.t, capture.trace.t, rtol=0, atol=1e-9)
     assert followed.timing.overruns == 3
-    on_grid = replay_offline(calibration, log, live=LiveInputs.IGNORED)
+    on_grid = replay_offline(calibration, read_log(capture.path), live=LiveInputs.IGNORED)
     assert len(on_grid.trace.t) == len(capture.trace.t) + 4
 
 
