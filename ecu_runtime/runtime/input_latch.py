@@ -36,8 +36,9 @@ RESOLUTION_NS = 1_000
 SLACK_S = RESOLUTION_NS / 1e9
 OFFSET_SAMPLES = 5
 DEFAULT_GUARD_S = 0.002
-"""How long after its grid point a live release runs: well above the kernel's hand-over of an
-idle box, and above the ≈ 0.6 ms seen under host load in the qemu guest."""
+"""How long after its grid point a live release runs: far above the kernel's hand-over on an idle
+box, and above the 0.6 ms one frame took in the qemu guest under host load (a starved guest handed
+over 4 frames in a minute later still, up to 20 ms: counted late, not prevented)."""
 
 
 def check_guard(period_s: float, guard_s: float) -> None:
