@@ -89,6 +89,10 @@ class GainTable:
         self._low = [tuple(float(v) for v in row) for row in self.rows[:-1]]
         self._delta = [tuple(float(v) for v in row) for row in np.diff(self.rows, axis=0)]
 
+    def __deepcopy__(self, memo: dict[int, object]) -> GainTable:
+        """A designed table never changes (a new design is a new table): copies share it."""
+        return self
+
     def lookup(self, speed_rpm: float) -> ScheduledGains:
         """Gains at `speed_rpm`, interpolated linearly in its cell (clamped to the table's ends)."""
         position = (speed_rpm - self._speed_min) / self._spacing

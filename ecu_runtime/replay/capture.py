@@ -52,6 +52,7 @@ def capture_scenario(
     latched: bool = True,
     guard_s: float = DEFAULT_GUARD_S,
     delivery_delay_s: float = 0.0,
+    send_delay_s: Callable[[int], float] | None = None,
 ) -> Capture:
     """Run `scenario` to its end in lockstep and write all bus traffic to `path` (any python-can writer).
 
@@ -65,7 +66,9 @@ def capture_scenario(
     the grid of simulated time, each release `guard_s` after its grid point), as `ecu-runtime run`
     on SocketCAN does, so the log replays with `replay`'s defaults; else it takes what it drains.
     `delivery_delay_s` (< one period) hands the engine's frames to the ECU that long after their
-    stamps, as a loaded kernel does.
+    stamps, as a loaded kernel does. `send_delay_s(k)` stalls release k's step that long before
+    its frames go out (they carry the wake-up time plus it), and the step lasts at least as long:
+    past the next release it overruns, its command logged after that release's grid point.
     """
     if not 0.0 <= delivery_delay_s < cal.plant.sample_time_s:
         raise ValueError(f"delivery delay {delivery_delay_s} s: needs 0 <= delay < one period")
@@ -81,17 +84,18 @@ def capture_scenario(
         clock = SimulatedClock()
 
         period = cal.plant.sample_time_s
-        woke = [0.0]
+        woke, sent = [0.0], [0.0]
 
         def listen() -> None:
             while (msg := tap.recv(timeout=0.0)) is not None:
-                stamp = woke[0] if msg.arbitration_id in ecu_ids else msg.timestamp
+                stamp = sent[0] if msg.arbitration_id in ecu_ids else msg.timestamp
                 frames.append(_copy(msg, stamp))
 
         def advance(t_s: float) -> None:
             listen()
-            late = 0.0 if wake_lateness_s is None else wake_lateness_s(round(t_s / period))
-            woke[0] = t_s + late
+            k = round(t_s / period)
+            woke[0] = t_s + (0.0 if wake_lateness_s is None else wake_lateness_s(k))
+            sent[0] = woke[0] + (0.0 if send_delay_s is None else send_delay_s(k))
             engine.advance_to(max(woke[0] - delivery_delay_s, engine.now_s))
 
         clock.on_advance = advance
@@ -102,8 +106,9 @@ def capture_scenario(
             runtime.afr, engine_truth(engine), round(scenario.duration_s / period) + 1, period
         )
         runtime.executive.tasks.append(recorder)
-        if step_time_s is not None:
-            runtime.executive.tasks.append(StepTime(clock, step_time_s, period))
+        if step_time_s is not None or send_delay_s is not None:
+            parts = [f for f in (step_time_s, send_delay_s) if f is not None]
+            runtime.executive.tasks.append(StepTime(clock, lambda k: max(f(k) for f in parts), period))
         runtime.executive.run(duration_s=scenario.duration_s)
         listen()
     finally:

@@ -19,6 +19,7 @@ replay is also compared with it (`comparison`).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import enum
 import math
@@ -34,6 +35,7 @@ import numpy as np
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay.comparison import LiveComparison, compare_live, mode_runs, pair_nearest
+from ecu_runtime.replay.following import LiveSkips, ReplayWorld, follow_latched
 from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
 from ecu_runtime.replay.log_reader import LogContents
 from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S, ReplayBus
@@ -50,8 +52,6 @@ PROGRESS_EVERY_STEPS = 400
 EARLY_MARGIN_S = 0.001
 """How much earlier than the later commands the first one may come and still be on time."""
 EARLY_PERCENTILE = 5.0
-SKIP_MARGIN = 1e-3
-"""Fraction of a period past the last skipped release where a replayed step ends (float-safe)."""
 
 
 class LiveInputs(enum.Enum):
@@ -133,34 +133,6 @@ def live_horizons(
     return np.maximum.accumulate(horizons), ran
 
 
-class LiveSkips:
-    """The last task of each replayed release: where the live ECU ran no release for a while (it
-    overran and skipped to the next aligned one, so no command is logged), simulated time passes
-    to just before its next release; the executive's own overrun rule then skips the same ones,
-    and the controller steps exactly when the live one did. A command lost on its way to the log
-    (a send error) looks the same, and its release is skipped too: the log cannot tell them apart."""
-
-    period_steps = 1
-
-    def __init__(self, clock: SimulatedClock, ran: np.ndarray, period_s: float) -> None:
-        self._clock = clock
-        self._period = period_s
-        self._releases = len(ran)
-        self._next_ran = [self._releases] * self._releases
-        """Per release k, the next one after it that the live ECU ran (len(ran): none)."""
-        upcoming = self._releases
-        for k in range(self._releases - 1, -1, -1):
-            self._next_ran[k] = upcoming
-            if ran[k]:
-                upcoming = k
-
-    def on_step(self, now_s: float) -> None:
-        k = round(now_s / self._period)
-        following = self._next_ran[k] if k < self._releases else k + 1
-        if k + 1 < following < self._releases:
-            self._clock.elapse_to((following - 1 + SKIP_MARGIN) * self._period)
-
-
 @dataclass(frozen=True)
 class ReleaseSchedule:
     origin_s: float
@@ -173,24 +145,23 @@ class ReleaseSchedule:
     LATCHED one's grid point), or None: its own time."""
     live_ran: np.ndarray | None
     """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
+    live_commands: dict[int, can.Message] | None
+    """A latched live ECU's command of each release it ran, or None: not a latched one's."""
 
 
 def latched_releases(
     command_times_s: np.ndarray, period_s: float, guard_s: float = DEFAULT_GUARD_S
 ) -> tuple[float, np.ndarray]:
     """Of a latched live ECU whose releases ran `guard_s` after their grid points: the log time
-    of its first grid point and, per grid point from there, whether it ran (sent a command). A
-    command belongs to the last grid point a guard or more before it, the release whose inputs
-    it used (a wake-up a period or more late runs the latest due release, so that holds for late
-    steps too), unless the step stalled past the next release before it sent the command: that
-    one is taken for the next release. (One that stalled past the next grid point only, into
-    the guard, is still dated right.)"""
+    of its first command's grid point and each command's release, counted from there. A command
+    belongs to the last grid point a guard or more before it, the release whose inputs it used (a
+    wake-up a period or more late runs the latest due release, so that holds for late steps too;
+    one that ran late into the next release's guard is still its own). A step that stalled past
+    the next release before it sent the command is dated a release late here; `following` reads
+    those from the commands."""
     grid = BusClockGrid.of_period(period_s, guard_s=guard_s)
     points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
-    index = points - points[0]
-    ran = np.zeros(int(index[-1]) + 1, dtype=bool)
-    ran[index] = True
-    return int(points[0]) * grid.period_ns / 1e9, ran
+    return int(points[0]) * grid.period_ns / 1e9, points - points[0]
 
 
 def release_schedule(
@@ -204,11 +175,14 @@ def release_schedule(
     to the release that takes the last one (the first at or after its time). A latched live ECU
     ran its releases `guard_s` after its grid points, each taking the frames up to its point."""
     command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
-    horizons, ran = None, None
+    horizons, ran, commands = None, None, None
     if len(command_times) and live is LiveInputs.LATCHED:
-        first_point, ran = latched_releases(command_times, period_s, guard_s)
+        first_point, index = latched_releases(command_times, period_s, guard_s)
         origin = first_point + guard_s  # the live release times, each taking inputs a guard before
-        releases = len(ran)
+        releases = int(index[-1]) + 1
+        ran = np.zeros(releases, dtype=bool)
+        ran[index] = True
+        commands = dict(zip(index.tolist(), frames.ecu["INJECTOR_CMD"], strict=True))
         horizons = (np.arange(releases) * period_s - guard_s).tolist()
     else:
         origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
@@ -227,6 +201,7 @@ def release_schedule(
         duration_s=(releases - 0.5) * period_s,
         horizons_s=horizons,
         live_ran=ran,
+        live_commands=commands,
     )
 
 
@@ -254,24 +229,22 @@ def replay_offline(
     safe_command_dropped = _drop_safe_last_command(frames, db)
     schedule = release_schedule(frames, log.frames[-1].timestamp, period, live, input_guard_s)
     origin, duration = schedule.origin_s, schedule.duration_s
-    clock = SimulatedClock()
-    bus = ReplayBus(frames.sensor, schedule.times_s, period, clock.now, schedule.horizons_s)
-    clock.on_advance = _advance(bus, duration, progress)
+    world = _replay_world(cal, db, frames, schedule, period, on_runtime, progress)
     try:
-        runtime = build_runtime(cal, bus, clock, db)
-        recorder = Recorder(runtime.afr, lambda: NO_TRUTH, math.floor(duration / period) + 2, period)
-        runtime.executive.tasks.append(recorder)
-        if on_runtime is not None:
-            on_runtime(runtime)
-        if schedule.live_ran is not None:
-            runtime.executive.tasks.append(LiveSkips(clock, schedule.live_ran, period))
         started = time.perf_counter()
-        timing = runtime.executive.run(duration_s=duration)
+        if schedule.live_commands is not None:
+            shared = {id(o): o for o in (db, cal, progress, *db.messages)}
+            cmd_id = db.get_message_by_name("INJECTOR_CMD").frame_id
+            world = follow_latched(world, schedule.live_commands, cmd_id, shared)
+        else:
+            world.runtime.executive.run(duration_s=duration)
         loop_wall = time.perf_counter() - started
         if progress is not None:
             progress(1.0)
     finally:
-        bus.shutdown()
+        world.discard()
+    runtime, recorder, bus = world.runtime, world.recorder, world.bus
+    timing = runtime.deadlines.summary()
     channel = frames.sensor[0].channel
     for msg in bus.sent:
         msg.timestamp += origin
@@ -305,29 +278,56 @@ def replay_offline(
         truth_dropped=truth.dropped,
         metrics=metrics,
         runtime_metrics=runtime_side_metrics(trace),
-        comparison=_compare(frames, bus.sent, db, origin, period, live, input_guard_s),
+        comparison=_compare(frames, bus.sent, db, origin, period, schedule.live_commands),
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
         live_inputs=live.value if frames.ecu["INJECTOR_CMD"] else "none",
     )
 
 
-def _advance(
-    bus: ReplayBus, duration_s: float, progress: Callable[[float], None] | None
-) -> Callable[[float], None]:
-    """The clock's on_advance: release the frames up to t, and report progress now and then."""
-    if progress is None:
-        return bus.release_until
-    steps = 0
+class ReleaseFeed:
+    """The clock's on_advance: release the frames up to t, and report progress now and then (an
+    object, not a closure, so that a checkpoint of the replay copies it with its bus)."""
 
-    def advance(t_s: float) -> None:
-        nonlocal steps
-        bus.release_until(t_s)
-        steps += 1
-        if steps % PROGRESS_EVERY_STEPS == 0:
-            progress(t_s / duration_s)
+    def __init__(self, bus: ReplayBus, duration_s: float, progress: Callable[[float], None] | None) -> None:
+        self.bus, self.duration_s, self.progress = bus, duration_s, progress
+        self.steps = 0
 
-    return advance
+    def __call__(self, t_s: float) -> None:
+        self.bus.release_until(t_s)
+        self.steps += 1
+        if self.progress is not None and self.steps % PROGRESS_EVERY_STEPS == 0:
+            self.progress(t_s / self.duration_s)
+
+
+def _replay_world(
+    cal: Calibration,
+    db: cantools.database.Database,
+    frames: SortedFrames,
+    schedule: ReleaseSchedule,
+    period: float,
+    on_runtime: Callable[[Runtime], None] | None,
+    progress: Callable[[float], None] | None,
+) -> ReplayWorld:
+    """The runtime of `build_runtime` on a replay bus of the schedule's frames, with the recorder
+    and, following a live ECU, its skips."""
+    clock = SimulatedClock()
+    bus = ReplayBus(frames.sensor, schedule.times_s, period, clock.now, schedule.horizons_s)
+    clock.on_advance = ReleaseFeed(bus, schedule.duration_s, progress)
+    runtime = build_runtime(cal, bus, clock, db)
+    recorder = Recorder(runtime.afr, _no_truth, math.floor(schedule.duration_s / period) + 2, period)
+    runtime.executive.tasks.append(recorder)
+    if on_runtime is not None:
+        on_runtime(runtime)
+    skips = None
+    if schedule.live_ran is not None:
+        skips = LiveSkips(clock, schedule.live_ran, period)
+        runtime.executive.tasks.append(skips)
+    return ReplayWorld(clock, bus, runtime, recorder, skips)
+
+
+def _no_truth() -> TruthSample:
+    return NO_TRUTH
 
 
 def _with_log_columns(trace: Trace, speed: Columns, truth: Columns) -> Trace:
@@ -364,6 +364,12 @@ def runtime_side_metrics(trace: Trace) -> dict[str, Any]:
     }
 
 
+def _dated(msg: can.Message, timestamp: float) -> can.Message:
+    dated = copy.copy(msg)
+    dated.timestamp = timestamp
+    return dated
+
+
 def _drop_safe_last_command(frames: SortedFrames, db: cantools.database.Database) -> bool:
     """`ecu-runtime run` ends with one LIMP command after its last step (`service.safe_command`);
     the replayed runtime does not stop, so that frame is no release to replay or compare. It is
@@ -384,20 +390,18 @@ def _compare(
     db: cantools.database.Database,
     origin: float,
     period: float,
-    live: LiveInputs,
-    guard_s: float,
+    latched_commands: dict[int, can.Message] | None,
 ) -> LiveComparison | None:
     """Live and replayed frames decoded alike; a latched live ECU's commands are dated at their
-    releases (`latched_releases`), which is where the replayed ones are, so a command sent late
-    is compared with the replayed one of its own release, not with the next."""
+    releases (`latched_commands`, as `following` read them), which is where the replayed ones
+    are, so a command sent late is compared with the replayed one of its own release."""
     if not frames.ecu["INJECTOR_CMD"]:
         return None
     cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
-    live_cmd = decode_columns(cmd, frames.ecu["INJECTOR_CMD"], origin)
-    if live is LiveInputs.LATCHED:
-        grid = BusClockGrid.of_period(period, guard_s=guard_s)
-        points = np.array([grid.cut_s(t + origin) for t in live_cmd.t])
-        live_cmd = dataclasses.replace(live_cmd, t=points + guard_s - origin)
+    commands = frames.ecu["INJECTOR_CMD"]
+    if latched_commands is not None:
+        commands = [_dated(msg, origin + k * period) for k, msg in sorted(latched_commands.items())]
+    live_cmd = decode_columns(cmd, commands, origin)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:
         return decode_columns(message, [m for m in sent if m.arbitration_id == message.frame_id], origin)

@@ -18,6 +18,7 @@ add a few microseconds per frame for nothing, since nothing here blocks or filte
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 
 import can
@@ -55,6 +56,15 @@ class ReplayBus(can.BusABC):
         self._horizon = start - TIME_TOLERANCE_S  # the first release: strictly before it
         self.sent: list[can.Message] = []
         self.now = now
+
+    def __deepcopy__(self, memo: dict[int, object]) -> ReplayBus:
+        """A checkpoint's bus (`following`): the log's frames and times are shared, never changed;
+        what was sent so far is copied as a list of the same (already sent) frames."""
+        twin = copy.copy(self)
+        memo[id(self)] = twin
+        twin.sent = list(self.sent)
+        twin.now = copy.deepcopy(self.now, memo)
+        return twin
 
     @property
     def remaining(self) -> int:

@@ -6,6 +6,7 @@ others. The same wiring serves `ecu-runtime run` (real time) and `ecu-runtime si
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -173,8 +174,7 @@ def build_runtime(
     }
     dispatcher = RxDispatcher({m.message.frame_id: m for m in monitors.values()})
 
-    def transmit(msg: can.Message) -> bool:
-        return send(bus, msg)
+    transmit = functools.partial(send, bus)  # not a closure: a replay's checkpoint copies it with the bus
 
     afr = AfrTask(
         controller=build_controller(cal),

@@ -6,6 +6,7 @@ A deployed runtime runs for days, so latencies go into a fixed histogram (10 µs
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,13 @@ class LatencyHistogram:
         self.counts = [0] * (N_BINS + 1)  # a list: one increment per step, 5x cheaper than numpy's
         self.count = 0
         self.max_s = 0.0
+
+    def __deepcopy__(self, memo: dict[int, object]) -> LatencyHistogram:
+        """A flat copy of the counts (ints): deepcopy's per-element walk would cost a replay's
+        checkpoint (`replay.following`) milliseconds."""
+        twin = copy.copy(self)
+        twin.counts = list(self.counts)
+        return twin
 
     def add(self, duration_s: float) -> None:
         index = int(duration_s / BIN_S) if duration_s > 0.0 else 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -69,6 +70,16 @@ class Recorder:
         self.period_s = period_s
         self.steps = steps
         self._rows: list[tuple[float, ...]] = []
+
+    def __deepcopy__(self, memo: dict[int, object]) -> Recorder:
+        """The rows so far are tuples, never changed: a replay's checkpoint (`replay.following`)
+        copies the list, not each row."""
+        twin = copy.copy(self)
+        memo[id(self)] = twin
+        twin.afr = copy.deepcopy(self.afr, memo)
+        twin.truth = copy.deepcopy(self.truth, memo)
+        twin._rows = list(self._rows)
+        return twin
 
     def on_step(self, now_s: float) -> None:
         s = self.afr.status

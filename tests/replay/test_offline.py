@@ -18,6 +18,7 @@ import hil_sim
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.replay import following
 from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.log_writer import write_log
@@ -209,6 +210,30 @@ def test_a_command_sent_within_the_next_releases_guard_is_dated_to_its_own_relea
     assert followed.comparison.command_agreement == 1.0
     misdated = replay_offline(calibration, read_log(capture.path), input_guard_s=0.0)
     assert misdated.comparison.command_agreement < 1.0
+
+
+STALLS_BEFORE_SENDING = {100: 0.026, 300: 0.026, 302: 0.03, 500: 0.06}
+"""Release → how long its step stalled before its frames went out: past the next release (and
+for 500 two more), so each command is logged after a later grid point and that release skipped."""
+
+
+def test_a_step_that_stalled_past_the_next_release_is_read_from_its_command(
+    calibration: Calibration, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """Each stalled command is dated to the grid point after its own release, which reads like
+    "the release before was skipped, this one ran". Replaying both readings from a checkpoint and
+    keeping the one whose command is the live one gives the live run bit for bit, also for 302,
+    which stalled right after 300's stall; keeping the first reading does not."""
+    capture, followed = replayed_identically(
+        calibration,
+        tmp_path / "stalled-before-sending.log",
+        send_delay_s=lambda k: STALLS_BEFORE_SENDING.get(k, 0.0),
+    )
+    assert followed.comparison.command_agreement == 1.0
+    assert followed.timing.overruns == len(STALLS_BEFORE_SENDING)
+    monkeypatch.setattr(following, "same_command", lambda replayed, live: True)
+    as_dated = replay_offline(calibration, read_log(capture.path))
+    assert as_dated.comparison.command_agreement < 0.999
 
 
 @pytest.mark.parametrize("guard_s", [DEFAULT_GUARD_S, 0.0])

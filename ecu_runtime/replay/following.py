@@ -1,0 +1,191 @@
+"""Following the live ECU's releases through its overruns, and reading its ambiguous stalls.
+
+Where the live ECU ran no release for a while (it overran and skipped to the next aligned one, so
+no command is logged), `LiveSkips` lets simulated time pass within the replayed step to just
+before its next release; the executive's own overrun rule then skips the same ones.
+
+A latched live ECU's command is dated to the last grid point a guard or more before it. After a
+skipped release k−1 a command dated k has two readings: release k−1 was skipped (the one before
+it overran, or the ECU woke a period late) and the command is release k's; or release k−1 ran,
+stalled past release k before it sent its command, and k was skipped. The log cannot tell them
+apart, but the command can: `follow_latched` replays both from a checkpoint of the whole replay
+and keeps the reading whose command equals the live one (the first, if neither or both do).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from ecu_runtime.replay.replay_bus import ReplayBus
+from ecu_runtime.runtime.app import Runtime
+from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.simulation.recorder import Recorder
+
+SKIP_MARGIN = 1e-3
+"""Fraction of a period past the last skipped release where a replayed step ends (float-safe)."""
+
+
+class LiveSkips:
+    """The last task of each replayed release: the live ECU's skips (see the module docstring).
+    A command lost on its way to the log (a send error) looks the same, and its release is
+    skipped too: the log cannot tell them apart."""
+
+    period_steps = 1
+
+    def __init__(self, clock: SimulatedClock, ran: np.ndarray, period_s: float) -> None:
+        self._clock = clock
+        self._period = period_s
+        self.ran = ran.copy()
+        """Per release, whether the live ECU ran it."""
+        self.stalled_past: set[int] = set()
+        """Releases skipped because the one before stalled past them (`take_for_previous`)."""
+        self._next_ran = _next_true(self.ran)
+
+    def next_ran(self, k: int) -> int | None:
+        """The first release after `k` that the live ECU ran, if any."""
+        following = int(self._next_ran[k]) if k < len(self.ran) else len(self.ran)
+        return following if following < len(self.ran) else None
+
+    def take_for(self, stalled: int, k: int) -> None:
+        """Read release k's command as that of the skipped release `stalled`, which stalled past
+        every release up to k (all skipped)."""
+        self.ran[stalled], self.ran[k] = True, False
+        self.stalled_past.update(range(stalled + 1, k + 1))
+        self._next_ran = _next_true(self.ran)
+
+    def on_step(self, now_s: float) -> None:
+        k = round(now_s / self._period)
+        following = self.next_ran(k)
+        if following is not None and following > k + 1:
+            self._clock.elapse_to((following - 1 + SKIP_MARGIN) * self._period)
+
+
+def _next_true(flags: np.ndarray) -> np.ndarray:
+    """Per index, the first later index whose flag is set (len(flags): none)."""
+    n = len(flags)
+    at = np.where(flags, np.arange(n), n)
+    later = np.minimum.accumulate(at[::-1])[::-1]
+    return np.append(later[1:], n)
+
+
+@dataclass
+class ReplayWorld:
+    """Everything one replay changes as it runs, so that it can be checkpointed as one."""
+
+    clock: SimulatedClock
+    bus: ReplayBus
+    runtime: Runtime
+    recorder: Recorder
+    skips: LiveSkips | None
+    """The live ECU's skips, when the replay follows one."""
+
+    def checkpoint(self, shared: Mapping[int, object]) -> ReplayWorld:
+        """A copy to go on from independently; `shared` (id → object) is what stays shared
+        because no replay changes it (the contract, the calibration)."""
+        return copy.deepcopy(self, dict(shared))
+
+    def run_before(self, release: int) -> None:
+        """Run the releases before `release` (none if the executive is already there)."""
+        executive = self.runtime.executive
+        if executive.release_index < release:
+            executive.run(duration_s=(release - 0.5 - executive.release_index) * executive.period_s)
+
+    def command_of(self, release: int, frame_id: int) -> bytes | None:
+        """The payload of the frame `frame_id` the replay sent at `release`, if it sent one."""
+        period = self.runtime.executive.period_s
+        for msg in reversed(self.bus.sent):
+            k = round(msg.timestamp / period)
+            if k < release:
+                return None
+            if k == release and msg.arbitration_id == frame_id:
+                return bytes(msg.data)
+        return None
+
+    def discard(self) -> None:
+        self.bus.shutdown()
+
+
+def same_command(replayed: bytes | None, live: bytes) -> bool:
+    """Equal in every signal but the E2E ones (checksum byte 0, counter the low nibble of byte 1),
+    which count frames, not what was commanded."""
+    return replayed is not None and replayed[1] >> 4 == live[1] >> 4 and replayed[2:] == live[2:]
+
+
+def follow_latched(
+    world: ReplayWorld, live: dict[int, can.Message], frame_id: int, shared: Mapping[int, object]
+) -> ReplayWorld:
+    """Run `world` to its end, reading each ambiguous stall as its command says; `live` maps each
+    release the live ECU ran to its command (`frame_id`) and is updated where a command is read
+    as the previous release's. Returns the world that ran the kept readings."""
+    j = _next_gap(_skips(world), 0)
+    while j is not None:
+        world.run_before(j)
+        following = _skips(world).next_ran(j)
+        if following is None:
+            break
+        world, j = _read_gap(world, j, following, live, frame_id, shared)
+    world.run_before(len(_skips(world).ran))
+    return world
+
+
+def _skips(world: ReplayWorld) -> LiveSkips:
+    if world.skips is None:
+        raise ValueError("following a live ECU needs its skips")
+    return world.skips
+
+
+def _next_gap(skips: LiveSkips, start: int) -> int | None:
+    """The first release from `start` that the live ECU ran and whose next one it did not."""
+    ran = skips.ran
+    gaps = np.flatnonzero(ran[start:-1] & ~ran[start + 1 :])
+    return int(gaps[0]) + start if len(gaps) else None
+
+
+def _read_gap(
+    world: ReplayWorld,
+    j: int,
+    m: int,
+    live: dict[int, can.Message],
+    frame_id: int,
+    shared: Mapping[int, object],
+) -> tuple[ReplayWorld, int | None]:
+    """`world` stands before release j, the last the live ECU ran before a gap; m is the next it
+    ran. Returns the world of the kept reading and the next gap's start: the world stands before
+    it if it is the last release that world has run up to, else anywhere before it."""
+    command = bytes(live[m].data)
+    skips = _skips(world)
+    saved = world.checkpoint(shared)
+    world.run_before(j + 1)  # as logged: j's step ends past m - 1, so the executive skips to m
+    gap_after_m = m + 1 < len(skips.ran) and not skips.ran[m + 1]
+    before_m = world.checkpoint(shared) if gap_after_m else None
+    world.run_before(m + 1)
+    kept, next_gap = (before_m, m) if before_m is not None else (world, _next_gap(skips, m + 1))
+    unused = [saved]
+    if before_m is not None:
+        unused.append(world)
+    if not same_command(world.command_of(m, frame_id), command):
+        candidates = [r for r in range(m - 1, j, -1) if r not in skips.stalled_past]
+        for n, stalled in enumerate(candidates):
+            trial = saved.checkpoint(shared) if n + 1 < len(candidates) else saved
+            _skips(trial).take_for(stalled, m)  # read as `stalled`'s, which stalled past m
+            trial.run_before(j + 1)
+            before_stall = trial.checkpoint(shared)
+            trial.run_before(stalled + 1)
+            found = same_command(trial.command_of(stalled, frame_id), command)
+            if trial is not saved:
+                trial.discard()
+            if found:
+                unused.append(kept)
+                kept, next_gap = before_stall, stalled
+                live[stalled] = live.pop(m)
+                break
+            before_stall.discard()
+    for other in unused:
+        if other is not kept:
+            other.discard()
+    return kept, next_gap
