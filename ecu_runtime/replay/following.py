@@ -113,7 +113,9 @@ class ReplayWorld:
 def same_command(replayed: bytes | None, live: bytes) -> bool:
     """Equal in every signal but the E2E ones (checksum byte 0, counter the low nibble of byte 1),
     which count frames, not what was commanded."""
-    return replayed is not None and replayed[1] >> 4 == live[1] >> 4 and replayed[2:] == live[2:]
+    if replayed is None or len(replayed) != len(live) or len(live) < 2:
+        return False
+    return replayed[1] >> 4 == live[1] >> 4 and replayed[2:] == live[2:]
 
 
 def follow_latched(

@@ -61,7 +61,8 @@ before the 60 s scenario ends with the kill 6 s later."""
 """During the bad-checksum burst (see its test)."""
 ALPHA_HAT_REPLAY_TOLERANCE = 0.02
 """|α̂ replay − α̂ live| at every paired ECU_STATUS of the replayed recording: 2 % of α, a
-quarter of the 5 % the convergence check allows, 4× the worst seen under heavy host load."""
+quarter of the 5 % the convergence check allows, 5× the worst seen on a starved host (0.0041
+with a busy loop on one of its cores beside the guest, 302 live overruns)."""
 
 
 def sensor_matched_calibration(directory: Path) -> Path:
@@ -441,18 +442,16 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
     )
     # The live ECU latches its inputs at releases on the grid of the kernel's timestamps and the
     # replay takes the same frames at the same grid points, so it repeats the live steps however
-    # late the emulated CPU woke the ECU. Left to chance: a step that stalled past the next
-    # release before sending its command, which the log cannot tell from a wake-up a period late
-    # (the replay dates it a release late and steps on one period's newer frames), a frame the
-    # kernel hands over later than the guard, and frames stamped within the log's microsecond of
-    # a grid point. Before the latch, with frames that
+    # late the emulated CPU woke the ECU; where a command after a skipped release could be a
+    # stalled step's, the replay tries both readings and keeps the one that gives the live
+    # command. Left to chance: a frame the kernel hands over later than the guard, and frames
+    # stamped within the log's microsecond of a grid point. Before the latch, with frames that
     # arrived during a live step taken one release early: |Δα̂| mean 0.008-0.049, max 0.021-0.097
     # in five VM runs. With it: 100 % of the commands equal and |Δα̂| max 0.0001 / 0.0000 in two
-    # runs (2 and 9 live overruns); 54.6 % equal, |Δα̂| max 0.0048, mean 0.0008 in a run whose
-    # host load gave 93 overruns. With the 2 ms input guard: 80.7 % equal, |Δα̂| max 0.0007 (13
-    # overruns); with a busy loop on a host core beside the guest (85 overruns, 4 frames handed
-    # over late) |Δα̂| 0.025, which fails here: that host is too starved for the run to be real
-    # time. α̂ is therefore bounded, and the commands' equality reported.
+    # runs (2 and 9 live overruns); with the 2 ms input guard, 80.7 % equal and |Δα̂| max 0.0007
+    # (13 overruns), 100 % and 0.0000 (2 overruns); with the stalls read and a busy loop on a host
+    # core beside the guest (302 overruns, 7 frames handed over late), 60.2 % equal and |Δα̂| max
+    # 0.0041. α̂ is therefore bounded, and the commands' equality reported.
     assert live["same_mode_sequence"], (live["live_mode_sequence"], live["replay_mode_sequence"])
     assert live["alpha_hat_max_abs_diff"] <= ALPHA_HAT_REPLAY_TOLERANCE
     assert live["mode_agreement"] >= 0.95
