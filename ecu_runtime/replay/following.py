@@ -4,12 +4,13 @@ Where the live ECU ran no release for a while (it overran and skipped to the nex
 no command is logged), `LiveSkips` lets simulated time pass within the replayed step to just
 before its next release; the executive's own overrun rule then skips the same ones.
 
-A latched live ECU's command is dated to the last grid point a guard or more before it. After a
-skipped release k−1 a command dated k has two readings: release k−1 was skipped (the one before
-it overran, or the ECU woke a period late) and the command is release k's; or release k−1 ran,
-stalled past release k before it sent its command, and k was skipped. The log cannot tell them
-apart, but the command can: `follow_latched` replays both from a checkpoint of the whole replay
-and keeps the reading whose command equals the live one (the first, if neither or both do).
+A latched live ECU's command is dated to the last grid point a guard or more before it. After
+skipped releases a command dated k has more than one reading: they were skipped (the release
+before them overran, or the ECU woke a period late) and the command is release k's; or one of
+them ran, stalled past release k before it sent its command, and the rest up to k were skipped.
+The log cannot tell them apart, but the command can: `follow_latched` replays each reading from
+a checkpoint of the whole replay and keeps the first whose command equals the live one (the
+first reading, if none does).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ class LiveSkips:
         self.ran = ran.copy()
         """Per release, whether the live ECU ran it."""
         self.stalled_past: set[int] = set()
-        """Releases skipped because the one before stalled past them (`take_for_previous`)."""
+        """Releases skipped because an earlier one stalled past them (`take_for`)."""
         self._next_ran = _next_true(self.ran)
 
     def next_ran(self, k: int) -> int | None:
@@ -123,7 +124,7 @@ def follow_latched(
 ) -> ReplayWorld:
     """Run `world` to its end, reading each ambiguous stall as its command says; `live` maps each
     release the live ECU ran to its command (`frame_id`) and is updated where a command is read
-    as the previous release's. Returns the world that ran the kept readings."""
+    as an earlier release's. Returns the world that ran the kept readings."""
     j = _next_gap(_skips(world), 0)
     while j is not None:
         world.run_before(j)

@@ -8,7 +8,8 @@ gives each exactly the live step's inputs (LATCHED, the default). An ECU that ta
 arrived when it drains (ARRIVAL: one without the latch) is followed up to the time it sent its
 command, which is exact but for frames arriving during its step. Releases the live ECU skipped
 (an overrun: no command logged for them) are skipped too, so the controller steps when the live
-one did. Without live commands the grid starts at the first frame. The simulated clock never
+one did; after skipped releases of a latched one, which release a command was is read from the
+command itself (`following`). Without live commands the grid starts at the first frame. The simulated clock never
 sleeps, so the replay runs as fast as the runtime's step allows.
 
 What is measured comes from the log where the log has it: the true α and λ from HIL_TRUTH frames
