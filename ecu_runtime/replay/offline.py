@@ -9,8 +9,8 @@ arrived when it drains (ARRIVAL: one without the latch) is followed up to the ti
 command, which is exact but for frames arriving during its step. Releases the live ECU skipped
 (an overrun: no command logged for them) are skipped too, so the controller steps when the live
 one did; after skipped releases of a latched one, which release a command was is read from the
-command itself (`following`). Without live commands the grid starts at the first frame. The simulated clock never
-sleeps, so the replay runs as fast as the runtime's step allows.
+command itself (`following`). Without live commands the grid starts at the first frame. The
+simulated clock never sleeps, so the replay runs as fast as the runtime's step allows.
 
 What is measured comes from the log where the log has it: the true α and λ from HIL_TRUTH frames
 (virtual-engine logs) for the same metrics `sim` reports, the speed from ENGINE_SPEED; without
@@ -218,7 +218,8 @@ def replay_offline(
     """Replay `log` through a fresh runtime built from `cal`; ValueError if it has no sensor frames.
 
     `progress(fraction)` is called every few hundred releases; `on_runtime(runtime)` once the
-    runtime is built, before the run (extra tasks, instrumentation); `live`: how the live ECU of
+    runtime is built, before the run (extra tasks, instrumentation; following a latched live ECU
+    through its stalls goes on in checkpoint copies of it, tasks included); `live`: how the live ECU of
     the log took its inputs, if its commands are logged, and `input_guard_s` how long after its
     grid points a latched one ran its releases (`ecu-runtime run --input-guard-ms`).
     """
