@@ -84,7 +84,7 @@ def capture_scenario(
         clock = SimulatedClock()
 
         period = cal.plant.sample_time_s
-        woke, sent = [0.0], [0.0]
+        sent = [0.0]
 
         def listen() -> None:
             while (msg := tap.recv(timeout=0.0)) is not None:
@@ -94,9 +94,9 @@ def capture_scenario(
         def advance(t_s: float) -> None:
             listen()
             k = round(t_s / period)
-            woke[0] = t_s + (0.0 if wake_lateness_s is None else wake_lateness_s(k))
-            sent[0] = woke[0] + (0.0 if send_delay_s is None else send_delay_s(k))
-            engine.advance_to(max(woke[0] - delivery_delay_s, engine.now_s))
+            woke = t_s + (0.0 if wake_lateness_s is None else wake_lateness_s(k))
+            sent[0] = woke + (0.0 if send_delay_s is None else send_delay_s(k))
+            engine.advance_to(max(woke - delivery_delay_s, engine.now_s))
 
         clock.on_advance = advance
         grid = BusClockGrid.of_period(period, guard_s=guard_s) if latched else None
@@ -106,9 +106,9 @@ def capture_scenario(
             runtime.afr, engine_truth(engine), round(scenario.duration_s / period) + 1, period
         )
         runtime.executive.tasks.append(recorder)
-        if step_time_s is not None or send_delay_s is not None:
-            parts = [f for f in (step_time_s, send_delay_s) if f is not None]
-            runtime.executive.tasks.append(StepTime(clock, lambda k: max(f(k) for f in parts), period))
+        stalls = [f for f in (step_time_s, send_delay_s) if f is not None]
+        if stalls:
+            runtime.executive.tasks.append(StepTime(clock, lambda k: max(f(k) for f in stalls), period))
         runtime.executive.run(duration_s=scenario.duration_s)
         listen()
     finally:
