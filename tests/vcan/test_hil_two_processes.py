@@ -54,11 +54,11 @@ are within 0.011. A deployment sets V for its sensor; this run does, through the
 REGEN_LAMBDA_TOLERANCE = 0.03
 """|mean true λ − TargetLambda| over a regeneration after its first second: the issue's figure."""
 MIN_LAMBDA_ESTIMATE = 1.0
+"""During the bad-checksum burst (see its test)."""
 BURST_AFTER_S = 50.0
 """After the engine came up: the end of the phase with the two regenerations (the second ends at
 38.9-40.9 s of the scenario in lockstep, seeds 1-5 and 21; one VM run of 46 s saw only one), and
 before the 60 s scenario ends with the kill 6 s later."""
-"""During the bad-checksum burst (see its test)."""
 ALPHA_HAT_REPLAY_TOLERANCE = 0.02
 """|α̂ replay − α̂ live| at every paired ECU_STATUS of the replayed recording: 2 % of α, a
 quarter of the 5 % the convergence check allows, 5× the worst seen on a starved host (0.0041
