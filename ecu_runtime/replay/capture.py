@@ -5,7 +5,8 @@ The same wiring as `simulation.lockstep` (same buses, clock, engine, recorder), 
 on the channel that listens to everything, like `candump -l` on vcan0. The engine's frames carry
 their simulated send time; the runtime's carry none (python-can stamps 0), so the listener stamps
 its copies with the release that sent them (its wake-up time, see `wake_lateness_s`): it drains
-before the engine advances to the next release.
+before the engine advances to the next release. Its stamps are truncated to the microsecond, as
+candump's are.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, US_PER_S, BusClockGrid, bus_microsecond
 from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
 
 LOG_CHANNEL = "vcan0"
@@ -89,7 +90,7 @@ def capture_scenario(
         def listen() -> None:
             while (msg := tap.recv(timeout=0.0)) is not None:
                 stamp = sent[0] if msg.arbitration_id in ecu_ids else msg.timestamp
-                frames.append(_copy(msg, stamp))
+                frames.append(_copy(msg, bus_microsecond(stamp) / US_PER_S))
 
         def advance(t_s: float) -> None:
             listen()

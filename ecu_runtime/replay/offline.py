@@ -40,9 +40,10 @@ from ecu_runtime.replay.following import LiveSkips, ReplayWorld, follow_latched
 from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
 from ecu_runtime.replay.log_reader import LogContents
 from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S, ReplayBus
+from ecu_runtime.replay.stamps import logged_microseconds
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, RESOLUTION_NS, US_PER_S, BusClockGrid
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
@@ -152,17 +153,17 @@ class ReleaseSchedule:
 
 def latched_releases(
     command_times_s: np.ndarray, period_s: float, guard_s: float = DEFAULT_GUARD_S
-) -> tuple[float, np.ndarray]:
-    """Of a latched live ECU whose releases ran `guard_s` after their grid points: the log time
-    of its first command's grid point and each command's release, counted from there. A command
-    belongs to the last grid point a guard or more before it, the release whose inputs it used (a
-    wake-up a period or more late runs the latest due release, so that holds for late steps too;
-    one that ran late into the next release's guard is still its own). A step that stalled past
-    the next release before it sent the command is dated a release late here; `following` reads
-    those from the commands."""
+) -> tuple[int, np.ndarray]:
+    """Of a latched live ECU whose releases ran `guard_s` after their grid points: the bus
+    microsecond of its first command's grid point and each command's release, counted from there.
+    A command belongs to the last grid point a guard or more before it, the release whose inputs it
+    used (a wake-up a period or more late runs the latest due release, so that holds for late steps
+    too; one that ran late into the next release's guard is still its own). A step that stalled
+    past the next release before it sent the command is dated a release late here; `following`
+    reads those from the commands."""
     grid = BusClockGrid.of_period(period_s, guard_s=guard_s)
     points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
-    return int(points[0]) * grid.period_ns / 1e9, points - points[0]
+    return int(points[0]) * grid.period_ns // RESOLUTION_NS, points - points[0]
 
 
 def release_schedule(
@@ -177,9 +178,14 @@ def release_schedule(
     ran its releases `guard_s` after its grid points, each taking the frames up to its point."""
     command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
     horizons, ran, commands = None, None, None
+    times: list[float] | None = None
     if len(command_times) and live is LiveInputs.LATCHED:
-        first_point, index = latched_releases(command_times, period_s, guard_s)
-        origin = first_point + guard_s  # the live release times, each taking inputs a guard before
+        first_point_us, index = latched_releases(command_times, period_s, guard_s)
+        # The live release times, each taking inputs a guard before; the frames on the whole
+        # microseconds the live latch compared, so a release takes exactly those up to its point.
+        origin_us = first_point_us + round(guard_s * US_PER_S)
+        origin = origin_us / US_PER_S
+        times = ((logged_microseconds([m.timestamp for m in frames.sensor]) - origin_us) / US_PER_S).tolist()
         releases = int(index[-1]) + 1
         ran = np.zeros(releases, dtype=bool)
         ran[index] = True
@@ -198,7 +204,7 @@ def release_schedule(
             horizons = horizon_array.tolist()
     return ReleaseSchedule(
         origin_s=origin,
-        times_s=[m.timestamp - origin for m in frames.sensor],
+        times_s=times if times is not None else [m.timestamp - origin for m in frames.sensor],
         duration_s=(releases - 0.5) * period_s,
         horizons_s=horizons,
         live_ran=ran,

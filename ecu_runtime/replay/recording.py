@@ -2,10 +2,13 @@
 
 The recorder receives every id (no filter) and keeps the bus's receive timestamps: on SocketCAN the
 kernel's, taken when the frame arrived, whatever the recorder was doing. python-can's virtual bus
-instead passes on whatever the *sender* stamped (the runtime stamps nothing), so there the
-recorder stamps the arrival time itself. An interface that fails (down, bus-off) is counted and
-retried; the recording resumes when frames come again. On a stop, frames already received are
-still written.
+instead passes on whatever the *sender* stamped (the runtime stamps nothing), so there the recorder
+stamps the arrival time itself. Stamps are written truncated to the microsecond, as candump -l
+writes the kernel's: the whole microseconds the live input latch decides on
+(`input_latch.bus_microsecond`), in every format, so a replay gives each release what the live one
+took even for a frame stamped within a microsecond of its grid point. An interface that fails (down,
+bus-off) is counted and retried; the recording resumes when frames come again. On a stop, frames
+already received are still written.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
+
+from ecu_runtime.runtime.input_latch import US_PER_S, bus_microsecond
 
 RECV_TIMEOUT_S = 0.1
 """Longest block in recv, so a stop request or the end of the duration is seen promptly."""
@@ -68,8 +73,8 @@ def record(
 
 
 def _write(writer: can.Listener, msg: can.Message, stamp_arrival: bool, by_id: Counter[int]) -> None:
-    if stamp_arrival:
-        msg.timestamp = time.time()
+    stamp = time.time() if stamp_arrival else msg.timestamp
+    msg.timestamp = bus_microsecond(stamp) / US_PER_S
     writer.on_message_received(msg)
     by_id[msg.arbitration_id] += 1
 

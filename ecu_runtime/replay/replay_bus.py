@@ -1,16 +1,17 @@
 """An in-process python-can bus that releases a log's frames to the runtime as simulated time passes.
 
 The runtime under replay is the one `build_runtime` wires, draining this bus exactly as it drains
-SocketCAN; only the transport differs. Before each release the simulated clock moves the horizon
-to the release time and the frames stamped up to it become receivable, in log order; what the
-runtime sends is kept, stamped with the simulated time of the step that sent it.
+SocketCAN; only the transport differs. Before each release the simulated clock moves the horizon to
+the release time and the frames stamped up to it become receivable, in log order; what the runtime
+sends is kept, stamped with the simulated time of the step that sent it.
 
-Which frames a release sees follows the lockstep simulation, whose logs a replay must reproduce
-bit for bit: the first release (the ECU's start) sees only frames stamped strictly before it, every
-later release all frames stamped up to and including it (within `TIME_TOLERANCE_S`, since text
-logs keep microseconds). Frames older than one period before the start would never have reached
-a runtime that was not yet listening; they are counted and not fed. A release's horizon is its
-own time unless `horizons` gives another one per release (the live ECU's, see `offline`).
+Which frames a release sees follows the lockstep simulation, whose logs a replay must reproduce bit
+for bit: the first release (the ECU's start) sees only frames stamped strictly before it, every
+later release all frames stamped up to and including it (within `TIME_TOLERANCE_S`: text logs keep
+whole microseconds, and a latched live ECU's frames come here on them, see `stamps`). Frames older
+than one period before the start would never have reached a runtime that was not yet listening; they
+are counted and not fed. A release's horizon is its own time unless `horizons` gives another one per
+release (the live ECU's, see `offline`).
 
 `recv` is overridden rather than `_recv_internal`: BusABC's timeout and software-filter loop would
 add a few microseconds per frame for nothing, since nothing here blocks or filters.
@@ -23,10 +24,9 @@ from collections.abc import Callable, Sequence
 
 import can
 
-from ecu_runtime.runtime.input_latch import SLACK_S
-
-TIME_TOLERANCE_S = SLACK_S
-"""The live latch's slack: a replayed release takes what the latched live one took."""
+TIME_TOLERANCE_S = 0.5e-6
+"""Half the logs' microsecond: a frame on the microsecond of a release's horizon is taken, one on
+the next is not, whatever the float arithmetic of the times did to either."""
 
 
 class ReplayBus(can.BusABC):

@@ -16,12 +16,18 @@ their grid points (`DEFAULT_GUARD_S`), each still taking what is stamped up to i
 frame that arrives after the step it belongs to has drained all the same is used by the next one,
 and counted (`InputLatch.late_frames`), so that a replay's disagreement can be told from a fault.
 
+Stamps are compared in whole microseconds, truncated (`bus_microsecond`): what `candump -l` shows
+of the kernel's stamp and `ecu-runtime record` writes, so a log of either tells which release took
+a frame stamped within a microsecond of a grid point (python-can's float stamp keeps 0.24 µs at
+this epoch; a candump log can disagree with it only where the float rounded across a µs edge).
+
 The two clocks advance at the same rate (NTP slews both); their offset changes only if the wall
 clock is stepped, after which a replay can no longer tell the live releases from the log.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -32,13 +38,23 @@ import can
 from ecu_runtime.can.bus import FrameSink
 
 RESOLUTION_NS = 1_000
-"""Logs keep microseconds: a frame stamped within one of a release counts as at the release."""
-SLACK_S = RESOLUTION_NS / 1e9
+"""Logs keep microseconds: grid, guard and stamps are compared in whole ones."""
+US_PER_S = 1_000_000
+NUDGE_US = 1e-3
+"""A stamp within a nanosecond below a whole microsecond is that microsecond (simulated time, or a
+decimal read back, lands on the float just below it)."""
 OFFSET_SAMPLES = 5
 DEFAULT_GUARD_S = 0.002
 """How long after its grid point a live release runs: far above the kernel's hand-over on an idle
 box, and above the 0.6 ms one frame took in the qemu guest under host load (a starved guest handed
 over 4 frames in a minute later still, up to 20 ms: counted late, not prevented)."""
+
+
+def bus_microsecond(stamp_s: float) -> int:
+    """The microsecond `stamp_s` lies in: truncated, as candump shows the kernel's stamp. Computed
+    from the float exactly (whole seconds apart, so the fraction keeps all its bits)."""
+    whole = math.floor(stamp_s)
+    return whole * US_PER_S + math.floor((stamp_s - whole) * US_PER_S + NUDGE_US)
 
 
 def check_guard(period_s: float, guard_s: float) -> None:
@@ -56,6 +72,12 @@ class BusClockGrid:
     """Bus clock minus the executive's clock."""
     guard_ns: int = 0
     """Releases run this long after their grid points (see the module's docstring)."""
+
+    def __post_init__(self) -> None:
+        if self.period_ns <= 0 or self.period_ns % RESOLUTION_NS or self.guard_ns % RESOLUTION_NS:
+            raise ValueError(
+                f"grid period {self.period_ns} ns, guard {self.guard_ns} ns: need whole microseconds"
+            )
 
     @classmethod
     def of_system_clock(cls, period_s: float, guard_s: float = DEFAULT_GUARD_S) -> BusClockGrid:
@@ -86,9 +108,9 @@ class BusClockGrid:
         read a clock a hair below it, hence the resolution's slack)."""
         return (round(now_s * 1e9) + self.offset_ns - self.guard_ns + RESOLUTION_NS) // self.period_ns
 
-    def cut_s(self, now_s: float) -> float:
-        """Bus time of that grid point."""
-        return self.point(now_s) * self.period_ns / 1e9
+    def cut_us(self, now_s: float) -> int:
+        """Bus microsecond of that grid point."""
+        return self.point(now_s) * (self.period_ns // RESOLUTION_NS)
 
 
 class InputLatch:
@@ -102,11 +124,11 @@ class InputLatch:
         self.sink = sink
         self.grid = grid
         self.now = now
-        self._cut_s = -float("inf")
-        self._taken_s = -float("inf")
+        self._cut_us = -(1 << 62)
+        self._taken_us = -(1 << 62)
         """Frames stamped up to here belonged to a step that has drained."""
-        self._hold_span_s = 2 * grid.period_ns / 1e9
-        self._held: deque[can.Message] = deque()
+        self._hold_span_us = 2 * grid.period_ns // RESOLUTION_NS
+        self._held: deque[tuple[int, can.Message]] = deque()
         self.late_frames = 0
         self.late_age_max_s = 0.0
 
@@ -115,25 +137,25 @@ class InputLatch:
         return len(self._held)
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
-        stamp = msg.timestamp
-        if self._held or self._cut_s + SLACK_S < stamp <= self._cut_s + self._hold_span_s:
-            self._held.append(msg)
+        stamp_us = bus_microsecond(msg.timestamp)
+        if self._held or self._cut_us < stamp_us <= self._cut_us + self._hold_span_us:
+            self._held.append((stamp_us, msg))
             return
-        if self._taken_s - self._hold_span_s < stamp <= self._taken_s + SLACK_S:
+        if self._taken_us - self._hold_span_us < stamp_us <= self._taken_us:
             self.late_frames += 1
-            age = self.now() + self.grid.offset_ns / 1e9 - stamp
+            age = self.now() + self.grid.offset_ns / 1e9 - msg.timestamp
             self.late_age_max_s = max(self.late_age_max_s, age)
         self.sink.on_message(msg, t_s)
 
     def release(self, now_s: float) -> None:
         """At a step, before its drain: pass on the held frames its release takes."""
-        self._taken_s = self._cut_s
-        self._cut_s = cut = self.grid.cut_s(now_s)
+        self._taken_us = self._cut_us
+        self._cut_us = cut = self.grid.cut_us(now_s)
         held, on_message = self._held, self.sink.on_message
-        limit = cut + SLACK_S
-        while held and (held[0].timestamp <= limit or held[0].timestamp > cut + self._hold_span_s):
-            on_message(held.popleft(), now_s)
+        beyond = cut + self._hold_span_us
+        while held and not cut < held[0][0] <= beyond:
+            on_message(held.popleft()[1], now_s)
 
     def drained(self) -> None:
         """After the step's drain: what is stamped up to its grid point and comes now is late."""
-        self._taken_s = self._cut_s
+        self._taken_us = self._cut_us

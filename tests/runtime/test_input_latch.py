@@ -13,7 +13,7 @@ from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.runtime.app import build_runtime
 from ecu_runtime.runtime.clock import RealTimeClock, SimulatedClock
-from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, InputLatch
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, InputLatch, bus_microsecond
 
 PERIOD_NS = 25_000_000
 DB = load_contract()
@@ -37,11 +37,11 @@ def test_the_grid_lies_on_multiples_of_the_period_of_the_bus_clock():
     first = grid.first_release(1234.5)
     assert first >= 1234.5 and first - 1234.5 < 0.025
     assert (round(first * 1e9) + grid.offset_ns) % PERIOD_NS == 0
-    cut = grid.cut_s(first)
-    assert cut == pytest.approx((round(first * 1e9) + grid.offset_ns) / 1e9, abs=1e-6)
-    assert grid.cut_s(first - 1e-9) == cut, "a clock read a hair below the release still takes it"
-    assert grid.cut_s(first + 0.0249) == cut
-    assert grid.cut_s(first + 0.0251) == pytest.approx(cut + 0.025, abs=1e-6)
+    cut = grid.cut_us(first)
+    assert cut == (round(first * 1e9) + grid.offset_ns) // 1000
+    assert grid.cut_us(first - 1e-9) == cut, "a clock read a hair below the release still takes it"
+    assert grid.cut_us(first + 0.0249) == cut
+    assert grid.cut_us(first + 0.0251) == cut + 25_000
 
 
 def test_with_a_guard_the_releases_come_after_their_grid_points_and_take_inputs_up_to_them():
@@ -50,10 +50,10 @@ def test_with_a_guard_the_releases_come_after_their_grid_points_and_take_inputs_
     bus_ns = round(first * 1e9) + grid.offset_ns
     assert first >= 1234.5 and first - 1234.5 < 0.025
     assert bus_ns % PERIOD_NS == 2_000_000, "2 ms after a grid point"
-    cut = grid.cut_s(first)
-    assert cut == pytest.approx((bus_ns - 2_000_000) / 1e9, abs=1e-6), "inputs up to the grid point"
-    assert grid.cut_s(first - 1e-9) == cut
-    assert grid.cut_s(first - 0.0021) == pytest.approx(cut - 0.025, abs=1e-6)
+    cut = grid.cut_us(first)
+    assert cut == (bus_ns - 2_000_000) // 1000, "inputs up to the grid point"
+    assert grid.cut_us(first - 1e-9) == cut
+    assert grid.cut_us(first - 0.0021) == cut - 25_000
     assert grid.first_release(first - 1e-3) == first
 
 
@@ -61,6 +61,40 @@ def test_with_a_guard_the_releases_come_after_their_grid_points_and_take_inputs_
 def test_a_guard_outside_zero_to_half_a_period_is_refused(guard_s):
     with pytest.raises(ValueError, match="input guard"):
         BusClockGrid.of_period(0.025, guard_s=guard_s)
+
+
+@pytest.mark.parametrize(("period_ns", "guard_ns"), [(25_000_500, 0), (25_000_000, 2_000_100), (0, 0)])
+def test_a_grid_off_whole_microseconds_is_refused(period_ns, guard_ns):
+    with pytest.raises(ValueError, match="whole microseconds"):
+        BusClockGrid(period_ns, 0, guard_ns)
+
+
+@pytest.mark.parametrize(
+    ("stamp_s", "expected_us"),
+    [
+        (1_766_170_000.1234567, 1_766_170_000_123_456),  # an epoch float: truncated, like candump
+        (1_766_170_000.9999995, 1_766_170_000_999_999),
+        (0.0103, 10_300),  # simulated time: the float just below 10300 µs is that microsecond
+        (0.0250009, 25_000),
+        (-0.0000015, -2),
+    ],
+)
+def test_a_stamp_is_taken_in_the_microsecond_it_lies_in(stamp_s, expected_us):
+    assert bus_microsecond(stamp_s) == expected_us
+
+
+def test_a_release_takes_the_frames_of_the_microseconds_up_to_its_grid_point():
+    """Frames stamped in the grid point's own microsecond go to its release; from the next
+    microsecond on they wait for the next release (a candump log shows which was which)."""
+    sink = Sink()
+    grid_s = 1_766_170_000.025  # a grid point of the wall clock
+    latch = InputLatch(sink, BusClockGrid(PERIOD_NS, 0), lambda: 0.0)
+    latch.release(grid_s + 1e-4)
+    stamps = [grid_s + offset_us * 1e-6 for offset_us in (-0.5, 0.0, 0.4, 0.8, 1.1, 1.9)]
+    for stamp in stamps:  # epoch floats: 0.24 µs apart, so these are 0.5, 0.7, 1.2 µs and so on
+        latch.on_message(frame(stamp), grid_s + 1e-4)
+    assert [stamp for stamp, _ in sink.got] == stamps[:4]
+    assert latch.held == 2
 
 
 def test_a_frame_that_comes_after_its_release_drained_is_counted_late_and_used_next():
