@@ -324,14 +324,19 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
         if periods
         else "DAQ: no DTO"
     )
-    # one DTO per release the ECU ran (each sends INJECTOR_CMD, then fires the event); the emulated
-    # guest skips releases now and then (overruns), so the releases, not the clock, set the count
+    # one DTO per release the ECU ran (each sends INJECTOR_CMD, then fires the event), from the
+    # start to the stop; the emulated guest skips releases now and then (overruns; a CI run on a
+    # slow host saw 57 DTOs in the 4 s, median period 43 ms), so the releases, not the clock, set
+    # the count
     commands = [(t, d) for t, i, d in run.frames if i == INJECTOR_CMD.frame_id]
     released = sum(1 for t, _ in commands if dtos and dtos[0][0] - 0.02 <= t <= dtos[-1][0])
-    assert len(dtos) >= 0.5 * (stop - start) / 0.025
-    assert abs(len(dtos) - released) <= 2
+    ran = f"{released} releases ran (INJECTOR_CMD) from the first DTO to the last"
+    assert len(dtos) >= 20 and dtos[0][0] < start + 0.5 and dtos[-1][0] > stop - 0.5, ran
+    assert abs(len(dtos) - released) <= 2, ran
     assert all(len(d) == 6 for _, d in dtos)  # PID, FLOAT32 α̂, UBYTE mode: nothing padded
-    assert periods[len(periods) // 2] == pytest.approx(0.025, abs=0.003)
+    before = [commands[bisect.bisect_left(commands, (t,)) - 1] for t, _ in dtos]  # each one's command
+    lags = [t - c for (t, _), (c, _) in zip(dtos, before, strict=True)]
+    assert all(0.0 <= lag < 0.025 for lag in lags), "each DTO after its release's command, before the next"
     # the α̂ streamed is the one ECU_STATUS reports for the same release: the DAQ event runs after
     # the status task, so the DTO that follows a status frame within half a period is its release's
     # (α̂ moves by up to 1.7 % in half a second, so a range check between releases proves nothing)
@@ -344,10 +349,7 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
     assert len(paired) >= 0.9 * len(pairs) > 0
     assert all(abs(reported - sent) <= ALPHA_HAT_LSB for reported, sent in paired), paired
     # the mode streamed is the one the same release sent in INJECTOR_CMD just before its DAQ event
-    sent_before = [
-        INJECTOR_CMD.decode(commands[bisect.bisect_left(commands, (t,)) - 1][1], decode_choices=False)["Mode"]
-        for t, _ in dtos
-    ]
+    sent_before = [INJECTOR_CMD.decode(d, decode_choices=False)["Mode"] for _, d in before]
     assert [d[5] for _, d in dtos] == sent_before
 
 
