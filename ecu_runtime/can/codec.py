@@ -22,6 +22,8 @@ SNA = "SNA"
 CHECKSUM = "Checksum"
 COUNTER = "Counter"
 E2E_SIGNALS = (CHECKSUM, COUNTER)
+COUNTER_START = 8
+"""The contract's E2E layout: Checksum in byte 0, Counter from bit 8 (4 bits)."""
 
 
 def sna_raw(signal: Signal) -> int | None:
@@ -103,7 +105,7 @@ def int16_block(message: Message, names: Sequence[str]) -> tuple[int, int]:
 
 def require_e2e_layout(message: Message) -> None:
     """The contract's E2E layout: Checksum at bit 0 (8 bits), Counter at bit 8 (4 bits)."""
-    for name, start, length in ((CHECKSUM, 0, 8), (COUNTER, 8, 4)):
+    for name, start, length in ((CHECKSUM, 0, 8), (COUNTER, COUNTER_START, 4)):
         try:
             sig = message.get_signal_by_name(name)
         except KeyError:
@@ -112,14 +114,28 @@ def require_e2e_layout(message: Message) -> None:
             raise ContractError(f"{message.name}.{name}: expected start bit {start}, length {length}, Intel")
 
 
+def _require_raw_codes_fit(message: str, signal: Signal, lo: float, hi: float) -> None:
+    """The raw codes of the DBC range's ends and of the value table lie in the signal's field."""
+    if signal.is_signed:
+        low, high = -(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1
+    else:
+        low, high = 0, (1 << signal.length) - 1
+    codes = [int(raw) for raw in (signal.choices or {})]
+    codes += [round((v - signal.offset) / signal.scale) for v in (lo, hi) if math.isfinite(v)]
+    if any(not low <= code <= high for code in codes):
+        raise ContractError(f"{message}.{signal.name}: range or value table beyond its {signal.length} bits")
+
+
 class TxMessage:
     """One transmitted message: encodes signal values and fills Checksum and its own rolling Counter.
 
     `encode` is the hot path (every 25 ms): each value goes to its raw code in one pass (value-table
     names through the signal's own conversion; numbers saturated to the DBC range, because a raw
     field that wraps, or lands on the SNA code, is worse on the bus than a clipped value; then
-    scale and offset as cantools computes them), then one pack with the compiled Intel layout.
-    Equal to cantools' ``Message.encode`` for every in-range value (tested on every message).
+    scale and offset as cantools computes them), each OR'd into the payload as one little-endian
+    integer at its start bit (two's complement for signed fields; every raw code the DBC range and
+    value table allow fits its field, checked here). Equal to cantools' ``Message.encode`` for
+    every in-range value (tested on every message).
     `check_ranges` reports what would have been saturated.
     """
 
@@ -133,7 +149,7 @@ class TxMessage:
         self.frame_id: int = message.frame_id
         self.is_fd: bool = message.is_fd
         self.counter = 0
-        self._pack = create_encode_decode_formats(message.signals, message.length).little_endian.pack
+        self._length = message.length
         self._limits: dict[str, tuple[float, float]] = {
             s.name: (
                 s.minimum if s.minimum is not None else -math.inf,
@@ -142,10 +158,21 @@ class TxMessage:
             for s in message.signals
             if s.name not in E2E_SIGNALS
         }
+        fields = [s for s in message.signals if s.name not in E2E_SIGNALS]
+        for s in fields:
+            _require_raw_codes_fit(message.name, s, *self._limits[s.name])
         self._fields = [
-            (s.name, *self._limits[s.name], sna_raw(s), s.offset, s.scale, s.conversion.choice_to_number)
-            for s in message.signals
-            if s.name not in E2E_SIGNALS
+            (
+                s.name,
+                *self._limits[s.name],
+                sna_raw(s),
+                s.offset,
+                s.scale,
+                s.conversion.choice_to_number,
+                s.start,
+                (1 << s.length) - 1,
+            )
+            for s in fields
         ]
 
     def encode(self, values: Mapping[str, float | str]) -> bytes:
@@ -153,18 +180,19 @@ class TxMessage:
 
         NaN encodes as SNA where the signal has one; elsewhere it is the caller's bug (ValueError).
         """
-        raw: dict[str, int] = {CHECKSUM: 0, COUNTER: self.counter}
-        for name, lo, hi, sna, offset, scale, choice_to_number in self._fields:
+        payload = self.counter << COUNTER_START
+        for name, lo, hi, sna, offset, scale, choice_to_number, start, mask in self._fields:
             value = values[name]
             if value.__class__ is str:
-                raw[name] = choice_to_number(value)
+                raw = choice_to_number(value)
             elif math.isnan(value):
                 if sna is None:
                     raise ValueError(f"{self.message.name}.{name}: NaN and no SNA code")
-                raw[name] = sna
+                raw = sna
             else:
-                raw[name] = round(((lo if value < lo else hi if value > hi else value) - offset) / scale)
-        data = bytearray(self._pack(raw)[::-1])
+                raw = round(((lo if value < lo else hi if value > hi else value) - offset) / scale)
+            payload |= (raw & mask) << start
+        data = bytearray(payload.to_bytes(self._length, "little"))
         data[0] = e2e_checksum(self.frame_id, data)
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return bytes(data)

@@ -18,10 +18,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import can
-from cantools.database.can import Message
+from cantools.database.can import Message, Signal
 
-from ecu_runtime.can.codec import E2E_SIGNALS, raw_decoder, require_e2e_layout, sna_raw
-from ecu_runtime.can.contract import cycle_time_s
+from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
+from ecu_runtime.can.contract import ContractError, cycle_time_s
 from ecu_runtime.can.e2e import CounterCheck, CounterResult, crc8_j1850
 
 
@@ -83,21 +83,24 @@ class _Track:
         "hi",
         "last_good_s",
         "lo",
+        "mask",
         "name",
         "offset",
         "reason",
         "scale",
         "sna_raw",
+        "start",
         "valid",
         "value",
     )
 
-    def __init__(
-        self, name: str, scale: float, offset: float, bounds: tuple[float, float], sna: int | None
-    ) -> None:
-        self.name = name
-        self.scale = float(scale)
-        self.offset = float(offset)
+    def __init__(self, signal: Signal, bounds: tuple[float, float], sna: int | None) -> None:
+        self.name = signal.name
+        self.start = signal.start
+        """The raw code is (payload as a little-endian integer >> start) & mask: Intel unsigned."""
+        self.mask = (1 << signal.length) - 1
+        self.scale = float(signal.scale)
+        self.offset = float(signal.offset)
         self.lo, self.hi = bounds
         self.sna_raw = sna
         self.value: float | None = None
@@ -162,7 +165,9 @@ class RxMessageMonitor:
             bounds = plausible.pop(sig.name, (sig.minimum, sig.maximum))
             if bounds[0] is None or bounds[1] is None:
                 raise ValueError(f"{message.name}.{sig.name}: no plausible range (DBC min/max or given)")
-            self._tracks[sig.name] = _Track(sig.name, sig.scale, sig.offset, bounds, sna_raw(sig))
+            if sig.byte_order != "little_endian" or sig.is_signed or sig.is_float:
+                raise ContractError(f"{message.name}.{sig.name}: RX takes unsigned Intel signals only")
+            self._tracks[sig.name] = _Track(sig, bounds, sna_raw(sig))
         if plausible:
             raise ValueError(f"{message.name}: plausible ranges for unknown signals {sorted(plausible)}")
         self._state: _Track | None = None
@@ -179,7 +184,6 @@ class RxMessageMonitor:
         self._track_list = tuple(self._tracks.values())
         self._length = message.length
         self._id_byte = bytes((self.frame_id & 0xFF,))
-        self._decode_raw = raw_decoder(message)
         self._counter = CounterCheck()
         self._counters = RxCounters()
         self._last_accepted_s: float | None = None
@@ -226,7 +230,7 @@ class RxMessageMonitor:
         self._last_accepted_s = t_s
         self._timed_out = False
         self._drop_reason = None
-        self._take(self._decode_raw(data), t_s)
+        self._take(int.from_bytes(data, "little"), t_s)
         return True
 
     def poll(self, t_s: float) -> None:
@@ -250,16 +254,18 @@ class RxMessageMonitor:
                 track.reason = reason
         return False
 
-    def _take(self, raws: Mapping[str, int], t_s: float) -> None:
+    def _take(self, payload: int, t_s: float) -> None:
+        """Each signal's raw code from the payload read as one little-endian integer (the layout
+        of every contract RX message, checked at construction)."""
         counters = self._counters
         good_needed, bad_needed = self._good_needed, self._bad_needed
         state = self._state
-        state_bad = state is not None and raws[state.name] != self._state_ok_raw
+        state_bad = state is not None and (payload >> state.start) & state.mask != self._state_ok_raw
         for track in self._track_list:
             if state_bad and track is not state:
                 track.invalidate(Reason.SENSOR_STATE)
                 continue
-            raw = raws[track.name]
+            raw = (payload >> track.start) & track.mask
             if raw == track.sna_raw:
                 counters.sna += 1
                 track.bad(Reason.SNA, bad_needed)

@@ -126,3 +126,29 @@ def test_encode_equals_cantools_encode_on_every_message_it_can_send(db: cantools
             )
             assert data == expected, message.name
             assert checksum_ok(message.frame_id, data), message.name
+
+
+def _one_message(signal_line: str) -> cantools.database.can.Message:
+    return cantools.database.load_string(
+        f"""VERSION ""
+BO_ 256 M: 8 Vector__XXX
+ SG_ Checksum : 0|8@1+ (1,0) [0|255] "" Vector__XXX
+ SG_ Counter : 8|4@1+ (1,0) [0|15] "" Vector__XXX
+ {signal_line}
+""",
+        database_format="dbc",
+    ).get_message_by_name("M")
+
+
+def test_a_signed_field_encodes_in_twos_complement_as_cantools_does() -> None:
+    message = _one_message('SG_ Torque : 16|12@1- (0.5,0) [-1000|1000] "Nm" Vector__XXX')
+    tx = TxMessage(message)
+    for k, torque in enumerate((-1000.0, -0.5, 0.0, 12.5, 999.5)):
+        data = tx.encode({"Torque": torque})
+        expected = message.encode({"Torque": torque, "Checksum": data[0], "Counter": k}, strict=False)
+        assert data == expected
+
+
+def test_a_range_beyond_the_fields_bits_is_a_contract_error() -> None:
+    with pytest.raises(ContractError, match="beyond its 8 bits"):
+        TxMessage(_one_message('SG_ Level : 16|8@1+ (1,0) [0|300] "" Vector__XXX'))

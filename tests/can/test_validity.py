@@ -8,7 +8,8 @@ from collections.abc import Mapping
 import cantools
 import pytest
 
-from ecu_runtime.can.codec import TxMessage
+from ecu_runtime.can.codec import TxMessage, sna_raw
+from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import protect
 from ecu_runtime.can.validity import Reason, RxMessageMonitor, ValidityConfig
 
@@ -305,3 +306,45 @@ def test_bad_state_signal_setup_is_rejected(
         RxMessageMonitor(
             db.get_message_by_name("LAMBDA"), ValidityConfig(), state_signal=state_signal, state_ok=state_ok
         )
+
+
+@pytest.mark.parametrize("name", ["ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST"])
+def test_the_values_taken_are_cantools_decode_of_the_frame(db: cantools.database.Database, name: str) -> None:
+    """The monitor reads each raw code from the payload as one little-endian integer: on random
+    payloads of every RX message, each value it takes is cantools' decode of the frame, and what it
+    does not take is SNA or out of range."""
+    message = db.get_message_by_name(name)
+    monitor = RxMessageMonitor(message, ValidityConfig(good_frames_to_valid=1, bad_frames_to_invalid=1))
+    rng = random.Random(7)
+    signals = [s for s in message.signals if s.name not in ("Checksum", "Counter")]
+    taken = 0
+    for k in range(300):
+        data = bytearray(rng.randbytes(message.length))
+        protect(message.frame_id, data, k % 16)
+        assert monitor.on_frame(bytes(data), k * CYCLE_S)
+        value = message.decode(bytes(data), decode_choices=False)
+        raw = message.decode(bytes(data), decode_choices=False, scaling=False)
+        for sig in signals:
+            state = monitor.signal(sig.name)
+            if state.last_good_s == k * CYCLE_S:
+                assert state.value == pytest.approx(value[sig.name], rel=1e-12, abs=1e-12)
+                taken += 1
+            else:
+                assert raw[sig.name] == sna_raw(sig) or not sig.minimum <= value[sig.name] <= sig.maximum
+    assert taken > 0
+
+
+def test_a_signed_rx_signal_is_refused() -> None:
+    db = cantools.database.load_string(
+        """VERSION ""
+BO_ 256 M: 8 Vector__XXX
+ SG_ Checksum : 0|8@1+ (1,0) [0|255] "" Vector__XXX
+ SG_ Counter : 8|4@1+ (1,0) [0|15] "" Vector__XXX
+ SG_ Torque : 16|16@1- (1,0) [-100|100] "" Vector__XXX
+BA_DEF_ BO_ "GenMsgCycleTime" INT 0 10000;
+BA_ "GenMsgCycleTime" BO_ 256 10;
+""",
+        database_format="dbc",
+    )
+    with pytest.raises(ContractError, match="unsigned Intel"):
+        RxMessageMonitor(db.get_message_by_name("M"), ValidityConfig())
