@@ -57,6 +57,9 @@ class LogContents:
     """Why reading stopped before the end of the file (binary formats), else None."""
     reordered: int = 0
     """Frames whose timestamp was earlier than the frame before them in the file."""
+    relative_times: bool = False
+    """The format's times count from the first frame (python-can's .asc reader), not on the bus
+    clock: the grid a latched live ECU ran on cannot be placed on them."""
 
     def note_skipped(self, record: SkippedRecord) -> None:
         self.skipped_count += 1
@@ -101,7 +104,7 @@ def read_log(path: str | Path) -> LogContents:
     if not path.is_file():
         raise FileNotFoundError(f"no such log file: {path}")
     reader = can.LogReader(path)
-    contents = LogContents(path, [])
+    contents = LogContents(path, [], relative_times=isinstance(reader, can.ASCReader))
     frames = contents.frames
     last_t = -math.inf
     try:

@@ -221,7 +221,8 @@ def replay_offline(
     live: LiveInputs = LiveInputs.LATCHED,
     input_guard_s: float = DEFAULT_GUARD_S,
 ) -> ReplayResult:
-    """Replay `log` through a fresh runtime built from `cal`; ValueError if it has no sensor frames.
+    """Replay `log` through a fresh runtime built from `cal`; ValueError if it has no sensor frames,
+    or if it follows a latched live ECU on a log of relative times (.asc).
 
     `progress(fraction)` is called every few hundred releases; `on_runtime(runtime)` once the
     runtime is built, before the run (extra tasks, instrumentation; following a latched live ECU
@@ -234,6 +235,12 @@ def replay_offline(
     frames = sort_frames(log.frames, db)
     if not frames.sensor:
         raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
+    if live is LiveInputs.LATCHED and frames.ecu["INJECTOR_CMD"] and log.relative_times:
+        raise ValueError(
+            f"{log.path}: its times count from its first frame, not on the bus clock, so the latched"
+            " live ECU's releases cannot be placed on them; replay with --live-inputs arrival"
+            " (or record .log or .blf)"
+        )
     safe_command_dropped = _drop_safe_last_command(frames, db)
     schedule = release_schedule(frames, log.frames[-1].timestamp, period, live, input_guard_s)
     origin, duration = schedule.origin_s, schedule.duration_s

@@ -84,6 +84,21 @@ def test_blf_gives_the_same_replay(calibration: Calibration, captured: Capture, 
     np.testing.assert_array_equal(again.trace.mode, replayed.trace.mode)
 
 
+def test_a_log_of_relative_times_is_not_followed_as_latched(
+    calibration: Calibration, captured: Capture, tmp_path: Path
+):
+    """python-can's .asc counts from the first frame: the latched ECU's grid cannot be placed on it,
+    which the replay says instead of giving releases the wrong frames; it follows arrival instead."""
+    asc = tmp_path / "run.asc"
+    write_log(asc, read_log(captured.path).frames)
+    log = read_log(asc)
+    assert log.relative_times and not read_log(captured.path).relative_times
+    with pytest.raises(ValueError, match=r"not on the bus clock.*--live-inputs arrival"):
+        replay_offline(calibration, log)
+    followed = replay_offline(calibration, log, live=LiveInputs.ARRIVAL)
+    assert followed.live_inputs == "arrival" and followed.comparison is not None
+
+
 def test_malformed_lines_foreign_frames_and_bad_frames_change_nothing(
     calibration: Calibration, captured: Capture, replayed: ReplayResult, tmp_path: Path
 ):
