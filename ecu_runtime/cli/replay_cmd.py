@@ -162,6 +162,7 @@ def offline_table(summary: dict[str, Any]) -> str:
             ("same mode sequence as live", "yes" if live["same_mode_sequence"] else "NO"),
             ("mode agreement with live", f"{100 * live['mode_agreement']:.2f} %"),
             ("commands equal to live", f"{100 * live['command_agreement']:.2f} %"),
+            ("first command not equal", _num(live["first_difference_s"], "{:.3f} s into the replay")),
             ("alpha_hat vs live, max", _num(live["alpha_hat_max_abs_diff"], "{:.4f}")),
         ]
     rows.append(("task faults", str(summary["task_faults"])))

@@ -30,6 +30,9 @@ class LiveComparison:
     command_agreement: float
     """Fraction of paired INJECTOR_CMD frames equal in every signal (as decoded, so to the DBC's
     resolution): the same command, not just the same mode."""
+    first_difference_s: float | None
+    """Live time (on the commands' time base) of the first paired command that differs in any
+    signal; None if all are equal."""
     alpha_hat_compared: int
     alpha_hat_max_abs_diff: float | None
     alpha_hat_mean_abs_diff: float | None
@@ -78,7 +81,9 @@ def compare_live(
         name: live_cmd.values[name][i_live] == replay_cmd.values[name][i_replay] for name in live_cmd.values
     }
     agreement = float(np.mean(equal["Mode"])) if len(i_live) else 0.0
-    identical = float(np.mean(np.logical_and.reduce(list(equal.values())))) if len(i_live) else 0.0
+    same_command = np.logical_and.reduce(list(equal.values())) if len(i_live) else np.ones(0, dtype=bool)
+    identical = float(np.mean(same_command)) if len(i_live) else 0.0
+    differing = np.flatnonzero(~same_command)
     s_live, s_replay = pair_nearest(live_status.t, replay_status.t, status_period_s / 2)
     alpha_live = live_status.values["AlphaHat"][s_live]
     alpha_replay = replay_status.values["AlphaHat"][s_replay]
@@ -92,6 +97,7 @@ def compare_live(
         commands_compared=len(i_live),
         mode_agreement=agreement,
         command_agreement=identical,
+        first_difference_s=float(live_cmd.t[i_live[differing[0]]]) if len(differing) else None,
         alpha_hat_compared=len(diff),
         alpha_hat_max_abs_diff=float(diff.max()) if len(diff) else None,
         alpha_hat_mean_abs_diff=float(diff.mean()) if len(diff) else None,

@@ -131,6 +131,8 @@ class InputLatch:
         self._held: deque[tuple[int, can.Message]] = deque()
         self.late_frames = 0
         self.late_age_max_s = 0.0
+        self.first_late_stamp_s: float | None = None
+        """Bus time of the first late frame: a replay can follow the live steps up to there."""
 
     @property
     def held(self) -> int:
@@ -143,6 +145,8 @@ class InputLatch:
             return
         if self._taken_us - self._hold_span_us < stamp_us <= self._taken_us:
             self.late_frames += 1
+            if self.first_late_stamp_s is None:
+                self.first_late_stamp_s = msg.timestamp
             age = self.now() + self.grid.offset_ns / 1e9 - msg.timestamp
             self.late_age_max_s = max(self.late_age_max_s, age)
         self.sink.on_message(msg, t_s)

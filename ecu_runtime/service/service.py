@@ -180,6 +180,7 @@ def run_summary(
         else {
             "late_frames": runtime.latch.late_frames,
             "late_age_max_ms": round(runtime.latch.late_age_max_s * 1e3, 3),
+            "first_late_stamp_s": runtime.latch.first_late_stamp_s,
         },
         "bus": {
             "send_errors": bus.send_errors,

@@ -35,6 +35,7 @@ def test_a_replay_that_differs_is_reported():
     assert result.same_mode_sequence  # same order of modes, one step later
     assert result.transition_time_max_diff_s == pytest.approx(0.026)
     assert result.mode_agreement == 0.75
+    assert result.first_difference_s == 0.05, "the live time of the first command that differs"
     assert result.alpha_hat_max_abs_diff == pytest.approx(0.03)
     assert result.alpha_hat_final_replay == 0.93
 
@@ -45,6 +46,7 @@ def test_different_mode_order_is_not_the_same_sequence():
     status = columns([], AlphaHat=[])
     result = compare_live(live, replay, status, status, 0.025, 0.1)
     assert not result.same_mode_sequence and result.transition_time_max_diff_s is None
+    assert compare_live(live, live, status, status, 0.025, 0.1).first_difference_s is None
     assert result.alpha_hat_compared == 0 and result.alpha_hat_max_abs_diff is None
 
 

@@ -55,6 +55,7 @@ def test_replay_matches_the_live_ecu_frames_in_the_log(replayed: ReplayResult):
     assert live.same_mode_sequence
     assert live.live_mode_sequence[:3] == ["INIT", "OPEN_LOOP", "REGEN"]
     assert live.mode_agreement == 1.0 and live.command_agreement == 1.0 and live.commands_compared == 800
+    assert live.first_difference_s is None
     assert live.alpha_hat_compared == 200 and live.alpha_hat_max_abs_diff == 0.0
     assert live.transition_time_max_diff_s < 1e-9
 

@@ -109,6 +109,7 @@ def test_a_frame_that_comes_after_its_release_drained_is_counted_late_and_used_n
     latch.on_message(frame(0.0251), 0.0275)  # belongs to the next release: held, not late
     assert [s for s, _ in sink.got] == [0.0248, 0.0249]
     assert latch.late_frames == 1
+    assert latch.first_late_stamp_s == 0.0249
     assert latch.late_age_max_s == pytest.approx(0.0026)
     now[0] = 0.052
     latch.release(0.052)
@@ -117,6 +118,7 @@ def test_a_frame_that_comes_after_its_release_drained_is_counted_late_and_used_n
     latch.drained()
     assert [s for s, _ in sink.got][2:] == [0.0251, 0.0247, 0.0499]
     assert latch.late_frames == 2
+    assert latch.first_late_stamp_s == 0.0249, "the first one's"
     assert latch.late_age_max_s == pytest.approx(0.0273)
 
 

@@ -131,7 +131,8 @@ def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, r
     assert running[0]["input_latch"] == ("bus-clock grid" if latch_inputs else "off")
     assert running[0]["input_guard_ms"] == (2.0 if latch_inputs else None)
     # the engine's stamps (its own time) are off the grid's clock: never held, nor counted late
-    assert summary["input_latch"] == ({"late_frames": 0, "late_age_max_ms": 0.0} if latch_inputs else None)
+    no_late = {"late_frames": 0, "late_age_max_ms": 0.0, "first_late_stamp_s": None}
+    assert summary["input_latch"] == (no_late if latch_inputs else None)
 
 
 def test_an_interface_outage_is_counted_and_the_loop_resumes(calibration, rig, caplog):

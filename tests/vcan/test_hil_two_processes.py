@@ -422,10 +422,17 @@ def test_a_candump_log_of_the_run_decodes_with_cantools_and_our_dbc(run: Observe
         assert name in decoded
 
 
+def _after(first_difference_s: float | None, origin_s: float, run: Observed) -> str:
+    if first_difference_s is None:
+        return "none"
+    return f"{origin_s + first_difference_s - run.marks['ecu_up']:.2f} s after the ECU's first command"
+
+
 def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsys, report_figure) -> None:
     assert run.event("running")["input_latch"] == "bus-clock grid", "on SocketCAN the ECU latches"
     assert replay_tool(["replay", str(run.recording), "--calibration", str(run.calibration), "--json"]) == 0
-    live = json.loads(capsys.readouterr().out)["live"]
+    replayed = json.loads(capsys.readouterr().out)
+    live = replayed["live"]
     assert live["alpha_hat_compared"] > 0, "no ECU_STATUS of the replay paired with a live one"
     latch, timing = run.event("summary")["input_latch"], run.event("summary")["timing"]
     report_figure(
@@ -438,20 +445,33 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
         f"same mode {100 * live['mode_agreement']:.1f} %, equal {100 * live['command_agreement']:.1f} %, "
         f"|Δα̂| max {live['alpha_hat_max_abs_diff']:.4f} "
         f"mean {live['alpha_hat_mean_abs_diff']:.4f} over {live['alpha_hat_compared']} status frames, "
-        f"final α̂ live {live['alpha_hat_final_live']:.4f} replay {live['alpha_hat_final_replay']:.4f}"
+        f"final α̂ live {live['alpha_hat_final_live']:.4f} replay {live['alpha_hat_final_replay']:.4f}, "
+        f"first command not equal {_after(live['first_difference_s'], replayed['origin_s'], run)}"
     )
     # The live ECU latches its inputs at releases on the grid of the kernel's timestamps and the
     # replay takes the same frames at the same grid points, so it repeats the live steps however
     # late the emulated CPU woke the ECU; where a command after a skipped release could be a
     # stalled step's, the replay tries both readings and keeps the one that gives the live
-    # command. Left to chance: a frame the kernel hands over later than the guard, and frames
-    # stamped within the log's microsecond of a grid point. Before the latch, with frames that
+    # command. Left to chance: a frame the kernel hands over later than the guard, and in the
+    # candump log a frame within 0.12 µs of a microsecond's edge (the float stamp's rounding) at a
+    # grid point. Before the latch, with frames that
     # arrived during a live step taken one release early: |Δα̂| mean 0.008-0.049, max 0.021-0.097
     # in five VM runs. With it: 100 % of the commands equal and |Δα̂| max 0.0001 / 0.0000 in two
     # runs (2 and 9 live overruns); with the 2 ms input guard, 80.7 % equal and |Δα̂| max 0.0007
     # (13 overruns), 100 % and 0.0000 (2 overruns); with the stalls read and a busy loop on a host
     # core beside the guest (302 overruns, 7 frames handed over late), 60.2 % equal and |Δα̂| max
     # 0.0041. α̂ is therefore bounded, and the commands' equality reported.
+    # A frame the live latch counted late was used a release or more after the one its stamp names,
+    # which the log cannot show (seen on a starved host: 2 such frames, one 27 ms late, beside 595
+    # overruns; the replay then ended 0.075 off in α̂ with another mode sequence): with any, the
+    # replay is held to the live commands up to the first of them, and the rest is reported.
+    first_late = latch["first_late_stamp_s"]
+    if first_late is not None and first_late < replayed["origin_s"] + replayed["replayed_s"]:
+        first_difference = live["first_difference_s"]
+        assert first_difference is None or replayed["origin_s"] + first_difference >= first_late - 0.025, (
+            f"a command differs before the first late frame (at {first_late:.3f})"
+        )
+        return
     assert live["same_mode_sequence"], (live["live_mode_sequence"], live["replay_mode_sequence"])
     assert live["alpha_hat_max_abs_diff"] <= ALPHA_HAT_REPLAY_TOLERANCE
     assert live["mode_agreement"] >= 0.95
