@@ -63,6 +63,8 @@ ALPHA_HAT_REPLAY_TOLERANCE = 0.02
 """|α̂ replay − α̂ live| at every paired ECU_STATUS of the replayed recording: 2 % of α, a
 quarter of the 5 % the convergence check allows, 5× the worst seen on a starved host (0.0041
 with a busy loop on one of its cores beside the guest, 302 live overruns)."""
+MIN_JUDGED_REPLAY_S = 10.0
+"""Shortest replayed phase before a late frame that the bounds are judged on (ECU_STATUS at 10 Hz)."""
 
 
 def sensor_matched_calibration(directory: Path) -> Path:
@@ -422,6 +424,16 @@ def test_a_candump_log_of_the_run_decodes_with_cantools_and_our_dbc(run: Observe
         assert name in decoded
 
 
+def replayed_until(run: Observed, until_s: float, capsys: pytest.CaptureFixture[str]) -> dict:
+    """`ecu-runtime replay --json` of the recording's frames stamped before `until_s`."""
+    assert run.recording is not None
+    lines = run.recording.read_text().splitlines()
+    head = run.recording.with_name("phase1-head.log")
+    head.write_text("".join(f"{line}\n" for line in lines if float(line.split()[0].strip("()")) < until_s))
+    assert replay_tool(["replay", str(head), "--calibration", str(run.calibration), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
 def _after(first_difference_s: float | None, origin_s: float, run: Observed) -> str:
     if first_difference_s is None:
         return "none"
@@ -463,15 +475,18 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
     # 0.0041. α̂ is therefore bounded, and the commands' equality reported.
     # A frame the live latch counted late was used a release or more after the one its stamp names,
     # which the log cannot show (seen on a starved host: 2 such frames, one 27 ms late, beside 595
-    # overruns; the replay then ended 0.075 off in α̂ with another mode sequence): with any, the
-    # replay is held to the live commands up to the first of them, and the rest is reported.
+    # overruns; the replay then ended 0.075 off in α̂ with another mode sequence): with one in the
+    # recorded phase, the bounds hold the replay of the phase up to it, and the rest is reported.
     first_late = latch["first_late_stamp_s"]
     if first_late is not None and first_late < replayed["origin_s"] + replayed["replayed_s"]:
-        first_difference = live["first_difference_s"]
-        assert first_difference is None or replayed["origin_s"] + first_difference >= first_late - 0.025, (
-            f"a command differs before the first late frame (at {first_late:.3f})"
+        if first_late < replayed["origin_s"] + MIN_JUDGED_REPLAY_S:
+            late_s = first_late - replayed["origin_s"]
+            pytest.skip(f"a frame was handed over late {late_s:.1f} s into the phase: too early to judge")
+        live = replayed_until(run, first_late - 0.025, capsys)["live"]
+        report_figure(
+            f"replay up to the first late frame: same mode sequence {live['same_mode_sequence']}, "
+            f"equal {100 * live['command_agreement']:.1f} %, |Δα̂| max {live['alpha_hat_max_abs_diff']:.4f}"
         )
-        return
     assert live["same_mode_sequence"], (live["live_mode_sequence"], live["replay_mode_sequence"])
     assert live["alpha_hat_max_abs_diff"] <= ALPHA_HAT_REPLAY_TOLERANCE
     assert live["mode_agreement"] >= 0.95

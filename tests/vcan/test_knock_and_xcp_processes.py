@@ -115,6 +115,7 @@ def xcp_session(a2l: str) -> dict[str, object]:
         results["read"] = read_real(x, address)
         results["write_at"] = time.time()
         x.push(address, 0, struct.pack("<d", 2.5))
+        results["write_acked"] = time.time()  # on a starved guest, 1 s after sending was once too soon
         results["after_write"] = read_real(x, address)
         try:
             x.push(address, 0, struct.pack("<d", 3.5))
@@ -237,6 +238,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
         session.marks["knock_until"] = time.time()
         session.results.update(as_master("session", a2l_path))
         session.marks["write"] = float(session.results["write_at"])  # type: ignore[arg-type]
+        session.marks["write_acked"] = float(session.results["write_acked"])  # type: ignore[arg-type]
         session.results.update(as_master("daq", a2l_path))
         time.sleep(2.0)
         session.marks["restart"] = time.time()
@@ -299,7 +301,8 @@ def test_a_parameter_reads_and_a_write_changes_the_running_loop(run: Session) ->
     assert run.results["after_write"] == 2.5
     write = run.marks["write"]
     before = run.of("INJECTOR_CMD", write - 2.0, write)
-    after = run.of("INJECTOR_CMD", write + 1.0, write + 3.0)
+    acked = run.marks["write_acked"]
+    after = run.of("INJECTOR_CMD", acked + 1.0, acked + 3.0)
     assert before and before[-1][1]["PhiCommand"] == pytest.approx(1 / 2.9, abs=2e-4)
     assert after and {round(v["PhiCommand"], 4) for _, v in after} == {0.4}
 
