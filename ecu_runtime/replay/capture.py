@@ -26,7 +26,7 @@ from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, US_PER_S, BusClockGrid, bus_microsecond
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, microsecond_stamp
 from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
 
 LOG_CHANNEL = "vcan0"
@@ -90,7 +90,7 @@ def capture_scenario(
         def listen() -> None:
             while (msg := tap.recv(timeout=0.0)) is not None:
                 stamp = sent[0] if msg.arbitration_id in ecu_ids else msg.timestamp
-                frames.append(_copy(msg, bus_microsecond(stamp) / US_PER_S))
+                frames.append(_copy(msg, microsecond_stamp(stamp)))
 
         def advance(t_s: float) -> None:
             listen()

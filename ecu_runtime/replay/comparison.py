@@ -81,7 +81,7 @@ def compare_live(
         name: live_cmd.values[name][i_live] == replay_cmd.values[name][i_replay] for name in live_cmd.values
     }
     agreement = float(np.mean(equal["Mode"])) if len(i_live) else 0.0
-    same_command = np.logical_and.reduce(list(equal.values())) if len(i_live) else np.ones(0, dtype=bool)
+    same_command = np.logical_and.reduce(list(equal.values()))
     identical = float(np.mean(same_command)) if len(i_live) else 0.0
     differing = np.flatnonzero(~same_command)
     s_live, s_replay = pair_nearest(live_status.t, replay_status.t, status_period_s / 2)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import can
 
-from ecu_runtime.runtime.input_latch import US_PER_S, bus_microsecond
+from ecu_runtime.runtime.input_latch import microsecond_stamp
 
 RECV_TIMEOUT_S = 0.1
 """Longest block in recv, so a stop request or the end of the duration is seen promptly."""
@@ -73,8 +73,7 @@ def record(
 
 
 def _write(writer: can.Listener, msg: can.Message, stamp_arrival: bool, by_id: Counter[int]) -> None:
-    stamp = time.time() if stamp_arrival else msg.timestamp
-    msg.timestamp = bus_microsecond(stamp) / US_PER_S
+    msg.timestamp = microsecond_stamp(time.time() if stamp_arrival else msg.timestamp)
     writer.on_message_received(msg)
     by_id[msg.arbitration_id] += 1
 

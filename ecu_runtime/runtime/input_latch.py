@@ -57,6 +57,11 @@ def bus_microsecond(stamp_s: float) -> int:
     return whole * US_PER_S + math.floor((stamp_s - whole) * US_PER_S + NUDGE_US)
 
 
+def microsecond_stamp(stamp_s: float) -> float:
+    """`stamp_s` truncated to its microsecond, as candump writes it: how recordings keep stamps."""
+    return bus_microsecond(stamp_s) / US_PER_S
+
+
 def check_guard(period_s: float, guard_s: float) -> None:
     """ValueError unless 0 <= guard < half the period (a release must stay nearer its own grid point)."""
     if not 0.0 <= guard_s < period_s / 2:

@@ -466,8 +466,8 @@ def test_the_recorded_run_replays_offline_like_the_live_ecu(run: Observed, capsy
     # stalled step's, the replay tries both readings and keeps the one that gives the live
     # command. Left to chance: a frame the kernel hands over later than the guard, and in the
     # candump log a frame within 0.12 µs of a microsecond's edge (the float stamp's rounding) at a
-    # grid point. Before the latch, with frames that
-    # arrived during a live step taken one release early: |Δα̂| mean 0.008-0.049, max 0.021-0.097
+    # grid point. Before the latch, with frames that arrived during a live step taken one release
+    # early: |Δα̂| mean 0.008-0.049, max 0.021-0.097
     # in five VM runs. With it: 100 % of the commands equal and |Δα̂| max 0.0001 / 0.0000 in two
     # runs (2 and 9 live overruns); with the 2 ms input guard, 80.7 % equal and |Δα̂| max 0.0007
     # (13 overruns), 100 % and 0.0000 (2 overruns); with the stalls read and a busy loop on a host
