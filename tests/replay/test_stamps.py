@@ -69,10 +69,13 @@ def replay_taken(path: Path) -> list[int]:
     schedule = release_schedule(frames, log.frames[-1].timestamp, PERIOD_S, LiveInputs.LATCHED)
     bus = ReplayBus(frames.sensor, schedule.times_s, PERIOD_S, lambda: 0.0, schedule.horizons_s)
     taken = []
-    for t_s in (0.0, PERIOD_S):
-        bus.release_until(t_s)
-        while (msg := bus.recv()) is not None:
-            taken.append(msg.data[1])
+    try:
+        for t_s in (0.0, PERIOD_S):
+            bus.release_until(t_s)
+            while (msg := bus.recv()) is not None:
+                taken.append(msg.data[1])
+    finally:
+        bus.shutdown()
     return taken
 
 
