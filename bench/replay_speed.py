@@ -32,6 +32,7 @@ from ecu_runtime.calibration import Calibration, load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
+from ecu_runtime.compiled import COMPILED_MODULES, compiled_now
 from ecu_runtime.replay.capture import capture_scenario
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import LogContents, read_log
@@ -214,6 +215,11 @@ def main() -> None:
     span = log.frames[-1].timestamp - log.frames[0].timestamp
     steps = len(result.trace.t)
     print(f"log span {span:.0f} s: {len(log.frames)} frames, {sensor} sensor frames, {steps} steps of 25 ms")
+    compiled = len(compiled_now())
+    print(
+        f"per-step path: {compiled} of {len(COMPILED_MODULES)} modules compiled with mypyc"
+        + ("" if compiled else " (pure Python; tools/build-compiled.sh DIR, then PYTHONPATH=DIR)")
+    )
     for name, wall in (
         ("straightforward (virtual bus pair)", virtual_s),
         ("replay bus (ecu-runtime replay)", bus_s),

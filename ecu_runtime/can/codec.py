@@ -14,6 +14,7 @@ import can
 from cantools.database.can import Message, Signal
 from cantools.database.namedsignalvalue import NamedSignalValue
 from cantools.database.utils import create_encode_decode_formats
+from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import COUNTER_MODULO, e2e_checksum
@@ -38,9 +39,11 @@ def is_sna(value: object) -> bool:
     return isinstance(value, NamedSignalValue) and value.name == SNA
 
 
-def decode(message: Message, data: bytes) -> dict[str, Any]:
+def decode(message: Message, data: bytes | bytearray) -> dict[str, Any]:
     """Physical values, value-table entries as cantools `NamedSignalValue` (test `is_sna` for SNA)."""
-    return message.decode(data, decode_choices=True, scaling=True)
+    decoded = message.decode(bytes(data), decode_choices=True, scaling=True)
+    assert isinstance(decoded, dict)  # a frame's payload decodes to a dict (container messages aside)
+    return decoded
 
 
 def raw_decoder(
@@ -126,6 +129,7 @@ def _require_raw_codes_fit(message: str, signal: Signal, lo: float, hi: float) -
         raise ContractError(f"{message}.{signal.name}: range or value table beyond its {signal.length} bits")
 
 
+@mypyc_attr(serializable=True)
 class TxMessage:
     """One transmitted message: encodes signal values and fills Checksum and its own rolling Counter.
 
@@ -152,8 +156,8 @@ class TxMessage:
         self._length = message.length
         self._limits: dict[str, tuple[float, float]] = {
             s.name: (
-                s.minimum if s.minimum is not None else -math.inf,
-                s.maximum if s.maximum is not None else math.inf,
+                float(s.minimum) if s.minimum is not None else -math.inf,
+                float(s.maximum) if s.maximum is not None else math.inf,
             )
             for s in message.signals
             if s.name not in E2E_SIGNALS
@@ -183,7 +187,7 @@ class TxMessage:
         payload = self.counter << COUNTER_START
         for name, lo, hi, sna, offset, scale, choice_to_number, start, mask in self._fields:
             value = values[name]
-            if value.__class__ is str:
+            if isinstance(value, str):
                 raw = choice_to_number(value)
             elif math.isnan(value):
                 if sna is None:
@@ -214,7 +218,7 @@ class TxMessage:
                 continue
             value = values[name]
             if isinstance(value, str):
-                choices = self.message.get_signal_by_name(name).choices or {}
+                choices: Mapping[int, object] = self.message.get_signal_by_name(name).choices or {}
                 if value not in {str(c) for c in choices.values()}:
                     problems.append(f"{name}: {value!r} is not in the value table")
             elif not lo <= value <= hi:

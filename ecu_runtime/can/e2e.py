@@ -10,18 +10,19 @@ from __future__ import annotations
 import enum
 
 from fastcrc import crc8
+from mypy_extensions import mypyc_attr
 
 _CRC8 = crc8.sae_j1850
 COUNTER_MODULO = 16
 
 
-def crc8_j1850(data: bytes) -> int:
+def crc8_j1850(data: bytes | bytearray) -> int:
     """CRC-8 SAE J1850 in compiled code (fastcrc, Rust): 0.1 µs for a frame, against 0.33 µs for
     anycrc's C and 4.7 µs for pure-Python crccheck; it runs for every frame sent and received."""
     return _CRC8(data)
 
 
-def e2e_checksum(frame_id: int, data: bytes) -> int:
+def e2e_checksum(frame_id: int, data: bytes | bytearray) -> int:
     return _CRC8(data[1:] + bytes((frame_id & 0xFF,)))
 
 
@@ -31,12 +32,12 @@ def protect(frame_id: int, data: bytearray, counter: int) -> None:
     data[0] = e2e_checksum(frame_id, data)
 
 
-def checksum_ok(frame_id: int, data: bytes) -> bool:
+def checksum_ok(frame_id: int, data: bytes | bytearray) -> bool:
     """False also for frames too short to carry checksum and counter."""
     return len(data) >= 2 and data[0] == e2e_checksum(frame_id, data)
 
 
-def counter_of(data: bytes) -> int:
+def counter_of(data: bytes | bytearray) -> int:
     return data[1] & 0x0F
 
 
@@ -47,6 +48,7 @@ class CounterResult(enum.Enum):
     JUMP = enum.auto()
 
 
+@mypyc_attr(serializable=True)
 class CounterCheck:
     """Alive-counter supervision of one message: repeated → stale sender, jump → lost frames."""
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import can
 from cantools.database.can import Message, Signal
+from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
 from ecu_runtime.can.contract import ContractError, cycle_time_s
@@ -37,6 +38,7 @@ class Reason(enum.Enum):
     SENSOR_STATE = "sensor state"
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class ValidityConfig:
     timeout_cycles: float = 3.0
@@ -49,6 +51,7 @@ class ValidityConfig:
             raise ValueError(f"invalid {self}: need timeout_cycles > 0 and frame counts >= 1")
 
 
+@mypyc_attr(serializable=True)
 @dataclass(slots=True)
 class SignalState:
     value: float | None
@@ -59,6 +62,7 @@ class SignalState:
     last_good_s: float | None
 
 
+@mypyc_attr(serializable=True)
 @dataclass(slots=True)
 class RxCounters:
     """Cumulative counts of one message, for status and run summaries."""
@@ -74,6 +78,7 @@ class RxCounters:
     timeouts: int = 0
 
 
+@mypyc_attr(serializable=True)
 class _Track:
     """Debounce state of one signal; mutated in place on the hot path."""
 
@@ -135,6 +140,7 @@ class _Track:
         self.good_streak = 0
 
 
+@mypyc_attr(serializable=True)
 class RxMessageMonitor:
     """Validity of every signal of one received message (Checksum and Counter excluded).
 
@@ -162,12 +168,12 @@ class RxMessageMonitor:
         for sig in message.signals:
             if sig.name in E2E_SIGNALS:
                 continue
-            bounds = plausible.pop(sig.name, (sig.minimum, sig.maximum))
-            if bounds[0] is None or bounds[1] is None:
+            lo, hi = plausible.pop(sig.name, (sig.minimum, sig.maximum))
+            if lo is None or hi is None:
                 raise ValueError(f"{message.name}.{sig.name}: no plausible range (DBC min/max or given)")
             if sig.byte_order != "little_endian" or sig.is_signed or sig.is_float:
                 raise ContractError(f"{message.name}.{sig.name}: RX takes unsigned Intel signals only")
-            self._tracks[sig.name] = _Track(sig, bounds, sna_raw(sig))
+            self._tracks[sig.name] = _Track(sig, (lo, hi), sna_raw(sig))
         if plausible:
             raise ValueError(f"{message.name}: plausible ranges for unknown signals {sorted(plausible)}")
         self._state: _Track | None = None
@@ -176,7 +182,7 @@ class RxMessageMonitor:
             if state_signal not in self._tracks:
                 raise ValueError(f"{message.name}: no state signal {state_signal!r}")
             self._state = self._tracks[state_signal]
-            choices = message.get_signal_by_name(state_signal).choices or {}
+            choices: Mapping[int, object] = message.get_signal_by_name(state_signal).choices or {}
             ok = [raw for raw, name in choices.items() if str(name) == state_ok]
             if not ok:
                 raise ValueError(f"{message.name}.{state_signal}: no value {state_ok!r} in its value table")
@@ -188,6 +194,7 @@ class RxMessageMonitor:
         self._counters = RxCounters()
         self._last_accepted_s: float | None = None
         self._timed_out = False
+        self._drop_reason: Reason | None = None
         self._good_needed = config.good_frames_to_valid
         self._bad_needed = config.bad_frames_to_invalid
 
@@ -278,6 +285,7 @@ class RxMessageMonitor:
                 track.bad(Reason.OUT_OF_RANGE, bad_needed)
 
 
+@mypyc_attr(serializable=True)
 @dataclass(slots=True)
 class DispatchCounters:
     messages: int = 0
@@ -287,6 +295,7 @@ class DispatchCounters:
     remote_frames: int = 0
 
 
+@mypyc_attr(serializable=True)
 class RxDispatcher:
     """Routes received frames to their message monitor by 11-bit id; everything else is counted."""
 

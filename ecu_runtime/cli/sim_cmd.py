@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -78,7 +79,7 @@ def summary_of(result: SimulationResult) -> dict:
         "simulated_s": result.duration_s,
         "wall_time_s": result.wall_time_s,
         **result.metrics.as_dict(),
-        "timing": vars(result.timing),
+        "timing": dataclasses.asdict(result.timing),
         "task_faults": result.task_faults,
         "rx": result.rx_counters,
         **({} if result.knock is None else {"knock": knock_stats(result.knock).as_dict()}),

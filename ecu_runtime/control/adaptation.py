@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
+from mypy_extensions import mypyc_attr
+
 from ecu_runtime.control.plant import Matrix3, Vector3, step_lags
 
 
@@ -33,6 +35,7 @@ class Scheme(StrEnum):
     SCHEDULED = "scheduled"  # gain from |λ error| by Table 3-3
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class AdaptationGains:
     """The Γ values of every scheme; `gain_for` picks the one that applies."""
@@ -60,6 +63,7 @@ def scheduled_gain(breakpoints: Sequence[float], gains: Sequence[float], lambda_
     return gains[bisect_right(breakpoints, abs(lambda_error))]
 
 
+@mypyc_attr(serializable=True)
 class FuelGainAdapter:
     """α̂ and the regressor filter state, advanced once per 25 ms step."""
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from mypy_extensions import mypyc_attr
+
 from ecu_runtime.control.adaptation import AdaptationGains, FuelGainAdapter
 from ecu_runtime.control.estimator import StateEstimator
 from ecu_runtime.control.fueling import FuelCommand, InjectorModel, ethanol_content_percent, fuel_command
@@ -32,6 +34,7 @@ class AfrStepResult(NamedTuple):
     adaptation_inhibited: bool
 
 
+@mypyc_attr(serializable=True)
 class AfrController:
     """The per-step objects wired together; owns no I/O and no clock."""
 
@@ -85,7 +88,7 @@ class AfrController:
         lambda_error = 0.0 if lambda_measured is None else lambda_measured - lambda_reference
         gain = self.adaptation_gains.gain_for(closed_loop, lambda_error) if adapt else 0.0
         alpha_hat = self.adapter.step(y, self._fuel_air_prev, gain, g.A, g.B)
-        u = self.tracker.step(x_hat, y, r, g.Kx, g.Ke, self.Kr) if closed_loop else r
+        u = self.tracker.step(x_hat, y, r, g.Kx, g.Ke, self.Kr) if closed_loop and y is not None else r
         fuel = fuel_command(u, alpha_hat, self.adapter.sigma_base, air_g_per_s, speed_rpm, self.injector)
         self._u_prev = fuel.phi_applied
         self._fuel_air_prev = fuel.fuel_air_ratio

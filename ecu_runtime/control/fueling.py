@@ -13,7 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from mypy_extensions import mypyc_attr
 
+
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class InjectorModel:
     static_flow_g_per_s: float

@@ -14,15 +14,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 from ecu_runtime.control.design import kalman_gain, lq_integral_gain
-from ecu_runtime.control.plant import discretise, scale_with_speed
+from ecu_runtime.control.plant import discretise, matrix3, scale_with_speed, vector3
 
 # Layout of one packed row: A (3×3, row-major), B (3), Kf (3), Kx (3), Ke (1).
 _A, _B, _KF, _KX, _KE = slice(0, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
 ROW_LENGTH = 19
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class SpeedDesignParameters:
     """What a gain table needs: the plant at the reference speed, the speed grid and the LQG weights."""
@@ -41,6 +43,7 @@ class SpeedDesignParameters:
     V: float
 
 
+@mypyc_attr(serializable=True)
 class ScheduledGains:
     """Plant matrices and gains at one speed, as plain floats sliced from one interpolated row."""
 
@@ -48,11 +51,11 @@ class ScheduledGains:
 
     def __init__(self, row: tuple[float, ...]) -> None:
         self.row = row
-        self.A = (row[0:3], row[3:6], row[6:9])  # row-major 3×3, rows as the estimator takes them
-        self.B = row[_B]
-        self.Kf = row[_KF]
-        self.Kx = row[_KX]
-        self.Ke = row[_KE]
+        self.A = matrix3((row[0:3], row[3:6], row[6:9]))  # row-major 3×3, rows as the estimator takes them
+        self.B = vector3(row[_B])
+        self.Kf = vector3(row[_KF])
+        self.Kx = vector3(row[_KX])
+        self.Ke: float = row[_KE]
 
 
 def design_row(params: SpeedDesignParameters, speed_rpm: float) -> np.ndarray:
@@ -72,6 +75,7 @@ def design_row(params: SpeedDesignParameters, speed_rpm: float) -> np.ndarray:
     return row
 
 
+@mypyc_attr(serializable=True)
 class GainTable:
     """Designs at evenly spaced speeds from speed_min_rpm to speed_max_rpm (both included)."""
 

@@ -7,9 +7,11 @@ transport delay (τ1), exhaust-manifold filling (τ2) and the sensor itself (τ3
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 from scipy.signal import cont2discrete
 
 N_STATES = 3
@@ -18,6 +20,7 @@ Vector3 = tuple[float, float, float]
 Matrix3 = tuple[Vector3, Vector3, Vector3]
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class TimeConstants:
     """τ1, τ2, τ3 in seconds at one engine speed."""
@@ -27,6 +30,7 @@ class TimeConstants:
     tau3_s: float
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class DiscretePlant:
     """x(k+1) = A x(k) + B u(k), y(k) = C x(k), sampled with a zero-order hold, eq (3.10)."""
@@ -61,6 +65,17 @@ def discretise(taus: TimeConstants, sample_time_s: float) -> DiscretePlant:
     Ac, Bc, Cc = continuous_model(taus)
     A, B, C, _, _ = cont2discrete((Ac, Bc, Cc, np.zeros((1, 1))), sample_time_s, method="zoh")
     return DiscretePlant(A=A, B=B, C=C, sample_time_s=sample_time_s)
+
+
+def vector3(values: Sequence[float]) -> Vector3:
+    """The first three entries (a numpy vector, a table row's slice) as the plain-float tuple the
+    per-step arithmetic takes."""
+    return (values[0], values[1], values[2])
+
+
+def matrix3(rows: Sequence[Sequence[float]]) -> Matrix3:
+    """A 3×3 matrix (numpy or nested) as plain-float row tuples."""
+    return (vector3(rows[0]), vector3(rows[1]), vector3(rows[2]))
 
 
 def step_lags(A: Matrix3, B: Vector3, x: Vector3, u: float) -> Vector3:

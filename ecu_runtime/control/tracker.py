@@ -11,6 +11,8 @@ integration anti-windup).
 
 from __future__ import annotations
 
+from mypy_extensions import mypyc_attr
+
 from ecu_runtime.control.plant import Vector3
 
 
@@ -18,6 +20,7 @@ def _dot3(a: Vector3, b: Vector3) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
+@mypyc_attr(serializable=True)
 class LqIntegralTracker:
     """Integral state e and the saturation bookkeeping between steps."""
 

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import can
+from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.validity import RxMessageMonitor
@@ -36,6 +37,7 @@ class AfrStatus(NamedTuple):
     adaptation_active: bool
 
 
+@mypyc_attr(serializable=True)
 class SensorReader:
     """Turns the RX monitors of the four consumed messages into one step's `SensorInputs`."""
 
@@ -59,6 +61,7 @@ class SensorReader:
         )
 
 
+@mypyc_attr(serializable=True)
 class AfrTask:
     period_steps = 1
 

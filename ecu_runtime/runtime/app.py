@@ -15,6 +15,7 @@ from typing import Protocol
 
 import can
 import cantools
+from mypy_extensions import mypyc_attr
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import FrameSink, bus_counters, drain, send
@@ -47,6 +48,7 @@ class EventTask(Protocol):
     def on_frame(self, msg: can.Message, now_s: float) -> None: ...
 
 
+@mypyc_attr(serializable=True)
 class FrameRouter:
     """Routes drained frames to the event task that owns their id, else to the RX monitors.
 
@@ -83,6 +85,7 @@ class FrameRouter:
                 log.exception("event task %s failed", type(task).__name__)
 
 
+@mypyc_attr(serializable=True)
 class CanInputStage:
     """Before every step: drain what arrived up to now (stamped now), then age validity; with
     the router's latch, the sensor frames are those stamped up to the step's release instead.
@@ -117,6 +120,7 @@ class CanInputStage:
             self.router.on_message(msg, self.now())
 
 
+@mypyc_attr(serializable=True)
 @dataclass
 class Runtime:
     executive: Executive
@@ -188,7 +192,9 @@ def build_runtime(
     deadlines = DeadlineMonitor()
     status = StatusTask(afr, deadlines, TxMessage(db.get_message_by_name("ECU_STATUS")), transmit)
     knock = KnockTask(cal.knock, db, transmit) if cal.knock is not None else None
-    events = [*event_tasks, *([knock] if knock is not None else [])]
+    events: list[EventTask] = [*event_tasks]
+    if knock is not None:
+        events.append(knock)
     latch = InputLatch(dispatcher, grid, clock.now) if grid is not None else None
     inputs = CanInputStage(bus, FrameRouter(dispatcher, events, latch), clock.now)
     executive = Executive(

@@ -19,6 +19,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from mypy_extensions import mypyc_attr
+
 from ecu_runtime.runtime.clock import Clock, Idle
 from ecu_runtime.runtime.timing import DeadlineMonitor, TimingSummary
 
@@ -35,6 +37,7 @@ class InputStage(Protocol):
     def before_step(self, now_s: float) -> None: ...
 
 
+@mypyc_attr(serializable=True)
 @dataclass
 class TaskFaults:
     count: int = 0
@@ -42,6 +45,7 @@ class TaskFaults:
     by_task: dict[str, int] = field(default_factory=dict)
 
 
+@mypyc_attr(serializable=True)
 class Executive:
     def __init__(
         self,

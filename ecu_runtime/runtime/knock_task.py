@@ -88,7 +88,7 @@ class KnockTask:
         self.counters = KnockCounters()
         self._sync_gate = _E2eGate(sync, self.counters)
         self._samples_gate = _E2eGate(samples, self.counters)
-        self.frame_ids = (sync.frame_id, samples.frame_id)
+        self.frame_ids: tuple[int, ...] = (sync.frame_id, samples.frame_id)
         self._decode_sync = physical_decoder(sync, SYNC_FIELDS)
         self._decode_header = physical_decoder(samples, HEADER_FIELDS)
         names = [

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
+from mypy_extensions import mypyc_attr
+
 
 class Mode(IntEnum):
     """Values of the DBC's Mode value table."""
@@ -55,6 +57,7 @@ class ModeDecision(NamedTuple):
     air_estimated: bool
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class ModeSettings:
     open_loop_lambda: float
@@ -65,6 +68,7 @@ class ModeSettings:
     sample_time_s: float
 
 
+@mypyc_attr(serializable=True)
 class ModeManager:
     """Decides the mode each step and supplies fallback air and speed values."""
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import can
+from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.control.adaptation import Scheme
@@ -20,6 +21,7 @@ SCHEME_CODES = {
 DEADLINE_MISSES_MAX = 255
 
 
+@mypyc_attr(serializable=True)
 class StatusTask:
     period_steps = 4
 

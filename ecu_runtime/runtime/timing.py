@@ -10,11 +10,13 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 BIN_S = 10e-6
 N_BINS = 10_000  # up to 100 ms
 
 
+@mypyc_attr(serializable=True)
 class LatencyHistogram:
     """Counts of durations in 10 µs bins; exact max, percentile to one bin."""
 
@@ -47,6 +49,7 @@ class LatencyHistogram:
         return min((index + 1) * BIN_S, self.max_s)
 
 
+@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class TimingSummary:
     steps: int
@@ -62,6 +65,7 @@ class TimingSummary:
     execution_max_us: float
 
 
+@mypyc_attr(serializable=True)
 class DeadlineMonitor:
     """What the executive measures about each release of the 25 ms task."""
 

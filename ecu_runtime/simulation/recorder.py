@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 import hil_sim
 from ecu_runtime.runtime.afr_task import AfrTask
@@ -41,6 +42,7 @@ def engine_truth(engine: hil_sim.VirtualEngine) -> Callable[[], TruthSample]:
     return lambda: TruthSample(*step_truth())
 
 
+@mypyc_attr(serializable=True)
 @dataclass
 class Trace:
     period_s: float
@@ -57,6 +59,7 @@ class Trace:
     regen_true: np.ndarray
 
 
+@mypyc_attr(serializable=True)
 class Recorder:
     """A step task (after the AFR task) that appends one tuple per step; the arrays are built once,
     by `trace` (≈ 0.3 µs a step instead of ≈ 1.5 µs for a numpy row assignment)."""

@@ -66,7 +66,7 @@ def test_check_ranges_reports_each_problem(injector: TxMessage) -> None:
     assert problems == [
         "Bogus: unknown signal",
         "Mode: 'FAST' is not in the value table",
-        "InjectorPulse: 51.0 outside [0, 50]",
+        "InjectorPulse: 51.0 outside [0.0, 50.0]",
         "FuelMass: missing",
     ]
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from ecu_runtime.control.adaptation import AdaptationGains, FuelGainAdapter, Scheme, scheduled_gain
-from ecu_runtime.control.plant import TimeConstants, discretise
+from ecu_runtime.control.plant import TimeConstants, discretise, matrix3, vector3
 from tests.conftest import TruePlant
 
 PLANT = discretise(TimeConstants(0.08, 0.06, 0.2), 0.025)
-B = PLANT.B.ravel()
+A, B = matrix3(PLANT.A), vector3(PLANT.B.ravel())
 SIGMA = 14.6
 BREAKPOINTS = (0.01, 0.02, 0.03, 0.04, 0.05)
 SCHEDULE = (1e-4, 2.5e-4, 5e-4, 6.2e-3, 0.0125, 0.0125)
@@ -27,7 +27,7 @@ def run_open_loop(adapt, alphas, gain=0.015):
     adapt.reset_regressor(fuel_air)
     history = []
     for alpha in alphas:
-        history.append(adapt.step(plant.phi_sensor, fuel_air, gain, PLANT.A, B))
+        history.append(adapt.step(plant.phi_sensor, fuel_air, gain, A, B))
         fuel_air = (1 / 1.3) / (adapt.alpha_hat * SIGMA)
         plant.advance(alpha * SIGMA * fuel_air)
     return np.array(history)
@@ -51,23 +51,23 @@ def test_step_that_would_leave_bounds_is_not_taken():
     adapt = adapter(alpha_min=0.6, alpha_max=1.0, alpha0=1.0)
     adapt.reset_regressor(1.0 / SIGMA)
     # x3 far above α̂·z: the gradient step would go past alpha_max, so α̂ stays exactly.
-    assert adapt.step(5.0, 1.0 / SIGMA, 0.5, PLANT.A, B) == 1.0
+    assert adapt.step(5.0, 1.0 / SIGMA, 0.5, A, B) == 1.0
 
 
 def test_frozen_without_measurement_or_gain():
     adapt = adapter()
     adapt.reset_regressor(0.05)
-    assert adapt.step(None, 0.05, 0.015, PLANT.A, B) == 1.0
-    assert adapt.step(0.5, 0.05, 0.0, PLANT.A, B) == 1.0
+    assert adapt.step(None, 0.05, 0.015, A, B) == 1.0
+    assert adapt.step(0.5, 0.05, 0.0, A, B) == 1.0
 
 
 def test_inhibit_window_holds_alpha_for_the_calibrated_time():
     adapt = adapter(inhibit_s=0.6)
     adapt.reset_regressor(0.05)
     adapt.notify_transition()
-    held = [adapt.step(0.5, 0.05, 0.015, PLANT.A, B) for _ in range(24)]  # 0.6 s / 25 ms
+    held = [adapt.step(0.5, 0.05, 0.015, A, B) for _ in range(24)]  # 0.6 s / 25 ms
     assert held == [1.0] * 24
-    assert adapt.step(0.5, 0.05, 0.015, PLANT.A, B) != 1.0
+    assert adapt.step(0.5, 0.05, 0.015, A, B) != 1.0
 
 
 def test_regressor_keeps_running_through_inhibit():
@@ -76,8 +76,8 @@ def test_regressor_keeps_running_through_inhibit():
         a.reset_regressor(0.05)
     inhibited.notify_transition()
     for _ in range(5):
-        inhibited.step(0.5, 0.06, 0.0, PLANT.A, B)
-        free.step(0.5, 0.06, 0.0, PLANT.A, B)
+        inhibited.step(0.5, 0.06, 0.0, A, B)
+        free.step(0.5, 0.06, 0.0, A, B)
     assert inhibited.z == free.z
 
 

@@ -6,12 +6,14 @@ import numpy as np
 
 from ecu_runtime.control.design import kalman_gain
 from ecu_runtime.control.estimator import StateEstimator
-from ecu_runtime.control.plant import TimeConstants, discretise
+from ecu_runtime.control.plant import TimeConstants, discretise, matrix3, vector3
 from tests.conftest import TruePlant
 
 PLANT = discretise(TimeConstants(0.08, 0.06, 0.2), 0.025)
 KALMAN = kalman_gain(PLANT, 1.0, 0.0005)
 B = PLANT.B.ravel()
+# The estimator's per-step arguments: plain-float tuples, as the gain table hands them over.
+STEP_MODEL = (matrix3(PLANT.A), vector3(B), vector3(KALMAN.Kf))
 
 
 def test_converges_to_true_state_without_noise():
@@ -20,7 +22,7 @@ def test_converges_to_true_state_without_noise():
     estimator.reset(0.6)
     u_prev = 0.6
     for k in range(200):
-        estimator.step(plant.phi_sensor, u_prev, PLANT.A, B, KALMAN.Kf)
+        estimator.step(plant.phi_sensor, u_prev, *STEP_MODEL)
         state_now = plant.x.copy()
         u_prev = 0.77 + 0.1 * np.sin(0.05 * k)
         plant.advance(u_prev)
@@ -31,7 +33,7 @@ def test_coasts_on_model_without_measurement():
     estimator = StateEstimator()
     estimator.reset(0.8)
     before = np.array(estimator.x_hat)
-    estimator.step(None, 0.9, PLANT.A, B, KALMAN.Kf)
+    estimator.step(None, 0.9, *STEP_MODEL)
     np.testing.assert_allclose(estimator.x_hat, PLANT.A @ before + B * 0.9)
 
 
@@ -50,7 +52,7 @@ def test_error_covariance_matches_the_riccati_solution():
         u = 0.0
         x = PLANT.A @ x + B * (u_prev + rng.normal(0.0, np.sqrt(W)))
         y = x[2] + rng.normal(0.0, np.sqrt(V))
-        estimator.step(y, u_prev, PLANT.A, B, KALMAN.Kf)
+        estimator.step(y, u_prev, *STEP_MODEL)
         u_prev = u
         if k > 1000:
             errors.append(x[2] - estimator.x_hat[2])

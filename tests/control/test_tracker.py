@@ -7,15 +7,15 @@ import pytest
 
 from ecu_runtime.control.design import kalman_gain, lq_integral_gain
 from ecu_runtime.control.estimator import StateEstimator
-from ecu_runtime.control.plant import TimeConstants, discretise
+from ecu_runtime.control.plant import TimeConstants, discretise, matrix3, vector3
 from ecu_runtime.control.tracker import LqIntegralTracker
 from tests.conftest import PAPER_Q, TruePlant
 
 PLANT = discretise(TimeConstants(0.08, 0.06, 0.2), 0.025)
-B = PLANT.B.ravel()
-KF = kalman_gain(PLANT, 1.0, 0.0005).Kf
+A, B = matrix3(PLANT.A), vector3(PLANT.B.ravel())
+KF = vector3(kalman_gain(PLANT, 1.0, 0.0005).Kf)
 DESIGN = lq_integral_gain(PLANT, PAPER_Q, 100.0)
-KX, KE, KR = DESIGN.Kx, DESIGN.Ke, 2.2992
+KX, KE, KR = vector3(DESIGN.Kx), float(DESIGN.Ke), 2.2992
 
 
 def run_closed_loop(gain_error: float, r: float, steps: int, u_max: float = 1.4):
@@ -27,7 +27,7 @@ def run_closed_loop(gain_error: float, r: float, steps: int, u_max: float = 1.4)
     commands, outputs = [], []
     for k in range(steps):
         y = plant.phi_sensor
-        x_hat = estimator.step(y, u_prev, PLANT.A, B, KF)
+        x_hat = estimator.step(y, u_prev, A, B, KF)
         if k == 0:
             tracker.engage(x_hat, r, u_prev, KX, KE, KR)
         u_prev = tracker.step(x_hat, y, r, KX, KE, KR)
@@ -60,7 +60,7 @@ def test_integrator_frozen_while_saturated_in_the_pushing_direction():
     assert tracker.saturated
     assert commands[-1] == 1.2
     frozen = tracker.e
-    x_hat = np.full(3, 0.84)
+    x_hat = (0.84, 0.84, 0.84)
     tracker.step(x_hat, 0.84, 1.0, KX, KE, KR)
     assert tracker.e == frozen
 
@@ -68,14 +68,14 @@ def test_integrator_frozen_while_saturated_in_the_pushing_direction():
 def test_integrator_runs_when_error_pulls_out_of_saturation():
     tracker = LqIntegralTracker(0.5, 1.2)
     tracker.e = -20.0  # drives u far above u_max
-    u = tracker.step(np.full(3, 1.1), 1.1, 1.0, KX, KE, KR)
+    u = tracker.step((1.1, 1.1, 1.1), 1.1, 1.0, KX, KE, KR)
     assert u == 1.2
     assert tracker.e == pytest.approx(-20.0 + 0.1)
 
 
 def test_disengage_clears_integrator():
     tracker = LqIntegralTracker(0.5, 1.4)
-    tracker.engage(np.full(3, 0.77), 1.0, 0.77, KX, KE, KR)
+    tracker.engage((0.77, 0.77, 0.77), 1.0, 0.77, KX, KE, KR)
     assert tracker.engaged and tracker.e != 0.0
     tracker.disengage()
     assert not tracker.engaged and tracker.e == 0.0

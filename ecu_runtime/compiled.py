@@ -1,0 +1,39 @@
+"""The per-step path that `ECU_RUNTIME_COMPILE=1 pip install .` compiles with mypyc (setup.py),
+and which of it runs compiled here. Compiled, the replay loop runs about twice as fast
+(bench/replay_speed.py); the source is the same, type-checked by mypy as it builds."""
+
+from __future__ import annotations
+
+import importlib.machinery
+import importlib.util
+
+COMPILED_MODULES = (
+    "ecu_runtime.can.codec",
+    "ecu_runtime.can.e2e",
+    "ecu_runtime.can.validity",
+    "ecu_runtime.control.adaptation",
+    "ecu_runtime.control.afr_controller",
+    "ecu_runtime.control.estimator",
+    "ecu_runtime.control.fueling",
+    "ecu_runtime.control.gain_table",
+    "ecu_runtime.control.plant",
+    "ecu_runtime.control.tracker",
+    "ecu_runtime.runtime.afr_task",
+    "ecu_runtime.runtime.app",
+    "ecu_runtime.runtime.executive",
+    "ecu_runtime.runtime.modes",
+    "ecu_runtime.runtime.status_task",
+    "ecu_runtime.runtime.timing",
+    "ecu_runtime.simulation.recorder",
+)
+"""Everything a 25 ms step and a received frame run through, beside python-can and cantools."""
+
+
+def compiled_now() -> list[str]:
+    """The modules of `COMPILED_MODULES` this interpreter loads as compiled extensions."""
+    compiled = []
+    for name in COMPILED_MODULES:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
+            compiled.append(name)
+    return compiled
