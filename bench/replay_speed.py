@@ -11,7 +11,9 @@ at 40 Hz, ECU_STATUS at 10 Hz), written once as .log and .blf. Then:
   (what `ecu-runtime replay` does), with its stages timed by proxies around the executive's input
   stage and tasks (≈ 0.1 µs of proxy per stage and step);
 - writing the runtime's frames as .log.
-Both replays must give the same trace (checked). Run: python bench/replay_speed.py [--log FILE]
+Both replays must give the same trace (checked). Run: python bench/replay_speed.py [--log FILE];
+against the compiled per-step path: tools/build-compiled.sh DIR, then with PYTHONPATH=DIR (no stage
+breakdown there: compiled classes take no timing proxies).
 """
 
 from __future__ import annotations
@@ -172,12 +174,14 @@ def time_replays(
         gc.collect()
         wall, alpha_virtual = straightforward(cal, log)
         virtual_walls.append(wall)
+    # The stage proxies cannot stand in for the typed attributes of compiled classes.
+    instrument_runtime = instrument if not compiled_now() else lambda _rt, _stages: None
     instrumented = []
     for _ in range(runs):
         gc.collect()
         stages: list[Timed] = []
         instrumented.append(
-            (replay_offline(cal, log, on_runtime=lambda rt, s=stages: instrument(rt, s)), stages)
+            (replay_offline(cal, log, on_runtime=lambda rt, s=stages: instrument_runtime(rt, s)), stages)
         )
     instrumented.sort(key=lambda run: run[0].loop_wall_s)
     result, stages = instrumented[len(instrumented) // 2]
@@ -187,6 +191,9 @@ def time_replays(
 
 
 def print_stages(stages: list[Timed], frames_per_step: float) -> None:
+    if not stages:
+        print("per-stage breakdown: pure Python only (compiled classes take no timing proxies)")
+        return
     print("per call in the instrumented replay-bus run (median, then mean with the load's spikes):")
     for stage in stages:
         us = np.asarray(stage.samples_ns) / 1000.0
