@@ -68,13 +68,13 @@ def discretise(taus: TimeConstants, sample_time_s: float) -> DiscretePlant:
 
 
 def vector3(values: Sequence[float]) -> Vector3:
-    """The first three entries (a numpy vector, a table row's slice) as the plain-float tuple the
-    per-step arithmetic takes."""
+    """The first three entries (of a numpy vector, a table row's slice) as the fixed-length tuple
+    of floats the per-step arithmetic takes."""
     return (values[0], values[1], values[2])
 
 
 def matrix3(rows: Sequence[Sequence[float]]) -> Matrix3:
-    """A 3×3 matrix (numpy or nested) as plain-float row tuples."""
+    """A 3×3 matrix (numpy or nested sequences) as three `vector3` rows."""
     return (vector3(rows[0]), vector3(rows[1]), vector3(rows[2]))
 
 

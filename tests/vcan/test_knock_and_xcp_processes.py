@@ -337,9 +337,14 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
     assert len(dtos) >= 20 and dtos[0][0] < start + 0.5 and dtos[-1][0] > stop - 0.5, ran
     assert abs(len(dtos) - released) <= 2, ran
     assert all(len(d) == 6 for _, d in dtos)  # PID, FLOAT32 α̂, UBYTE mode: nothing padded
-    before = [commands[bisect.bisect_left(commands, (t,)) - 1] for t, _ in dtos]  # each one's command
-    lags = [t - c for (t, _), (c, _) in zip(dtos, before, strict=True)]
-    assert all(0.0 <= lag < 0.025 for lag in lags), "each DTO after its release's command, before the next"
+    # each one's command: the last before it (the step sends INJECTOR_CMD, then the DTO, on one
+    # thread, so the next release's command cannot come between them); a step that stalls past the
+    # next release after its command skips that release, so the gap is no bound on the DTO's lag
+    index = [bisect.bisect_left(commands, (t,)) - 1 for t, _ in dtos]
+    before = [commands[i] for i in index]
+    lags_ms = [1e3 * (t - c) for (t, _), (c, _) in zip(dtos, before, strict=True)]
+    lag_text = f"one DTO per release after its command; lags up to {max(lags_ms):.1f} ms"
+    assert index[0] >= 0 and len(set(index)) == len(index), lag_text
     # the α̂ streamed is the one ECU_STATUS reports for the same release: the DAQ event runs after
     # the status task, so the DTO that follows a status frame within half a period is its release's
     # (α̂ moves by up to 1.7 % in half a second, so a range check between releases proves nothing)
