@@ -1,22 +1,19 @@
-"""The compiled run (tools/test-compiled.sh) tests the compiled modules, not the pure ones beside them."""
+"""Each run tests the build it says it tests: tools/test-compiled.sh (ECU_RUNTIME_EXPECT_COMPILED=1)
+the compiled extensions of every listed module, any other run the pure-Python modules."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
-
-import pytest
 
 from ecu_runtime.compiled import COMPILED_MODULES, compiled_now
 
-
-@pytest.mark.skipif(
-    os.environ.get("ECU_RUNTIME_EXPECT_COMPILED") != "1",
-    reason="only in the compiled run (tools/test-compiled.sh)",
-)
-def test_every_listed_module_runs_compiled():
-    assert compiled_now() == list(COMPILED_MODULES)
+EXPECT_COMPILED = os.environ.get("ECU_RUNTIME_EXPECT_COMPILED") == "1"
 
 
-def test_a_pure_checkout_lists_what_it_would_compile():
-    assert "ecu_runtime.can.validity" in COMPILED_MODULES
-    assert set(compiled_now()) <= set(COMPILED_MODULES)
+def test_every_listed_module_exists():
+    assert [name for name in COMPILED_MODULES if importlib.util.find_spec(name) is None] == []
+
+
+def test_the_run_loads_the_build_it_tests():
+    assert compiled_now() == (list(COMPILED_MODULES) if EXPECT_COMPILED else [])
