@@ -130,6 +130,24 @@ def _require_raw_codes_fit(message: str, signal: Signal, lo: float, hi: float) -
 
 
 @mypyc_attr(serializable=True)
+class _TxField:
+    """What encoding one signal needs, as typed attributes (read unboxed on the compiled path)."""
+
+    __slots__ = ("choice_to_number", "hi", "lo", "mask", "name", "offset", "scale", "sna", "start")
+
+    def __init__(self, signal: Signal, lo: float, hi: float) -> None:
+        self.name: str = signal.name
+        self.lo = lo
+        self.hi = hi
+        self.sna = sna_raw(signal)
+        self.offset = float(signal.offset)
+        self.scale = float(signal.scale)
+        self.choice_to_number: Callable[[str], int] = signal.conversion.choice_to_number
+        self.start: int = signal.start
+        self.mask = (1 << signal.length) - 1
+
+
+@mypyc_attr(serializable=True)
 class TxMessage:
     """One transmitted message: encodes signal values and fills Checksum and its own rolling Counter.
 
@@ -165,19 +183,7 @@ class TxMessage:
         fields = [s for s in message.signals if s.name not in E2E_SIGNALS]
         for s in fields:
             _require_raw_codes_fit(message.name, s, *self._limits[s.name])
-        self._fields = [
-            (
-                s.name,
-                *self._limits[s.name],
-                sna_raw(s),
-                s.offset,
-                s.scale,
-                s.conversion.choice_to_number,
-                s.start,
-                (1 << s.length) - 1,
-            )
-            for s in fields
-        ]
+        self._fields = [_TxField(s, *self._limits[s.name]) for s in fields]
 
     def encode(self, values: Mapping[str, float | str]) -> bytes:
         """Payload with Checksum and Counter; every non-E2E signal must be given (KeyError otherwise).
@@ -185,17 +191,18 @@ class TxMessage:
         NaN encodes as SNA where the signal has one; elsewhere it is the caller's bug (ValueError).
         """
         payload = self.counter << COUNTER_START
-        for name, lo, hi, sna, offset, scale, choice_to_number, start, mask in self._fields:
-            value = values[name]
+        for f in self._fields:
+            value = values[f.name]
             if isinstance(value, str):
-                raw = choice_to_number(value)
+                raw = f.choice_to_number(value)
             elif math.isnan(value):
-                if sna is None:
-                    raise ValueError(f"{self.message.name}.{name}: NaN and no SNA code")
-                raw = sna
+                if f.sna is None:
+                    raise ValueError(f"{self.message.name}.{f.name}: NaN and no SNA code")
+                raw = f.sna
             else:
-                raw = round(((lo if value < lo else hi if value > hi else value) - offset) / scale)
-            payload |= (raw & mask) << start
+                lo, hi = f.lo, f.hi
+                raw = round(((lo if value < lo else hi if value > hi else value) - f.offset) / f.scale)
+            payload |= (raw & f.mask) << f.start
         data = bytearray(payload.to_bytes(self._length, "little"))
         data[0] = e2e_checksum(self.frame_id, data)
         self.counter = (self.counter + 1) % COUNTER_MODULO

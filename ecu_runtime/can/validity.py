@@ -304,20 +304,27 @@ class RxDispatcher:
         self.counters = DispatchCounters()
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            counters = self.counters
+            counters.messages += 1
+            if msg.is_error_frame:
+                counters.error_frames += 1
+            elif msg.is_remote_frame:
+                counters.remote_frames += 1
+            else:
+                counters.extended_id += 1
+        else:
+            self.on_data(msg.arbitration_id, msg.data, t_s)
+
+    def on_data(self, frame_id: int, data: bytes | bytearray, t_s: float) -> None:
+        """A standard-id data frame given as id and payload (a replay's, with no Message made)."""
         counters = self.counters
         counters.messages += 1
-        if msg.is_error_frame:
-            counters.error_frames += 1
-        elif msg.is_remote_frame:
-            counters.remote_frames += 1
-        elif msg.is_extended_id:
-            counters.extended_id += 1
+        monitor = self.monitors.get(frame_id)
+        if monitor is None:
+            counters.unknown_id += 1
         else:
-            monitor = self.monitors.get(msg.arbitration_id)
-            if monitor is None:
-                counters.unknown_id += 1
-            else:
-                monitor.on_frame(msg.data, t_s)
+            monitor.on_frame(data, t_s)
 
     def poll(self, t_s: float) -> None:
         for monitor in self.monitors.values():

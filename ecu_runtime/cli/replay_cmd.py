@@ -109,7 +109,7 @@ def offline_summary(
     return {
         "log": str(log.path),
         "scheme": scheme,
-        "frames_read": len(log.frames),
+        "frames_read": len(log.table),
         "skipped_records": log.skipped_count,
         "skipped": [dataclasses.asdict(s) for s in log.skipped],
         "truncated": log.truncated,

@@ -11,13 +11,14 @@ not jump when the speed crosses a cell boundary. Speeds outside the table are cl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from mypy_extensions import mypyc_attr
 
 from ecu_runtime.control.design import kalman_gain, lq_integral_gain
-from ecu_runtime.control.plant import discretise, matrix3, scale_with_speed, vector3
+from ecu_runtime.control.plant import Matrix3, Vector3, discretise, matrix3, scale_with_speed, vector3
 
 # Layout of one packed row: A (3×3, row-major), B (3), Kf (3), Kx (3), Ke (1).
 _A, _B, _KF, _KX, _KE = slice(0, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
@@ -45,17 +46,49 @@ class SpeedDesignParameters:
 
 @mypyc_attr(serializable=True)
 class ScheduledGains:
-    """Plant matrices and gains at one speed, as plain floats sliced from one interpolated row."""
+    """Plant matrices and gains at one speed, as fixed-length tuples of floats (unboxed when
+    compiled: the interpolation in `GainTable.lookup` then allocates nothing but this object)."""
 
-    __slots__ = ("A", "B", "Ke", "Kf", "Kx", "row")
+    __slots__ = ("A", "B", "Ke", "Kf", "Kx")
 
-    def __init__(self, row: tuple[float, ...]) -> None:
-        self.row = row
-        self.A = matrix3((row[0:3], row[3:6], row[6:9]))  # row-major 3×3, rows as the estimator takes them
-        self.B = vector3(row[_B])
-        self.Kf = vector3(row[_KF])
-        self.Kx = vector3(row[_KX])
-        self.Ke: float = row[_KE]
+    def __init__(self, A: Matrix3, B: Vector3, Kf: Vector3, Kx: Vector3, Ke: float) -> None:
+        self.A = A  # row-major 3×3, rows as the estimator takes them
+        self.B = B
+        self.Kf = Kf
+        self.Kx = Kx
+        self.Ke = Ke
+
+    @classmethod
+    def of_row(cls, row: Sequence[float]) -> ScheduledGains:
+        """From one packed table row (see `ROW_LENGTH`)."""
+        return cls(
+            matrix3((row[0:3], row[3:6], row[6:9])),
+            vector3(row[_B]),
+            vector3(row[_KF]),
+            vector3(row[_KX]),
+            row[_KE],
+        )
+
+    @property
+    def row(self) -> tuple[float, ...]:
+        """The packed table row these came from."""
+        return (*self.A[0], *self.A[1], *self.A[2], *self.B, *self.Kf, *self.Kx, self.Ke)
+
+
+def _along(low: Vector3, step: Vector3, weight: float) -> Vector3:
+    return (low[0] + weight * step[0], low[1] + weight * step[1], low[2] + weight * step[2])
+
+
+def _interpolated(low: ScheduledGains, step: ScheduledGains, weight: float) -> ScheduledGains:
+    """low + weight · step, entry by entry."""
+    (a0, a1, a2), (d0, d1, d2) = low.A, step.A
+    return ScheduledGains(
+        (_along(a0, d0, weight), _along(a1, d1, weight), _along(a2, d2, weight)),
+        _along(low.B, step.B, weight),
+        _along(low.Kf, step.Kf, weight),
+        _along(low.Kx, step.Kx, weight),
+        low.Ke + weight * step.Ke,
+    )
 
 
 def design_row(params: SpeedDesignParameters, speed_rpm: float) -> np.ndarray:
@@ -90,8 +123,8 @@ class GainTable:
         self._last_cell = count - 2
         # Per cell: the low row and the step to the high one, as floats (19 numpy element
         # operations cost more than 19 float multiply-adds on the 25 ms path).
-        self._low = [tuple(float(v) for v in row) for row in self.rows[:-1]]
-        self._delta = [tuple(float(v) for v in row) for row in np.diff(self.rows, axis=0)]
+        self._low = [ScheduledGains.of_row([float(v) for v in row]) for row in self.rows[:-1]]
+        self._delta = [ScheduledGains.of_row([float(v) for v in row]) for row in np.diff(self.rows, axis=0)]
 
     def __deepcopy__(self, memo: dict[int, object]) -> GainTable:
         """A designed table never changes (a new design is a new table): copies share it."""
@@ -102,6 +135,4 @@ class GainTable:
         position = (speed_rpm - self._speed_min) / self._spacing
         cell = min(max(int(position), 0), self._last_cell)
         weight = min(max(position - cell, 0.0), 1.0)
-        return ScheduledGains(
-            tuple([low + weight * step for low, step in zip(self._low[cell], self._delta[cell], strict=True)])
-        )
+        return _interpolated(self._low[cell], self._delta[cell], weight)

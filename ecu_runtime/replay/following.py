@@ -1,8 +1,8 @@
 """Following the live ECU's releases through its overruns, and reading its ambiguous stalls.
 
 Where the live ECU ran no release for a while (it overran and skipped to the next aligned one, so
-no command is logged), `LiveSkips` lets simulated time pass within the replayed step to just
-before its next release; the executive's own overrun rule then skips the same ones.
+no command is logged), `LiveSkips` (`live_skips`) lets simulated time pass within the replayed
+step to just before its next release; the executive's own overrun rule then skips the same ones.
 
 A latched live ECU's command is dated to the last grid point a guard or more before it. After
 skipped releases a command dated k has more than one reading: they were skipped (the release
@@ -19,59 +19,14 @@ import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import can
 import numpy as np
 
+from ecu_runtime.replay.frame_feed import FrameFeed
+from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.replay_bus import ReplayBus
 from ecu_runtime.runtime.app import Runtime
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.simulation.recorder import Recorder
-
-SKIP_MARGIN = 1e-3
-"""Fraction of a period past the last skipped release where a replayed step ends (float-safe)."""
-
-
-class LiveSkips:
-    """The last task of each replayed release: the live ECU's skips (see the module docstring).
-    A command lost on its way to the log (a send error) looks the same, and its release is
-    skipped too: the log cannot tell them apart."""
-
-    period_steps = 1
-
-    def __init__(self, clock: SimulatedClock, ran: np.ndarray, period_s: float) -> None:
-        self._clock = clock
-        self._period = period_s
-        self.ran = ran.copy()
-        """Per release, whether the live ECU ran it."""
-        self.stalled_past: set[int] = set()
-        """Releases skipped because an earlier one stalled past them (`take_for`)."""
-        self._next_ran = _next_true(self.ran)
-
-    def next_ran(self, k: int) -> int | None:
-        """The first release after `k` that the live ECU ran, if any."""
-        following = int(self._next_ran[k]) if k < len(self.ran) else len(self.ran)
-        return following if following < len(self.ran) else None
-
-    def take_for(self, stalled: int, k: int) -> None:
-        """Read release k's command as that of the skipped release `stalled`, which stalled past
-        every release up to k (all skipped)."""
-        self.ran[stalled], self.ran[k] = True, False
-        self.stalled_past.update(range(stalled + 1, k + 1))
-        self._next_ran = _next_true(self.ran)
-
-    def on_step(self, now_s: float) -> None:
-        k = round(now_s / self._period)
-        following = self.next_ran(k)
-        if following is not None and following > k + 1:
-            self._clock.elapse_to((following - 1 + SKIP_MARGIN) * self._period)
-
-
-def _next_true(flags: np.ndarray) -> np.ndarray:
-    """Per index, the first later index whose flag is set (len(flags): none)."""
-    n = len(flags)
-    at = np.where(flags, np.arange(n), n)
-    later = np.minimum.accumulate(at[::-1])[::-1]
-    return np.append(later[1:], n)
 
 
 @dataclass
@@ -79,6 +34,7 @@ class ReplayWorld:
     """Everything one replay changes as it runs, so that it can be checkpointed as one."""
 
     clock: SimulatedClock
+    feed: FrameFeed
     bus: ReplayBus
     runtime: Runtime
     recorder: Recorder
@@ -120,10 +76,10 @@ def same_command(replayed: bytes | None, live: bytes) -> bool:
 
 
 def follow_latched(
-    world: ReplayWorld, live: dict[int, can.Message], frame_id: int, shared: Mapping[int, object]
+    world: ReplayWorld, live: dict[int, bytes], frame_id: int, shared: Mapping[int, object]
 ) -> ReplayWorld:
     """Run `world` to its end, reading each ambiguous stall as its command says; `live` maps each
-    release the live ECU ran to its command (`frame_id`) and is updated where a command is read
+    release the live ECU ran to its command's payload (`frame_id`) and is updated where a command is read
     as an earlier release's. Returns the world that ran the kept readings."""
     j = _next_gap(_skips(world), 0)
     while j is not None:
@@ -153,14 +109,14 @@ def _read_gap(
     world: ReplayWorld,
     j: int,
     m: int,
-    live: dict[int, can.Message],
+    live: dict[int, bytes],
     frame_id: int,
     shared: Mapping[int, object],
 ) -> tuple[ReplayWorld, int | None]:
     """`world` stands before release j, the last the live ECU ran before a gap; m is the next it
     ran. Returns the world of the kept reading and the next gap's start: the world stands before
     it if it is the last release that world has run up to, else anywhere before it."""
-    command = bytes(live[m].data)
+    command = live[m]
     skips = _skips(world)
     saved = world.checkpoint(shared)
     world.run_before(j + 1)  # as logged: j's step ends past m - 1, so the executive skips to m

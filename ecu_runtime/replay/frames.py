@@ -16,16 +16,14 @@ codes become NaN.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import can
 import cantools
 import numpy as np
 from cantools.database.can import Message, Signal
 
 from ecu_runtime.can.codec import E2E_SIGNALS, sna_raw
-from ecu_runtime.can.e2e import checksum_ok
+from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.runtime.app import receive_ids
 
 TRUTH_MESSAGE = "HIL_TRUTH"
@@ -39,33 +37,31 @@ def ecu_messages(db: cantools.database.Database) -> dict[int, str]:
 
 @dataclass
 class SortedFrames:
-    sensor: list[can.Message]
+    sensor: FrameTable
     """What the runtime receives, in time order."""
-    truth: list[can.Message]
-    ecu: dict[str, list[can.Message]]
+    truth: FrameTable
+    ecu: dict[str, FrameTable]
     """The live ECU's frames by message name."""
     ignored_by_id: Counter[int] = field(default_factory=Counter)
     """Frames of no role here (other nodes, extended ids) by arbitration id."""
 
 
-def sort_frames(frames: Sequence[can.Message], db: cantools.database.Database) -> SortedFrames:
-    consumed = frozenset(receive_ids(db))
-    truth_id = db.get_message_by_name(TRUTH_MESSAGE).frame_id
-    ecu_ids = ecu_messages(db)
-    sorted_frames = SortedFrames([], [], {name: [] for name in ecu_ids.values()})
-    for msg in frames:
-        frame_id = msg.arbitration_id
-        if msg.is_error_frame or (frame_id in consumed and not msg.is_extended_id):
-            sorted_frames.sensor.append(msg)
-        elif msg.is_extended_id:
-            sorted_frames.ignored_by_id[frame_id] += 1
-        elif frame_id == truth_id:
-            sorted_frames.truth.append(msg)
-        elif frame_id in ecu_ids:
-            sorted_frames.ecu[ecu_ids[frame_id]].append(msg)
-        else:
-            sorted_frames.ignored_by_id[frame_id] += 1
-    return sorted_frames
+def sort_frames(frames: FrameTable, db: cantools.database.Database) -> SortedFrames:
+    ids, extended = frames.arbitration_id, frames.is_extended_id
+    standard = ~extended
+    sensor = frames.is_error_frame | (np.isin(ids, receive_ids(db)) & standard)
+    truth = ~sensor & standard & (ids == db.get_message_by_name(TRUTH_MESSAGE).frame_id)
+    ecu = {name: ~sensor & standard & (ids == frame_id) for frame_id, name in ecu_messages(db).items()}
+    ignored = ~(sensor | truth)
+    for mask in ecu.values():
+        ignored &= ~mask
+    kinds, counts = np.unique(ids[ignored], return_counts=True)
+    return SortedFrames(
+        sensor=frames.take(sensor),
+        truth=frames.take(truth),
+        ecu={name: frames.take(mask) for name, mask in ecu.items()},
+        ignored_by_id=Counter(dict(zip(kinds.tolist(), counts.tolist(), strict=True))),
+    )
 
 
 @dataclass(frozen=True)
@@ -77,7 +73,7 @@ class Columns:
 
 
 def decode_columns(
-    message: Message, frames: Sequence[can.Message], time_offset_s: float = 0.0, page: int = 0
+    message: Message, frames: FrameTable, time_offset_s: float = 0.0, page: int = 0
 ) -> Columns:
     """Every non-E2E signal of `frames` (all of `message`) as arrays, times shifted by -offset.
 
@@ -85,10 +81,10 @@ def decode_columns(
     """
     if message.length != 8:
         raise ValueError(f"{message.name}: column decoding needs an 8-byte message, not {message.length}")
-    frame_id = message.frame_id
-    good = [m for m in frames if len(m.data) == 8 and checksum_ok(frame_id, bytes(m.data))]
-    t = np.fromiter((m.timestamp for m in good), dtype=float, count=len(good)) - time_offset_s
-    words = np.frombuffer(b"".join(bytes(m.data) for m in good), dtype="<u8")
+    rows, payload = frames.payloads_of_length(8)
+    good = checksums_ok(message.frame_id, payload)
+    t = frames.timestamp[rows][good] - time_offset_s
+    words = np.ascontiguousarray(payload[good]).view("<u8").ravel()
     signals = [s for s in message.signals if s.name not in E2E_SIGNALS]
     for signal in signals:
         if signal.byte_order != "little_endian" or signal.is_signed or signal.is_float:
@@ -106,11 +102,35 @@ def decode_columns(
         if sna is not None:
             value[raw == sna] = np.nan
         values[signal.name] = value
-    return Columns(t, values, len(frames) - len(good))
+    return Columns(t, values, len(frames) - int(good.sum()))
 
 
 def _raw(words: np.ndarray, signal: Signal) -> np.ndarray:
     return (words >> np.uint64(signal.start)) & np.uint64((1 << signal.length) - 1)
+
+
+def _crc_byte_table(poly: int = 0x1D) -> np.ndarray:
+    """CRC-8 of each byte value from a zero register (not reflected), the table of `checksums_ok`."""
+    table = np.zeros(256, dtype=np.uint8)
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly if crc & 0x80 else crc << 1) & 0xFF
+        table[byte] = crc
+    return table
+
+
+_CRC_TABLE = _crc_byte_table()
+
+
+def checksums_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
+    """Per row of an (n, length) uint8 array: whether byte 0 is the E2E checksum of the rest
+    (`e2e.checksum_ok`: CRC-8 SAE J1850, init and xorout 0xFF, over bytes 1.. and the id's low
+    byte), computed for all rows at once with the CRC's byte table."""
+    crc = np.full(len(payloads), 0xFF, dtype=np.uint8)  # the CRC's initial value
+    for column in (*payloads[:, 1:].T, np.full(len(payloads), frame_id & 0xFF, dtype=np.uint8)):
+        crc = _CRC_TABLE[crc ^ column]
+    return (crc ^ 0xFF) == payloads[:, 0]
 
 
 def sample_at(columns: Columns, name: str, t: np.ndarray) -> np.ndarray:

@@ -1,5 +1,9 @@
 """Reading a python-can log of any format (`can.LogReader`: .log, .asc, .blf, .csv, .trc, ... , .gz),
-without letting one bad record end the replay.
+without letting one bad record end the replay, into the columns the replay works on (`FrameTable`).
+
+candump logs (.log, .log.gz), the format of `candump -l` and `ecu-runtime record`'s default, are
+parsed with array operations (`candump`), each line that is not a regular frame line by python-can's
+reader alone; every other format goes through python-can's reader.
 
 python-can's text readers raise on a malformed line (a truncated candump line, a non-hex byte) and
 their generator is then finished. Here the reader's file is wrapped in a line tap that remembers
@@ -12,18 +16,22 @@ object: reading stops there and the reason is reported with the frames read so f
 
 from __future__ import annotations
 
-import math
+import functools
+import gzip
 import struct
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from operator import attrgetter
 from pathlib import Path
 from typing import TextIO
 
 import can
+import numpy as np
 from can.io.blf import BLFParseError
 from can.io.generic import MessageReader, TextIOMessageReader
+
+from ecu_runtime.replay.candump import read_candump
+from ecu_runtime.replay.frame_table import FrameTable
 
 PARSE_ERRORS = (
     ValueError,
@@ -49,7 +57,7 @@ class SkippedRecord:
 @dataclass
 class LogContents:
     path: Path
-    frames: list[can.Message]
+    table: FrameTable
     """Every frame read, in timestamp order (stable: equal timestamps keep the file's order)."""
     skipped: list[SkippedRecord] = field(default_factory=list)
     skipped_count: int = 0
@@ -65,6 +73,11 @@ class LogContents:
         self.skipped_count += 1
         if len(self.skipped) < KEPT_SKIPPED:
             self.skipped.append(record)
+
+    @functools.cached_property
+    def frames(self) -> list[can.Message]:
+        """The table's frames as python-can Messages (made on first use: a real-time playback)."""
+        return self.table.messages()
 
 
 class _LineTap:
@@ -103,30 +116,51 @@ def read_log(path: str | Path) -> LogContents:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such log file: {path}")
-    reader = can.LogReader(path)
-    contents = LogContents(path, [], relative_times=isinstance(reader, can.ASCReader))
-    frames = contents.frames
-    last_t = -math.inf
-    try:
-        for msg in _messages(reader, contents):
-            t = msg.timestamp
-            if not math.isfinite(t):
-                contents.note_skipped(
-                    SkippedRecord(f"frame {len(frames)}", repr(msg), "timestamp not finite")
-                )
-                continue
-            if t < last_t:
-                contents.reordered += 1
-            last_t = t
-            frames.append(msg)
-    finally:
-        reader.stop()
+    suffixes = [s.lower() for s in path.suffixes[-2:]]
+    if suffixes[-1:] == [".log"] or suffixes == [".log", ".gz"]:
+        contents = _read_candump(path, suffixes[-1] == ".gz")
+    else:
+        contents = _read_with_python_can(path)
+    table = contents.table
+    finite = np.isfinite(table.timestamp)
+    if not finite.all():
+        for i in np.flatnonzero(~finite).tolist():
+            contents.note_skipped(SkippedRecord(f"frame {i}", repr(table.message(i)), "timestamp not finite"))
+        table = table.take(finite)
+    contents.reordered = int(np.count_nonzero(np.diff(table.timestamp) < 0))
     if contents.reordered:
-        frames.sort(key=attrgetter("timestamp"))
+        table = table.take(np.argsort(table.timestamp, kind="stable"))
+    contents.table = table
     return contents
 
 
-def _messages(reader: MessageReader, contents: LogContents) -> Iterator[can.Message]:
+def _read_candump(path: Path, compressed: bool) -> LogContents:
+    raw = gzip.decompress(path.read_bytes()) if compressed else path.read_bytes()
+    read = read_candump(raw)
+    contents = LogContents(path, read.table)
+    for line in read.odd_lines:
+        if line.error is not None:
+            contents.note_skipped(SkippedRecord(f"line {line.line_number}", line.text, line.error))
+    return contents
+
+
+def _read_with_python_can(path: Path) -> LogContents:
+    reader = can.LogReader(path)
+    contents = LogContents(
+        path, FrameTable.from_messages([]), relative_times=isinstance(reader, can.ASCReader)
+    )
+    frames: list[can.Message] = []
+    try:
+        for msg in _messages(reader, contents, frames):
+            frames.append(msg)
+    finally:
+        reader.stop()
+    contents.table = FrameTable.from_messages(frames)
+    return contents
+
+
+def _messages(reader: MessageReader, contents: LogContents, read: list[can.Message]) -> Iterator[can.Message]:
+    """The reader's frames, resuming after each malformed record (`read`: those so far)."""
     tap = None
     if isinstance(reader, TextIOMessageReader):
         tap = _LineTap(reader.file)
@@ -139,7 +173,7 @@ def _messages(reader: MessageReader, contents: LogContents) -> Iterator[can.Mess
         except PARSE_ERRORS as exc:
             error = f"{type(exc).__name__}: {exc}"
             if tap is None:
-                contents.truncated = f"unreadable after {len(contents.frames)} frames: {error}"
+                contents.truncated = f"unreadable after {len(read)} frames: {error}"
                 return
             if tap.line_number == last_failure:
                 continue  # the preamble refused the blank line itself: go on with the next real line

@@ -20,7 +20,6 @@ replay is also compared with it (`comparison`).
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import enum
 import math
@@ -36,10 +35,13 @@ import numpy as np
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay.comparison import LiveComparison, compare_live, mode_runs, pair_nearest
-from ecu_runtime.replay.following import LiveSkips, ReplayWorld, follow_latched
+from ecu_runtime.replay.following import ReplayWorld, follow_latched
+from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S, FeedInputStage, FrameFeed, ReleaseFeed
+from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
+from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.log_reader import LogContents
-from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S, ReplayBus
+from ecu_runtime.replay.replay_bus import ReplayBus
 from ecu_runtime.replay.stamps import logged_microseconds
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import SimulatedClock
@@ -50,7 +52,6 @@ from ecu_runtime.simulation.metrics import Metrics, compute_metrics
 from ecu_runtime.simulation.recorder import FIELDS, Recorder, Trace, TruthSample
 
 NO_TRUTH = TruthSample(alpha=math.nan, lambda_exhaust=math.nan, speed_rpm=math.nan, regen_active=False)
-PROGRESS_EVERY_STEPS = 400
 EARLY_MARGIN_S = 0.001
 """How much earlier than the later commands the first one may come and still be on time."""
 EARLY_PERCENTILE = 5.0
@@ -147,8 +148,8 @@ class ReleaseSchedule:
     LATCHED one's grid point), or None: its own time."""
     live_ran: np.ndarray | None
     """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
-    live_commands: dict[int, can.Message] | None
-    """A latched live ECU's command of each release it ran, or None: not a latched one's."""
+    live_commands: dict[int, bytes] | None
+    """A latched live ECU's command (payload) of each release it ran, or None: not a latched one's."""
 
 
 def latched_releases(
@@ -162,7 +163,7 @@ def latched_releases(
     past the next release before it sent the command is dated a release late here; `following`
     reads those from the commands."""
     grid = BusClockGrid.of_period(period_s, guard_s=guard_s)
-    points = np.array([grid.point(t) for t in command_times_s], dtype=np.int64)
+    points = grid.points(command_times_s)
     return int(points[0]) * grid.period_ns // RESOLUTION_NS, points - points[0]
 
 
@@ -176,8 +177,9 @@ def release_schedule(
     """The replay's releases: on the live ECU's, up to its last command; else from the first frame
     to the release that takes the last one (the first at or after its time). A latched live ECU
     ran its releases `guard_s` after its grid points, each taking the frames up to its point."""
-    command_times = np.array([m.timestamp for m in frames.ecu["INJECTOR_CMD"]], dtype=float)
-    horizons, ran, commands = None, None, None
+    commands = frames.ecu["INJECTOR_CMD"]
+    command_times = commands.timestamp.copy()
+    horizons, ran, live_commands = None, None, None
     times: list[float] | None = None
     if len(command_times) and live is LiveInputs.LATCHED:
         first_point_us, index = latched_releases(command_times, period_s, guard_s)
@@ -185,14 +187,14 @@ def release_schedule(
         # microseconds the live latch compared, so a release takes exactly those up to its point.
         origin_us = first_point_us + round(guard_s * US_PER_S)
         origin = origin_us / US_PER_S
-        times = ((logged_microseconds([m.timestamp for m in frames.sensor]) - origin_us) / US_PER_S).tolist()
+        times = ((logged_microseconds(frames.sensor.timestamp) - origin_us) / US_PER_S).tolist()
         releases = int(index[-1]) + 1
         ran = np.zeros(releases, dtype=bool)
         ran[index] = True
-        commands = dict(zip(index.tolist(), frames.ecu["INJECTOR_CMD"], strict=True))
+        live_commands = dict(zip(index.tolist(), commands.data, strict=True))
         horizons = (np.arange(releases) * period_s - guard_s).tolist()
     else:
-        origin = release_origin(command_times, frames.sensor[0].timestamp, period_s)
+        origin = release_origin(command_times, float(frames.sensor.timestamp[0]), period_s)
         command_times -= origin
         if len(command_times):
             last_release = round(command_times[-1] / period_s)
@@ -204,11 +206,11 @@ def release_schedule(
             horizons = horizon_array.tolist()
     return ReleaseSchedule(
         origin_s=origin,
-        times_s=times if times is not None else [m.timestamp - origin for m in frames.sensor],
+        times_s=times if times is not None else (frames.sensor.timestamp - origin).tolist(),
         duration_s=(releases - 0.5) * period_s,
         horizons_s=horizons,
         live_ran=ran,
-        live_commands=commands,
+        live_commands=live_commands,
     )
 
 
@@ -232,17 +234,17 @@ def replay_offline(
     """
     db = db if db is not None else load_contract()
     period = cal.plant.sample_time_s
-    frames = sort_frames(log.frames, db)
-    if not frames.sensor:
+    frames = sort_frames(log.table, db)
+    if not len(frames.sensor):
         raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
-    if live is LiveInputs.LATCHED and frames.ecu["INJECTOR_CMD"] and log.relative_times:
+    if live is LiveInputs.LATCHED and len(frames.ecu["INJECTOR_CMD"]) and log.relative_times:
         raise ValueError(
             f"{log.path}: its times count from its first frame, not on the bus clock, so the latched"
             " live ECU's releases cannot be placed on them; replay with --live-inputs arrival"
             " (or record .log or .blf)"
         )
     safe_command_dropped = _drop_safe_last_command(frames, db)
-    schedule = release_schedule(frames, log.frames[-1].timestamp, period, live, input_guard_s)
+    schedule = release_schedule(frames, float(log.table.timestamp[-1]), period, live, input_guard_s)
     origin, duration = schedule.origin_s, schedule.duration_s
     world = _replay_world(cal, db, frames, schedule, period, on_runtime, progress)
     try:
@@ -258,16 +260,16 @@ def replay_offline(
             progress(1.0)
     finally:
         world.discard()
-    runtime, recorder, bus = world.runtime, world.recorder, world.bus
+    runtime, recorder, bus, feed = world.runtime, world.recorder, world.bus, world.feed
     timing = runtime.deadlines.summary()
-    channel = frames.sensor[0].channel
+    channel = frames.sensor.channel[0]
     for msg in bus.sent:
         msg.timestamp += origin
         msg.channel = channel
     truth = decode_columns(db.get_message_by_name("HIL_TRUTH"), frames.truth, origin)
     speed_message = db.get_message_by_name("ENGINE_SPEED")
     speed = decode_columns(
-        speed_message, [m for m in frames.sensor if m.arbitration_id == speed_message.frame_id], origin
+        speed_message, frames.sensor.take(frames.sensor.arbitration_id == speed_message.frame_id), origin
     )
     trace = _with_log_columns(recorder.trace(), speed, truth)
     metrics = None
@@ -286,8 +288,8 @@ def replay_offline(
         task_faults=runtime.executive.faults.count,
         rx_counters={name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
         dispatch=dataclasses.asdict(runtime.dispatcher.counters),
-        sensor_frames=len(frames.sensor) - bus.before_start,
-        before_start=bus.before_start,
+        sensor_frames=len(frames.sensor) - feed.before_start,
+        before_start=feed.before_start,
         ignored_by_id=dict(frames.ignored_by_id),
         truth_frames=len(frames.truth),
         truth_dropped=truth.dropped,
@@ -296,23 +298,8 @@ def replay_offline(
         comparison=_compare(frames, bus.sent, db, origin, period, schedule.live_commands),
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
-        live_inputs=live.value if frames.ecu["INJECTOR_CMD"] else "none",
+        live_inputs=live.value if len(frames.ecu["INJECTOR_CMD"]) else "none",
     )
-
-
-class ReleaseFeed:
-    """The clock's on_advance: release the frames up to t, and report progress now and then (an
-    object, not a closure, so that a checkpoint of the replay copies it with its bus)."""
-
-    def __init__(self, bus: ReplayBus, duration_s: float, progress: Callable[[float], None] | None) -> None:
-        self.bus, self.duration_s, self.progress = bus, duration_s, progress
-        self.steps = 0
-
-    def __call__(self, t_s: float) -> None:
-        self.bus.release_until(t_s)
-        self.steps += 1
-        if self.progress is not None and self.steps % PROGRESS_EVERY_STEPS == 0:
-            self.progress(t_s / self.duration_s)
 
 
 def _replay_world(
@@ -324,12 +311,22 @@ def _replay_world(
     on_runtime: Callable[[Runtime], None] | None,
     progress: Callable[[float], None] | None,
 ) -> ReplayWorld:
-    """The runtime of `build_runtime` on a replay bus of the schedule's frames, with the recorder
-    and, following a live ECU, its skips."""
+    """The runtime of `build_runtime` fed the schedule's frames, sending on a replay bus, with the
+    recorder and, following a live ECU, its skips."""
     clock = SimulatedClock()
-    bus = ReplayBus(frames.sensor, schedule.times_s, period, clock.now, schedule.horizons_s)
-    clock.on_advance = ReleaseFeed(bus, schedule.duration_s, progress)
-    runtime = build_runtime(cal, bus, clock, db)
+    sensor = frames.sensor
+    feed = FrameFeed(
+        sensor.arbitration_id.tolist(),
+        sensor.data,
+        (~(sensor.is_error_frame | sensor.is_remote_frame | sensor.is_extended_id)).tolist(),
+        sensor.message,
+        schedule.times_s,
+        period,
+        schedule.horizons_s,
+    )
+    clock.on_advance = ReleaseFeed(feed, schedule.duration_s, progress)
+    bus = ReplayBus(clock.now)
+    runtime = build_runtime(cal, bus, clock, db, inputs=lambda router: FeedInputStage(feed, router))
     recorder = Recorder(runtime.afr, _no_truth, math.floor(schedule.duration_s / period) + 2, period)
     runtime.executive.tasks.append(recorder)
     if on_runtime is not None:
@@ -338,7 +335,7 @@ def _replay_world(
     if schedule.live_ran is not None:
         skips = LiveSkips(clock, schedule.live_ran, period)
         runtime.executive.tasks.append(skips)
-    return ReplayWorld(clock, bus, runtime, recorder, skips)
+    return ReplayWorld(clock, feed, bus, runtime, recorder, skips)
 
 
 def _no_truth() -> TruthSample:
@@ -379,22 +376,19 @@ def runtime_side_metrics(trace: Trace) -> dict[str, Any]:
     }
 
 
-def _dated(msg: can.Message, timestamp: float) -> can.Message:
-    dated = copy.copy(msg)
-    dated.timestamp = timestamp
-    return dated
-
-
 def _drop_safe_last_command(frames: SortedFrames, db: cantools.database.Database) -> bool:
     """`ecu-runtime run` ends with one LIMP command after its last step (`service.safe_command`);
     the replayed runtime does not stop, so that frame is no release to replay or compare. It is
     recognised as a last command in LIMP right after one that was not."""
     commands = frames.ecu["INJECTOR_CMD"]
-    if len(commands) < 2:
+    n = len(commands)
+    if n < 2:
         return False
-    modes = decode_columns(db.get_message_by_name("INJECTOR_CMD"), commands[-2:]).values["Mode"]
+    modes = decode_columns(db.get_message_by_name("INJECTOR_CMD"), commands.take(np.arange(n - 2, n))).values[
+        "Mode"
+    ]
     if len(modes) == 2 and modes[1] == Mode.LIMP and modes[0] != Mode.LIMP:
-        frames.ecu["INJECTOR_CMD"] = commands[:-1]
+        frames.ecu["INJECTOR_CMD"] = commands.take(np.arange(n - 1))
         return True
     return False
 
@@ -405,21 +399,25 @@ def _compare(
     db: cantools.database.Database,
     origin: float,
     period: float,
-    latched_commands: dict[int, can.Message] | None,
+    latched_commands: dict[int, bytes] | None,
 ) -> LiveComparison | None:
     """Live and replayed frames decoded alike; a latched live ECU's commands are dated at their
     releases (`latched_commands`, as `following` read them), which is where the replayed ones
     are, so a command sent late is compared with the replayed one of its own release."""
-    if not frames.ecu["INJECTOR_CMD"]:
+    if not len(frames.ecu["INJECTOR_CMD"]):
         return None
     cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
     commands = frames.ecu["INJECTOR_CMD"]
     if latched_commands is not None:
-        commands = [_dated(msg, origin + k * period) for k, msg in sorted(latched_commands.items())]
+        releases = sorted(latched_commands)
+        commands = FrameTable.of_data(
+            cmd.frame_id, origin + np.array(releases) * period, [latched_commands[k] for k in releases]
+        )
     live_cmd = decode_columns(cmd, commands, origin)
+    sent_table = FrameTable.from_messages(sent)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:
-        return decode_columns(message, [m for m in sent if m.arbitration_id == message.frame_id], origin)
+        return decode_columns(message, sent_table.take(sent_table.arbitration_id == message.frame_id), origin)
 
     return compare_live(
         live_cmd,

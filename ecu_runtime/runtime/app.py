@@ -24,8 +24,8 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
 from ecu_runtime.control.from_calibration import build_controller
 from ecu_runtime.runtime.afr_task import AfrTask, SensorReader
-from ecu_runtime.runtime.clock import Clock
-from ecu_runtime.runtime.executive import Executive, StepTask
+from ecu_runtime.runtime.clock import Clock, Idle
+from ecu_runtime.runtime.executive import Executive, InputStage, StepTask
 from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
 from ecu_runtime.runtime.knock_task import KnockTask
 from ecu_runtime.runtime.modes import ModeManager, ModeSettings
@@ -71,6 +71,15 @@ class FrameRouter:
         """Route the frames of ``task``'s ids to it from now on (an XCP slave attached later)."""
         for frame_id in task.frame_ids:
             self.handlers[frame_id] = task
+
+    def on_data(self, frame_id: int, data: bytes | bytearray, t_s: float) -> bool:
+        """A standard-id data frame given as id and payload (a replay's, with no Message made),
+        for the RX monitors; False if it needs `on_message` instead (an event task owns the id,
+        or a latch holds the monitors' frames by their stamps)."""
+        if self.latch is not None or frame_id in self.handlers:
+            return False
+        self.dispatcher.on_data(frame_id, data, t_s)
+        return True
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
         task = self.handlers.get(msg.arbitration_id)
@@ -167,9 +176,12 @@ def build_runtime(
     extra_tasks: Sequence[StepTask] = (),
     event_tasks: Sequence[EventTask] = (),
     grid: BusClockGrid | None = None,
+    inputs: Callable[[FrameRouter], InputStage] | None = None,
 ) -> Runtime:
     """With a `grid`, the releases lie on it and the sensor inputs are latched at them
-    (`input_latch`): what `ecu-runtime run` does on SocketCAN, whose timestamps it is for."""
+    (`input_latch`): what `ecu-runtime run` does on SocketCAN, whose timestamps it is for.
+    `inputs(router)`, if given, is the input stage in place of draining `bus` (a replay's, which
+    hands the router a log's frames); `bus` then only sends."""
     db = db if db is not None else load_contract()
     config = validity if validity is not None else ValidityConfig()
     monitors = {
@@ -196,14 +208,21 @@ def build_runtime(
     if knock is not None:
         events.append(knock)
     latch = InputLatch(dispatcher, grid, clock.now) if grid is not None else None
-    inputs = CanInputStage(bus, FrameRouter(dispatcher, events, latch), clock.now)
+    router = FrameRouter(dispatcher, events, latch)
+    stage: InputStage
+    idle: Idle | None = None
+    if inputs is None:
+        drained = CanInputStage(bus, router, clock.now)
+        stage, idle = drained, drained.idle
+    else:
+        stage = inputs(router)
     executive = Executive(
         clock,
         cal.plant.sample_time_s,
-        inputs,
+        stage,
         [afr, status, *extra_tasks],
         deadlines,
-        idle=inputs.idle,
+        idle=idle,
         first_release=grid.first_release if grid is not None else None,
     )
     return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock, latch)

@@ -34,6 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
+import numpy as np
 
 from ecu_runtime.can.bus import FrameSink
 
@@ -112,6 +113,12 @@ class BusClockGrid:
         `now_s`, the one the release there takes its inputs up to (a step woken at its release may
         read a clock a hair below it, hence the resolution's slack)."""
         return (round(now_s * 1e9) + self.offset_ns - self.guard_ns + RESOLUTION_NS) // self.period_ns
+
+    def points(self, times_s: np.ndarray) -> np.ndarray:
+        """`point` of each of an array of times (int64; exact, as Python's round, for the ns of
+        any time below 2^63: a float that large is a whole number already)."""
+        ns = np.round(np.asarray(times_s, dtype=np.float64) * 1e9).astype(np.int64)
+        return (ns + self.offset_ns - self.guard_ns + RESOLUTION_NS) // self.period_ns
 
     def cut_us(self, now_s: float) -> int:
         """Bus microsecond of that grid point."""

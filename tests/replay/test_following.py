@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ecu_runtime.replay.following import LiveSkips, same_command
+from ecu_runtime.replay.following import same_command
+from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.runtime.clock import SimulatedClock
 
 

@@ -8,8 +8,9 @@ import pytest
 
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
-from ecu_runtime.can.e2e import protect
-from ecu_runtime.replay.frames import decode_columns, ecu_messages, sample_at, sort_frames
+from ecu_runtime.can.e2e import checksum_ok, protect
+from ecu_runtime.replay.frame_table import FrameTable
+from ecu_runtime.replay.frames import checksums_ok, decode_columns, ecu_messages, sample_at, sort_frames
 
 DB = load_contract()
 
@@ -30,10 +31,16 @@ def test_frames_go_where_a_socketcan_ecu_would_see_them():
         frame(0x123),
         can.Message(is_error_frame=True),
     ]
-    sorted_frames = sort_frames(log, DB)
-    assert sorted_frames.sensor == [log[0], log[1], log[7]]
-    assert sorted_frames.truth == [log[3]]
-    assert sorted_frames.ecu["INJECTOR_CMD"] == [log[4]] and sorted_frames.ecu["ECU_STATUS"] == [log[5]]
+    for k, msg in enumerate(log):
+        msg.timestamp = float(k)  # the frames told apart by their times
+    sorted_frames = sort_frames(FrameTable.from_messages(log), DB)
+
+    def times(table: FrameTable) -> list[float]:
+        return table.timestamp.tolist()
+
+    assert times(sorted_frames.sensor) == [0, 1, 7]
+    assert times(sorted_frames.truth) == [3]
+    assert times(sorted_frames.ecu["INJECTOR_CMD"]) == [4] and times(sorted_frames.ecu["ECU_STATUS"]) == [5]
     assert dict(sorted_frames.ignored_by_id) == {0xC2: 1, 0x123: 1}
 
 
@@ -64,7 +71,7 @@ def test_columns_equal_cantools_decoding():
         }
         values.append(v)
         frames.append(frame("ECU_STATUS", tx.encode(v), t=10.0 + 0.1 * k))
-    columns = decode_columns(message, frames, time_offset_s=10.0)
+    columns = decode_columns(message, FrameTable.from_messages(frames), time_offset_s=10.0)
     np.testing.assert_allclose(columns.t, 0.1 * np.arange(50), atol=1e-12)
     for name in (
         "Mode",
@@ -87,7 +94,9 @@ def test_bad_checksum_and_length_are_dropped_and_sna_is_nan():
     corrupt = bytearray(tx.encode({**values, "AlphaHat": 1.0}))
     corrupt[0] ^= 0xFF
     short = frame("ECU_STATUS", bytes(corrupt[:6]))
-    columns = decode_columns(message, [good, frame("ECU_STATUS", bytes(corrupt)), short])
+    columns = decode_columns(
+        message, FrameTable.from_messages([good, frame("ECU_STATUS", bytes(corrupt)), short])
+    )
     assert columns.dropped == 2
     assert np.isnan(columns.values["AlphaHat"]).all() and len(columns.t) == 1
 
@@ -115,7 +124,7 @@ def test_a_multiplexed_message_is_read_one_page_at_a_time():
         frame("HIL_TRUTH", _protect(message.frame_id, page0), t=0.0),
         frame("HIL_TRUTH", _protect(message.frame_id, page1), t=0.01),
     ]
-    columns = decode_columns(message, frames)
+    columns = decode_columns(message, FrameTable.from_messages(frames))
     assert list(columns.t) == [0.0]
     assert columns.values["TrueAlpha"][0] == pytest.approx(0.9)
     assert "TrueMfb75" not in columns.values
@@ -138,6 +147,18 @@ def test_sample_at_holds_the_latest_value_and_is_nan_before_the_first():
         )
         for mode, t in ((1, 0.0), (2, 0.1))
     ]
-    columns = decode_columns(message, frames)
+    columns = decode_columns(message, FrameTable.from_messages(frames))
     held = sample_at(columns, "Mode", np.array([-0.01, 0.0, 0.05, 0.1, 0.2]))
     np.testing.assert_array_equal(held, [np.nan, 1.0, 1.0, 2.0, 2.0])
+
+
+def test_checksums_of_many_frames_at_once_equal_the_per_frame_check():
+    rng = np.random.default_rng(7)
+    payloads = rng.integers(0, 256, (4000, 8)).astype(np.uint8)
+    for row in payloads[::2]:
+        data = bytearray(row.tobytes())
+        protect(0xC1, data, int(row[1]) & 0x0F)
+        row[:] = np.frombuffer(bytes(data), dtype=np.uint8)
+    expected = [checksum_ok(0xC1, row.tobytes()) for row in payloads]
+    assert checksums_ok(0xC1, payloads).tolist() == expected
+    assert sum(expected) >= 2000

@@ -11,13 +11,15 @@ import can
 import pytest
 
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.can.validity import RxDispatcher
+from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.log_writer import open_log_writer, write_log
 from ecu_runtime.replay.offline import LiveInputs, release_schedule
 from ecu_runtime.replay.recording import record
-from ecu_runtime.replay.replay_bus import ReplayBus
 from ecu_runtime.replay.stamps import logged_microseconds
+from ecu_runtime.runtime.app import CONSUMED, FrameRouter
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, InputLatch, bus_microsecond
 
 DB = load_contract()
@@ -52,6 +54,15 @@ class Taken:
         self.tags.append(msg.data[1])
 
 
+class TakenTask(Taken):
+    """`Taken` as an event task of every sensor frame."""
+
+    frame_ids = tuple(DB.get_message_by_name(name).frame_id for name in CONSUMED)
+
+    def on_frame(self, msg: can.Message, now_s: float) -> None:
+        self.on_message(msg, now_s)
+
+
 def live_taken(sensors: list[can.Message]) -> list[int]:
     """What the latched live ECU's release of the grid point takes (the grid on the wall clock)."""
     sink = Taken()
@@ -65,18 +76,24 @@ def live_taken(sensors: list[can.Message]) -> list[int]:
 def replay_taken(path: Path) -> list[int]:
     """What the replay of the log at `path` gives the release of the grid point (its second one)."""
     log = read_log(path)
-    frames = sort_frames(log.frames, DB)
-    schedule = release_schedule(frames, log.frames[-1].timestamp, PERIOD_S, LiveInputs.LATCHED)
-    bus = ReplayBus(frames.sensor, schedule.times_s, PERIOD_S, lambda: 0.0, schedule.horizons_s)
-    taken = []
-    try:
-        for t_s in (0.0, PERIOD_S):
-            bus.release_until(t_s)
-            while (msg := bus.recv()) is not None:
-                taken.append(msg.data[1])
-    finally:
-        bus.shutdown()
-    return taken
+    frames = sort_frames(log.table, DB)
+    schedule = release_schedule(frames, float(log.table.timestamp[-1]), PERIOD_S, LiveInputs.LATCHED)
+    sensor = frames.sensor
+    feed = FrameFeed(
+        sensor.arbitration_id.tolist(),
+        sensor.data,
+        [False] * len(sensor),  # every frame as a Message, to the event task that keeps its tag
+        sensor.message,
+        schedule.times_s,
+        PERIOD_S,
+        schedule.horizons_s,
+    )
+    taken = TakenTask()
+    router = FrameRouter(RxDispatcher({}), [taken])
+    for t_s in (0.0, PERIOD_S):
+        feed.release_until(t_s)
+        feed.hand_over(router, t_s)
+    return taken.tags
 
 
 def recorded(frames: list[can.Message], path: Path) -> Path:

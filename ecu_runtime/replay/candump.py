@@ -1,0 +1,279 @@
+"""candump logs (``candump -l``, python-can's .log) read into a `FrameTable` with array operations.
+
+python-can's `CanutilsLogReader` takes 5-12 µs a line (a Python loop over the data's hex pairs,
+then a Message); a 10-minute rig log of 240 000 lines is 1.5-3 s of it, where a 1000x replay has
+0.6 s for everything. Here the whole file is one byte array: the line bounds, the field bounds
+(the parentheses, the two spaces, the ``#``) and the hex digits are found and converted for all
+lines at once, and only the payloads become Python objects (one bytes object per frame).
+
+The lines this parses are the regular ones, ``(SECONDS) CHANNEL ID#HEX`` with an optional
+`` R``/`` T`` direction, an FD frame ``ID##FHEX``, a 3-digit standard or 8-digit extended id,
+SECONDS plain digits with one point. Any other non-blank line (a remote or error frame, other
+whitespace, a malformed or truncated line) is handed to python-can's reader alone, so it gives
+exactly what that reader gives, or the reason it fails; the frames keep the file's order.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+
+import numpy as np
+from can.io.canutils import CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI, CanutilsLogReader
+
+from ecu_runtime.replay.frame_table import FrameTable
+
+_HEX = np.full(256, -1, dtype=np.int16)
+for _digit in b"0123456789":
+    _HEX[_digit] = _digit - ord("0")
+for _digit in b"abcdef":
+    _HEX[_digit] = _digit - ord("a") + 10
+    _HEX[_digit - 32] = _digit - ord("a") + 10
+_DECIMAL = np.zeros(256, dtype=bool)
+_DECIMAL[list(b"0123456789.")] = True
+_SPACE, _HASH, _OPEN, _CLOSE, _POINT = (ord(c) for c in " #().")
+FIELD_MAX = 160
+"""Bytes a field may span here (an FD frame's 64 data bytes are 128): longer lines are odd."""
+_DIRECTION = np.zeros(256, dtype=bool)
+_DIRECTION[list(b"RTrt")] = True
+_DIGIT = np.zeros(256, dtype=bool)
+_DIGIT[list(b"0123456789")] = True
+_ODD_BYTE = np.zeros(256, dtype=bool)
+_ODD_BYTE[:0x20] = True  # tabs and other separators str.split() would also split on
+_ODD_BYTE[0x80:] = True  # not ASCII: python-can's text decoding decides
+_ODD_BYTE[ord("\n")] = False  # the line ends themselves (a CR is odd unless it ends a line)
+
+
+@dataclass(frozen=True)
+class OddLine:
+    """A line python-can's reader parsed alone: its frame, or why it failed."""
+
+    line_number: int
+    text: str
+    table: FrameTable | None
+    error: str | None
+
+
+@dataclass(frozen=True)
+class CandumpRead:
+    table: FrameTable
+    """Every frame, in the file's order."""
+    odd_lines: list[OddLine]
+    """The lines python-can's reader took alone, in the file's order."""
+
+
+def _first_at_or_after(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per start, the first of `positions` at or after it (a value past every line if none)."""
+    index = np.searchsorted(positions, starts)
+    found = index < len(positions)
+    return np.where(
+        found, positions[np.minimum(index, max(len(positions) - 1, 0))] if len(positions) else 0, 1 << 62
+    )
+
+
+def _gather(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of `padded[start:start + width]` (widths up to FIELD_MAX), zero-padded to the widest
+    (an 'S' array's padding), and where each row holds its own bytes."""
+    width = int(widths.max()) if len(widths) else 0
+    windows = np.lib.stride_tricks.sliding_window_view(padded, width)
+    inside = np.arange(width)[None, :] < widths[:, None]
+    return np.where(inside, windows[starts], 0).astype(np.uint8), inside
+
+
+def _hex_values(padded: np.ndarray, starts: np.ndarray, digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hexadecimal numbers of up to 15 digits at each start, and whether all were hex digits."""
+    rows, inside = _gather(padded, starts, digits)
+    codes = _HEX[rows].astype(np.int64)
+    good = ~((codes < 0) & inside).any(axis=1)
+    values = np.zeros(len(starts), dtype=np.int64)
+    for j in range(rows.shape[1]):
+        values = np.where(inside[:, j], values * 16 + codes[:, j], values)
+    return values, good
+
+
+def _lines_holding(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per line (by its start), whether one of the sorted `positions` lies on it."""
+    hit = np.zeros(len(starts), dtype=bool)
+    if len(positions):
+        hit[np.searchsorted(starts, positions, side="right") - 1] = True
+    return hit
+
+
+def read_candump(raw: bytes) -> CandumpRead:
+    """Every frame of a candump log's bytes; see the module docstring for which lines are parsed here."""
+    chars = np.frombuffer(raw, dtype=np.uint8)
+    newlines = np.flatnonzero(chars == ord("\n"))
+    starts = np.concatenate(([0], newlines + 1)).astype(np.int64)
+    ends = np.concatenate((newlines, [len(chars)])).astype(np.int64)
+    if raw.endswith(b"\n"):
+        starts, ends = starts[:-1], ends[:-1]
+    line_numbers = np.arange(1, len(starts) + 1)
+    at = np.zeros(len(chars) + 2 * FIELD_MAX, dtype=np.uint8)  # to look (and gather) past the end
+    at[: len(chars)] = chars
+    ends = np.where((ends > starts) & (at[np.maximum(ends - 1, 0)] == ord("\r")), ends - 1, ends)
+    maybe_blank = np.flatnonzero(at[starts] != _OPEN)
+    blank = np.zeros(len(starts), dtype=bool)
+    blank[maybe_blank] = [
+        not raw[a:b].strip() for a, b in zip(starts[maybe_blank], ends[maybe_blank], strict=True)
+    ]
+    starts, ends, line_numbers = starts[~blank], ends[~blank], line_numbers[~blank]
+    fields = _regular_fields(chars, at, starts, ends)
+    table, parsed = _table(at, fields)
+    odd = ~fields.ok
+    odd[np.flatnonzero(fields.ok)[~parsed]] = True
+    if not parsed.all():
+        table = table.take(parsed)
+    odd_lines = [
+        _odd_line(int(n), raw[int(a) : int(b)])
+        for n, a, b in zip(line_numbers[odd], starts[odd], ends[odd], strict=True)
+    ]
+    read = [line for line in odd_lines if line.table is not None]
+    if read:
+        keys = np.concatenate((line_numbers[~odd], [line.line_number for line in read]))
+        order = np.argsort(keys, kind="stable")
+        table = FrameTable.concatenate([table, *(line.table for line in read if line.table)]).take(order)
+    return CandumpRead(table, odd_lines)
+
+
+@dataclass(frozen=True)
+class _Fields:
+    ok: np.ndarray
+    """Laid out as a regular line (its characters are checked as they are converted)."""
+    starts: np.ndarray
+    close: np.ndarray
+    channel_end: np.ndarray
+    id_start: np.ndarray
+    id_digits: np.ndarray
+    fd: np.ndarray
+    data_start: np.ndarray
+    data_end: np.ndarray
+    direction: np.ndarray
+    """The direction letter's byte (``R``/``T``, any case), 0 without one."""
+
+
+def _regular_fields(chars: np.ndarray, at: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> _Fields:
+    """Where each line's fields lie, and whether the line is laid out as a regular one; `at`
+    is `chars` with zero bytes appended (to look past the end)."""
+    n_chars = len(chars)
+
+    def first(byte: int, after: np.ndarray) -> np.ndarray:
+        return _first_at_or_after(np.flatnonzero(chars == byte), np.minimum(after, n_chars))
+
+    close = first(_CLOSE, starts)
+    space1 = first(_SPACE, starts)
+    space2 = first(_SPACE, space1 + 1)
+    hash_ = first(_HASH, space2 + 1)
+    space3 = first(_SPACE, space2 + 1)
+    direction_byte = at[np.maximum(ends - 1, 0)]
+    has_direction = (
+        (ends - starts >= 2) & (at[np.maximum(ends - 2, 0)] == _SPACE) & _DIRECTION[direction_byte]
+    )
+    content_end = np.where(has_direction, ends - 2, ends)
+    ok = (at[starts] == _OPEN) & (close + 1 == space1) & (close > starts + 2)
+    ok &= (space2 > space1 + 1) & (space2 + 1 < hash_) & (hash_ < content_end)
+    ok &= np.where(has_direction, space3 == content_end, space3 >= content_end)
+    id_digits = hash_ - space2 - 1
+    ok &= (id_digits == 3) | (id_digits == 8)
+    fd = ok & (at[np.minimum(hash_ + 1, n_chars)] == _HASH)
+    data_start = np.where(fd, hash_ + 3, hash_ + 1)
+    ok &= np.where(fd, _DIGIT[at[np.minimum(hash_ + 2, n_chars)]], True)  # python-can: int(flag)
+    ok &= (data_start <= content_end) & ((content_end - data_start) % 2 == 0)
+    ok &= (
+        (close - starts <= FIELD_MAX)
+        & (space2 - close <= FIELD_MAX)
+        & (content_end - data_start <= FIELD_MAX)
+    )
+    odd_bytes = np.flatnonzero(_ODD_BYTE[chars])
+    line_ending_cr = (chars[odd_bytes] == ord("\r")) & (at[odd_bytes + 1] == ord("\n"))
+    ok &= ~_lines_holding(odd_bytes[~line_ending_cr], starts)
+    return _Fields(
+        ok,
+        starts,
+        close,
+        space2,
+        space2 + 1,
+        id_digits,
+        fd,
+        data_start,
+        content_end,
+        np.where(has_direction, direction_byte, 0),
+    )
+
+
+def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
+    """The frames of the lines laid out as regular ones, and which of them hold only the
+    characters their fields allow (the others are python-can's to parse)."""
+    f = fields
+    rows = f.ok
+    if not rows.any():
+        return FrameTable.from_messages([]), np.zeros(0, dtype=bool)
+    starts, close = f.starts[rows], f.close[rows]
+    stamps, inside = _gather(chars, starts + 1, close - starts - 1)
+    parsed = ~(inside & ~_DECIMAL[stamps]).any(axis=1) & ((stamps == _POINT).sum(axis=1) == 1)
+    stamps[~parsed] = ord("0")
+    timestamp = stamps.view(f"S{stamps.shape[1]}").ravel().astype(np.float64)
+    channel_start = close + 2
+    names, _ = _gather(chars, channel_start, f.channel_end[rows] - channel_start)
+    if (names == names[0]).all():  # one channel, the usual case: no sorting of names
+        channel_values = [_channel(names[0].tobytes().rstrip(b"\0").decode())]
+        inverse = np.zeros(len(names), dtype=np.int64)
+    else:
+        unique, inverse = np.unique(names.view(f"S{names.shape[1]}").ravel(), return_inverse=True)
+        channel_values = [_channel(name.decode()) for name in unique]
+    id_digits = f.id_digits[rows]
+    ids, good_id = _hex_values(chars, f.id_start[rows], id_digits)
+    parsed &= good_id & ~((id_digits == 8) & (ids & CAN_ERR_FLAG != 0))
+    fd = f.fd[rows]
+    flags = np.where(fd, _HEX[chars[np.where(fd, f.data_start[rows] - 1, 0)]], 0)
+    lengths = (f.data_end[rows] - f.data_start[rows]) // 2
+    data, good_data = _payloads(chars, f.data_start[rows], lengths)
+    parsed &= good_data
+    direction = f.direction[rows]
+    table = FrameTable(
+        timestamp=timestamp,
+        arbitration_id=ids & 0x1FFFFFFF,
+        dlc=lengths,
+        data=data,
+        channel=[channel_values[i] for i in inverse.tolist()],
+        is_extended_id=id_digits > 3,
+        is_remote_frame=np.zeros(len(ids), dtype=bool),
+        is_error_frame=np.zeros(len(ids), dtype=bool),
+        is_fd=fd,
+        bitrate_switch=(flags & CANFD_BRS) != 0,
+        error_state_indicator=(flags & CANFD_ESI) != 0,
+        is_rx=(direction != ord("T")) & (direction != ord("t")),
+    )
+    return table, parsed
+
+
+def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[list[bytes], np.ndarray]:
+    """Each row's data bytes from the hex digits at its start, and whether all were hex digits;
+    the rows of one length at a time, each as one block of windows."""
+    data: list[bytes] = [b""] * len(starts)
+    good = np.ones(len(starts), dtype=bool)
+    for length in np.unique(lengths).tolist():
+        rows = np.flatnonzero(lengths == length)
+        if length == 0:
+            continue
+        codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, 2 * length)[starts[rows]]]
+        good[rows] = ~(codes < 0).any(axis=1)
+        blob = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8).tobytes()
+        pieces = [blob[i : i + length] for i in range(0, len(blob), length)]
+        if len(rows) == len(starts):
+            return pieces, good
+        for row, piece in zip(rows.tolist(), pieces, strict=True):
+            data[row] = piece
+    return data, good
+
+
+def _channel(name: str) -> str | int:
+    return int(name) if name.isdigit() else name
+
+
+def _odd_line(line_number: int, raw_line: bytes) -> OddLine:
+    text = raw_line.decode("utf-8", errors="replace")
+    try:
+        messages = list(CanutilsLogReader(io.StringIO(text)))
+    except (ValueError, IndexError, KeyError, TypeError) as exc:
+        return OddLine(line_number, text.strip()[:200], None, f"{type(exc).__name__}: {exc}")
+    return OddLine(line_number, text.strip()[:200], FrameTable.from_messages(messages), None)

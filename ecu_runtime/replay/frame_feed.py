@@ -1,0 +1,125 @@
+"""A log's sensor frames handed to the runtime's frame router as simulated time passes.
+
+The runtime under replay is the one `build_runtime` wires; only its input stage differs: instead of
+draining a bus it is handed the log's frames, each a standard data frame as id and payload
+(`FrameRouter.on_data`: no python-can Message per frame, which would cost more than the whole
+replay has per frame), the rest (error frames, an event task's frames) as the Messages a bus would
+have given. Then, as after a drain, validity is aged (`RxDispatcher.poll`).
+
+Which frames a release sees follows the lockstep simulation, whose logs a replay must reproduce bit
+for bit: the first release (the ECU's start) sees only frames stamped strictly before it, every
+later release all frames stamped up to and including it (within `TIME_TOLERANCE_S`: text logs keep
+whole microseconds, and a latched live ECU's frames come here on them, see `stamps`). Frames older
+than one period before the start would never have reached a runtime that was not yet listening; they
+are counted and not fed. A release's horizon is its own time unless `horizons` gives another one per
+release (the live ECU's, see `offline`).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Sequence
+
+import can
+from mypy_extensions import mypyc_attr
+
+from ecu_runtime.runtime.app import FrameRouter
+
+PROGRESS_EVERY_STEPS = 400
+TIME_TOLERANCE_S = 0.5e-6
+"""Half the logs' microsecond: a frame on the microsecond of a release's horizon is taken, one on
+the next is not, whatever the float arithmetic of the times did to either."""
+
+
+@mypyc_attr(serializable=True)
+class FrameFeed:
+    def __init__(
+        self,
+        frame_ids: Sequence[int],
+        payloads: Sequence[bytes],
+        plain: Sequence[bool],
+        message: Callable[[int], can.Message],
+        times_s: Sequence[float],
+        period_s: float,
+        horizons: Sequence[float] | None = None,
+    ) -> None:
+        """Frames in time order: their ids, payloads, whether each is a standard data frame, and
+        `message(i)`, frame i as a Message; their replay times `times_s` (the first release is at
+        0); `horizons[k]`, if given, the time up to which release k takes frames."""
+        self._ids = list(frame_ids)
+        self._payloads = list(payloads)
+        self._plain = list(plain)
+        self._message = message
+        self._times = list(times_s)
+        self._period = period_s
+        self._horizons = list(horizons) if horizons is not None else None
+        first = 0
+        while first < len(self._times) and self._times[first] < -period_s:
+            first += 1
+        self.before_start = first
+        self._next = first
+        start = self._horizons[0] if self._horizons else 0.0
+        self._horizon = start - TIME_TOLERANCE_S  # the first release: strictly before it
+
+    def __deepcopy__(self, memo: dict[int, object]) -> FrameFeed:
+        """A checkpoint's feed (`following`): the log's frames and times are shared, never changed."""
+        twin = copy.copy(self)
+        memo[id(self)] = twin
+        return twin
+
+    @property
+    def remaining(self) -> int:
+        return len(self._times) - self._next
+
+    def release_until(self, t_s: float) -> None:
+        """Release at `t_s` (the simulated clock's on_advance): its frames are handed over next."""
+        horizons = self._horizons
+        if horizons is not None:
+            k = round(t_s / self._period)
+            if k < len(horizons):
+                t_s = horizons[k]
+        self._horizon = t_s + TIME_TOLERANCE_S
+
+    def hand_over(self, router: FrameRouter, now_s: float) -> int:
+        """Every released frame not yet handed over, stamped `now_s`; how many."""
+        times, ids, payloads, plain = self._times, self._ids, self._payloads, self._plain
+        horizon = self._horizon
+        i = first = self._next
+        n = len(times)
+        while i < n and times[i] <= horizon:
+            if not (plain[i] and router.on_data(ids[i], payloads[i], now_s)):
+                router.on_message(self._message(i), now_s)
+            i += 1
+        self._next = i
+        return i - first
+
+
+@mypyc_attr(serializable=True)
+class FeedInputStage:
+    """The replay's input stage: the feed's released frames to the router, then validity aged
+    (what `CanInputStage` does after a drain)."""
+
+    def __init__(self, feed: FrameFeed, router: FrameRouter) -> None:
+        self.feed = feed
+        self.router = router
+
+    def before_step(self, now_s: float) -> None:
+        self.feed.hand_over(self.router, now_s)
+        self.router.dispatcher.poll(now_s)
+
+
+@mypyc_attr(serializable=True)
+class ReleaseFeed:
+    """The simulated clock's on_advance: release the feed's frames up to t, and report progress
+    every `PROGRESS_EVERY_STEPS` releases (an object, not a closure, so that a checkpoint of the
+    replay copies it with its feed)."""
+
+    def __init__(self, feed: FrameFeed, duration_s: float, progress: Callable[[float], None] | None) -> None:
+        self.feed, self.duration_s, self.progress = feed, duration_s, progress
+        self.steps = 0
+
+    def __call__(self, t_s: float) -> None:
+        self.feed.release_until(t_s)
+        self.steps += 1
+        if self.progress is not None and self.steps % PROGRESS_EVERY_STEPS == 0:
+            self.progress(t_s / self.duration_s)
