@@ -8,11 +8,12 @@ low nibble of byte 1, +1 mod 16 per frame, so a frozen sender is seen as stale.
 from __future__ import annotations
 
 import enum
+from typing import Final
 
 from fastcrc import crc8
 from mypy_extensions import mypyc_attr
 
-_CRC8 = crc8.sae_j1850
+_CRC8: Final = crc8.sae_j1850
 COUNTER_MODULO = 16
 
 

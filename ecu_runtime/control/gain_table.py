@@ -81,9 +81,9 @@ def _along(low: Vector3, step: Vector3, weight: float) -> Vector3:
 
 def _interpolated(low: ScheduledGains, step: ScheduledGains, weight: float) -> ScheduledGains:
     """low + weight · step, entry by entry."""
-    (a0, a1, a2), (d0, d1, d2) = low.A, step.A
+    a, d = low.A, step.A
     return ScheduledGains(
-        (_along(a0, d0, weight), _along(a1, d1, weight), _along(a2, d2, weight)),
+        (_along(a[0], d[0], weight), _along(a[1], d[1], weight), _along(a[2], d[2], weight)),
         _along(low.B, step.B, weight),
         _along(low.Kf, step.Kf, weight),
         _along(low.Kx, step.Kx, weight),

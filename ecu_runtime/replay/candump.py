@@ -211,7 +211,7 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
     stamps, inside = _gather(chars, starts + 1, close - starts - 1)
     parsed = ~(inside & ~_DECIMAL[stamps]).any(axis=1) & ((stamps == _POINT).sum(axis=1) == 1)
     stamps[~parsed] = ord("0")
-    timestamp = stamps.view(f"S{stamps.shape[1]}").ravel().astype(np.float64)
+    timestamp = _seconds(stamps, inside)
     channel_start = close + 2
     names, _ = _gather(chars, channel_start, f.channel_end[rows] - channel_start)
     if (names == names[0]).all():  # one channel, the usual case: no sorting of names
@@ -244,6 +244,26 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
         is_rx=(direction != ord("T")) & (direction != ord("t")),
     )
     return table, parsed
+
+
+def _seconds(stamps: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Each row's number (digits and one point) as float() reads it: its digits as one integer N
+    over 10**k, k the digits after the point. While N < 2**53 both are exact doubles and IEEE
+    division rounds their quotient correctly, which is float()'s result too; rows of more digits
+    are converted as text (numpy's float parsing, slower)."""
+    digit = inside & (stamps != _POINT)
+    values = stamps.astype(np.int64) - ord("0")
+    n = np.zeros(len(stamps), dtype=np.int64)
+    for j in range(stamps.shape[1]):
+        n = np.where(digit[:, j], n * 10 + values[:, j], n)
+    width = inside.sum(axis=1)
+    decimals = width - np.argmax(stamps == _POINT, axis=1) - 1
+    exact = (width <= 19) & (n < 2**53)  # 18 digits and the point cannot overflow int64
+    seconds = n / 10.0**decimals
+    if not exact.all():
+        text = stamps[~exact]
+        seconds[~exact] = text.view(f"S{text.shape[1]}").ravel().astype(np.float64)
+    return seconds
 
 
 def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[list[bytes], np.ndarray]:

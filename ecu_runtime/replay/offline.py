@@ -414,10 +414,12 @@ def _compare(
             cmd.frame_id, origin + np.array(releases) * period, [latched_commands[k] for k in releases]
         )
     live_cmd = decode_columns(cmd, commands, origin)
-    sent_table = FrameTable.from_messages(sent)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:
-        return decode_columns(message, sent_table.take(sent_table.arbitration_id == message.frame_id), origin)
+        ours = [m for m in sent if m.arbitration_id == message.frame_id]
+        stamps = np.fromiter((m.timestamp for m in ours), dtype=np.float64, count=len(ours))
+        payloads = [bytes(m.data) for m in ours]
+        return decode_columns(message, FrameTable.of_data(message.frame_id, stamps, payloads), origin)
 
     return compare_live(
         live_cmd,

@@ -101,6 +101,7 @@ def test_a_file_of_every_shape_reads_as_the_python_can_path(tmp_path: Path):
 def test_times_are_the_floats_python_parses(tmp_path: Path):
     rng = np.random.default_rng(5)
     stamps = [f"{t:.6f}" for t in rng.uniform(0, 2e9, 2000)] + [f"{t:.3f}" for t in rng.uniform(0, 1e3, 50)]
+    stamps += ["9007199254.740993", "1608000000.1234567", "123456789012345678.5", "0.1", "7.", ".5", "00.25"]
     text = "".join(f"({s}) vcan0 0C0#00\n" for s in stamps)
     table, _ = table_of(text)
     assert table.timestamp.tolist() == [float(s) for s in stamps]
