@@ -1,7 +1,8 @@
 """The replay of a 10-minute log, pure Python against the mypyc-compiled per-step path, in
 alternating pairs of fresh processes (so that the machine's load moves both alike). Prints each
-one's loop and whole `replay_offline` wall time (median and worst over the pairs), their ratio, and
-checks that both replay the same α̂ trajectory bit for bit. Prints figures, never gates.
+one's loop, whole `replay_offline` and read + replay (what `ecu-runtime replay` reports as its
+time) wall times (median, best and worst over the pairs), their ratio, and checks that both replay
+the same α̂ trajectory bit for bit. Prints figures, never gates.
 
 The compiled modules are built with tools/build-compiled.sh into a temporary directory (about a
 minute) unless --compiled DIR names an existing build. Each replay runs in `python -P` (no script
@@ -34,13 +35,14 @@ from ecu_runtime.compiled import compiled_now
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.offline import replay_offline
 cal = load_calibration(DEFAULT_CALIBRATION)
-log = read_log(sys.argv[1])
 started = time.perf_counter()
+log = read_log(sys.argv[1])
+read = time.perf_counter() - started
 result = replay_offline(cal, log)
-whole = time.perf_counter() - started
+whole = time.perf_counter() - started - read
 digest = hashlib.sha256(result.trace.alpha_hat.tobytes()).hexdigest()
-print(json.dumps({"loop_s": result.loop_wall_s, "replay_s": whole, "steps": len(result.trace.t),
-                  "compiled": len(compiled_now()), "alpha_hat": digest}))
+print(json.dumps({"loop_s": result.loop_wall_s, "replay_s": whole, "command_s": read + whole,
+                  "steps": len(result.trace.t), "compiled": len(compiled_now()), "alpha_hat": digest}))
 """
 
 
@@ -62,7 +64,7 @@ def summary(name: str, runs: list[dict], key: str, span_s: float) -> float:
     per_step_us = median / steps * 1e6
     print(
         f"  {name:<9} median {median:6.2f} s = {span_s / median:5.0f}x real time ({per_step_us:5.1f} µs/step)"
-        f", worst {walls.max():6.2f} s"
+        f", best {walls.min():6.2f} s = {span_s / walls.min():5.0f}x, worst {walls.max():6.2f} s"
     )
     return median
 
@@ -94,6 +96,7 @@ def main() -> None:
     for key, title in (
         ("loop_s", "replay loop"),
         ("replay_s", "replay_offline (schedule, loop, metrics, comparison)"),
+        ("command_s", "read the .log + replay_offline (the time `ecu-runtime replay` reports)"),
     ):
         print(title)
         ratio = summary("pure", pure, key, span_s) / summary("compiled", compiled, key, span_s)

@@ -4,13 +4,15 @@ the per-stage breakdown of a replay step. Prints figures, never gates.
 The log is a lockstep closed-loop run of fuel-switch-step stretched to 10 minutes (every frame of
 the bus: ENGINE_SPEED, MAF, LAMBDA at 100 Hz, LNT_REGEN_REQUEST at 10 Hz, HIL_TRUTH, INJECTOR_CMD
 at 40 Hz, ECU_STATUS at 10 Hz), written once as .log and .blf. Then:
-- reading: `read_log` of each format (python-can's readers, one Message per frame);
+- reading: `read_log` of each format (.log: our array parser; .blf: python-can's reader, then
+  columns), against python-can's own .log reader (one Message per frame) in the same run;
 - straightforward replay: the sensor frames sent into python-can's `virtual` bus before each
   release, the runtime of `build_runtime` on the other end (what a first design would do);
-- replay bus: `replay_offline`, the runtime draining an in-process bus that releases the frames
-  (what `ecu-runtime replay` does), with its stages timed by proxies around the executive's input
-  stage and tasks (≈ 0.1 µs of proxy per stage and step);
-- writing the runtime's frames as .log.
+- replay feed: `replay_offline`, the runtime handed the log's frames as id and payload by its
+  input stage (what `ecu-runtime replay` does), with its stages timed by proxies around the
+  executive's input stage and tasks (≈ 0.1 µs of proxy per stage and step);
+- writing the runtime's frames as .log; the whole command: read + `replay_offline` (schedule,
+  loop, metrics, comparison) + write.
 Both replays must give the same trace (checked). Run: python bench/replay_speed.py [--log FILE];
 against the compiled per-step path: tools/build-compiled.sh DIR, then with PYTHONPATH=DIR (no stage
 breakdown there: compiled classes take no timing proxies).
@@ -36,11 +38,11 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.compiled import COMPILED_MODULES, compiled_now
 from ecu_runtime.replay.capture import capture_scenario
+from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import LogContents, read_log
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import NO_TRUTH, LiveInputs, ReplayResult, release_schedule, replay_offline
-from ecu_runtime.replay.replay_bus import TIME_TOLERANCE_S
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.simulation.recorder import Recorder
@@ -89,7 +91,7 @@ class TimedCalls:
 def instrument(runtime: Runtime, stages: list[Timed]) -> None:
     """Time the executive's input stage and tasks, and the parts of the AFR task (≈ 1 µs of proxy each)."""
     executive = runtime.executive
-    inputs = Timed("input stage (drain + validity)", executive.inputs.before_step)
+    inputs = Timed("input stage (feed + validity)", executive.inputs.before_step)
     executive.inputs = inputs
     stages.append(inputs)
     timed = [Timed(type(t).__name__, t.on_step, t.period_steps) for t in executive.tasks]
@@ -122,13 +124,13 @@ def straightforward(cal: Calibration, log: LogContents) -> tuple[float, np.ndarr
     """Sensor frames into python-can's virtual bus before each release; the loop's wall time."""
     db = load_contract()
     period = cal.plant.sample_time_s
-    frames = sort_frames(log.frames, db)
-    schedule = release_schedule(frames, log.frames[-1].timestamp, period, LiveInputs.IGNORED)
+    frames = sort_frames(log.table, db)
+    schedule = release_schedule(frames, float(log.table.timestamp[-1]), period, LiveInputs.IGNORED)
     times = schedule.times_s
     channel = f"bench-{uuid.uuid4().hex}"
     feeder = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     ecu_bus = open_bus(BusConfig("virtual", channel, receive_ids=receive_ids(db)))
-    sensor = frames.sensor
+    sensor = frames.sensor.messages()
     index = 0
 
     def feed(t_s: float) -> None:
@@ -155,20 +157,25 @@ def straightforward(cal: Calibration, log: LogContents) -> tuple[float, np.ndarr
 
 def time_reads(path: Path, blf: Path) -> dict[str, float]:
     read_s: dict[str, float] = {}
-    for source in (path, blf):
+    for label, read in (
+        (".log", lambda: len(read_log(path).table)),
+        (".blf", lambda: len(read_log(blf).table)),
+        (".log by python-can's reader", lambda: len(list(can.LogReader(path)))),
+    ):
         gc.collect()
         started = time.perf_counter()
-        log = read_log(source)
-        read_s[source.suffix] = time.perf_counter() - started
-        per_frame_us = read_s[source.suffix] / len(log.frames) * 1e6
-        print(f"read {source.suffix:<5} {read_s[source.suffix]:6.2f} s  ({per_frame_us:.1f} µs/frame)")
+        frames = read()
+        read_s[label] = time.perf_counter() - started
+        per_frame_us = read_s[label] / frames * 1e6
+        print(f"read {label:<28} {read_s[label]:6.2f} s  ({per_frame_us:.1f} µs/frame)")
     return read_s
 
 
 def time_replays(
     cal: Calibration, log: LogContents, runs: int
-) -> tuple[float, float, ReplayResult, list[Timed]]:
-    """Median loop time of each design, and the median instrumented replay-bus run with its stages."""
+) -> tuple[float, float, float, ReplayResult, list[Timed]]:
+    """Median loop time of each design, the median whole `replay_offline`, and the median
+    instrumented replay-feed run with its stages."""
     virtual_walls, alpha_virtual = [], None
     for _ in range(runs):
         gc.collect()
@@ -185,9 +192,14 @@ def time_replays(
         )
     instrumented.sort(key=lambda run: run[0].loop_wall_s)
     result, stages = instrumented[len(instrumented) // 2]
-    plain = [replay_offline(cal, log).loop_wall_s for _ in range(runs)]
+    plain, whole = [], []
+    for _ in range(runs):
+        gc.collect()
+        started = time.perf_counter()
+        plain.append(replay_offline(cal, log).loop_wall_s)
+        whole.append(time.perf_counter() - started)
     assert np.array_equal(result.trace.alpha_hat, alpha_virtual), "the two designs must replay alike"
-    return float(np.median(virtual_walls)), float(np.median(plain)), result, stages
+    return float(np.median(virtual_walls)), float(np.median(plain)), float(np.median(whole)), result, stages
 
 
 def print_stages(stages: list[Timed], frames_per_step: float) -> None:
@@ -214,14 +226,14 @@ def main() -> None:
         write_log(blf, read_log(path).frames)
         read_s = time_reads(path, blf)
         log = read_log(path)
-        virtual_s, bus_s, result, stages = time_replays(cal, log, args.runs)
+        virtual_s, feed_s, replay_s, result, stages = time_replays(cal, log, args.runs)
         started = time.perf_counter()
         write_log(Path(tmp) / "out.log", result.output_frames)
         write_s = time.perf_counter() - started
-    sensor = len(sort_frames(log.frames, load_contract()).sensor)
-    span = log.frames[-1].timestamp - log.frames[0].timestamp
+    sensor = len(sort_frames(log.table, load_contract()).sensor)
+    span = float(log.table.timestamp[-1] - log.table.timestamp[0])
     steps = len(result.trace.t)
-    print(f"log span {span:.0f} s: {len(log.frames)} frames, {sensor} sensor frames, {steps} steps of 25 ms")
+    print(f"log span {span:.0f} s: {len(log.table)} frames, {sensor} sensor frames, {steps} steps of 25 ms")
     compiled = len(compiled_now())
     print(
         f"per-step path: {compiled} of {len(COMPILED_MODULES)} modules compiled with mypyc"
@@ -229,17 +241,18 @@ def main() -> None:
     )
     for name, wall in (
         ("straightforward (virtual bus pair)", virtual_s),
-        ("replay bus (ecu-runtime replay)", bus_s),
+        ("replay feed (ecu-runtime replay)", feed_s),
     ):
         print(
             f"{name:<35} loop {wall:6.2f} s = {span / wall:6.0f}x real time"
             f"  ({wall / steps * 1e6:5.1f} µs/step)"
         )
     print_stages(stages, sensor / steps)
+    print(f"replay_offline (schedule, loop, metrics, comparison): {replay_s:.2f} s = {span / replay_s:.0f}x")
     print(f"write {len(result.output_frames)} output frames as .log: {write_s:.2f} s")
-    whole = read_s[path.suffix] + bus_s + write_s
+    whole = read_s[".log"] + replay_s + write_s
     print(
-        f"whole command (read {path.suffix} + replay + write): {whole:.2f} s = {span / whole:.0f}x real time"
+        f"whole command (read .log + replay_offline + write): {whole:.2f} s = {span / whole:.0f}x real time"
     )
 
 

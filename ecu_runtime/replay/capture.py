@@ -76,7 +76,7 @@ def capture_scenario(
     db = load_contract()
     channel = f"capture-{uuid.uuid4().hex}"
     engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
-    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db)))
+    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db, cal)))
     tap = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
     ecu_ids = set(ecu_messages(db))
     frames: list[can.Message] = []

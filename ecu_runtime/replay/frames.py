@@ -22,6 +22,7 @@ import cantools
 import numpy as np
 from cantools.database.can import Message, Signal
 
+from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.codec import E2E_SIGNALS, sna_raw
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.runtime.app import receive_ids
@@ -46,10 +47,13 @@ class SortedFrames:
     """Frames of no role here (other nodes, extended ids) by arbitration id."""
 
 
-def sort_frames(frames: FrameTable, db: cantools.database.Database) -> SortedFrames:
+def sort_frames(
+    frames: FrameTable, db: cantools.database.Database, cal: Calibration | None = None
+) -> SortedFrames:
+    """By role for a runtime of `cal`: with a [knock] section it consumes the knock frames too."""
     ids, extended = frames.arbitration_id, frames.is_extended_id
     standard = ~extended
-    sensor = frames.is_error_frame | (np.isin(ids, receive_ids(db)) & standard)
+    sensor = frames.is_error_frame | (np.isin(ids, receive_ids(db, cal)) & standard)
     truth = ~sensor & standard & (ids == db.get_message_by_name(TRUTH_MESSAGE).frame_id)
     ecu = {name: ~sensor & standard & (ids == frame_id) for frame_id, name in ecu_messages(db).items()}
     ignored = ~(sensor | truth)

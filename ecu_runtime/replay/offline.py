@@ -234,7 +234,7 @@ def replay_offline(
     """
     db = db if db is not None else load_contract()
     period = cal.plant.sample_time_s
-    frames = sort_frames(log.table, db)
+    frames = sort_frames(log.table, db, cal)
     if not len(frames.sensor):
         raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
     if live is LiveInputs.LATCHED and len(frames.ecu["INJECTOR_CMD"]) and log.relative_times:
