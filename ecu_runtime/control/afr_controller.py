@@ -9,7 +9,7 @@ request then runs open loop (the executive reports it as LIMP), and the estimato
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 from mypy_extensions import mypyc_attr
 
@@ -21,7 +21,9 @@ from ecu_runtime.control.plant import Vector3
 from ecu_runtime.control.tracker import LqIntegralTracker
 
 
-class AfrStepResult(NamedTuple):
+@mypyc_attr(serializable=True)
+@dataclass(init=False)
+class AfrStepResult:
     """What a step decided; all values are those applied to the engine."""
 
     u: float
@@ -32,6 +34,26 @@ class AfrStepResult(NamedTuple):
     closed_loop: bool
     adaptation_gain: float
     adaptation_inhibited: bool
+
+    def __init__(
+        self,
+        u: float,
+        fuel: FuelCommand,
+        alpha_hat: float,
+        ethanol_percent: float,
+        lambda_estimate: float,
+        closed_loop: bool,
+        adaptation_gain: float,
+        adaptation_inhibited: bool,
+    ) -> None:
+        self.u = u
+        self.fuel = fuel
+        self.alpha_hat = alpha_hat
+        self.ethanol_percent = ethanol_percent
+        self.lambda_estimate = lambda_estimate
+        self.closed_loop = closed_loop
+        self.adaptation_gain = adaptation_gain
+        self.adaptation_inhibited = adaptation_inhibited
 
 
 @mypyc_attr(serializable=True)

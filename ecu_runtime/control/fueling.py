@@ -11,7 +11,6 @@ are actually delivered are reported so the estimator and the regressor see what 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 from mypy_extensions import mypyc_attr
 
@@ -26,7 +25,9 @@ class InjectorModel:
     cylinders: int
 
 
-class FuelCommand(NamedTuple):
+@mypyc_attr(serializable=True)
+@dataclass(init=False)
+class FuelCommand:
     """What one 25 ms step sends: the applied values after the injector's pulse limits."""
 
     fuel_mg: float
@@ -34,6 +35,15 @@ class FuelCommand(NamedTuple):
     phi_applied: float
     fuel_air_ratio: float  # measured fuel mass flow over measured air mass flow
     saturated: bool
+
+    def __init__(
+        self, fuel_mg: float, pulse_ms: float, phi_applied: float, fuel_air_ratio: float, saturated: bool
+    ) -> None:
+        self.fuel_mg = fuel_mg
+        self.pulse_ms = pulse_ms
+        self.phi_applied = phi_applied
+        self.fuel_air_ratio = fuel_air_ratio
+        self.saturated = saturated
 
 
 def injections_per_second(speed_rpm: float, cylinders: int) -> float:

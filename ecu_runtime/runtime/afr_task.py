@@ -7,7 +7,7 @@ the same task runs in real time on SocketCAN and in lockstep on the virtual bus.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import can
 from mypy_extensions import mypyc_attr
@@ -18,7 +18,9 @@ from ecu_runtime.control.afr_controller import AfrController
 from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, SensorInputs
 
 
-class AfrStatus(NamedTuple):
+@mypyc_attr(serializable=True)
+@dataclass(init=False)
+class AfrStatus:
     """What the last step decided, for ECU_STATUS, the run recorder and XCP measurements."""
 
     t_s: float
@@ -35,6 +37,38 @@ class AfrStatus(NamedTuple):
     maf_valid: bool
     lambda_valid: bool
     adaptation_active: bool
+
+    def __init__(
+        self,
+        t_s: float,
+        mode: Mode,
+        lambda_reference: float,
+        lambda_measured: float | None,
+        lambda_estimate: float,
+        alpha_hat: float,
+        ethanol_percent: float,
+        phi_command: float,
+        pulse_ms: float,
+        fuel_mg: float,
+        speed_valid: bool,
+        maf_valid: bool,
+        lambda_valid: bool,
+        adaptation_active: bool,
+    ) -> None:
+        self.t_s = t_s
+        self.mode = mode
+        self.lambda_reference = lambda_reference
+        self.lambda_measured = lambda_measured
+        self.lambda_estimate = lambda_estimate
+        self.alpha_hat = alpha_hat
+        self.ethanol_percent = ethanol_percent
+        self.phi_command = phi_command
+        self.pulse_ms = pulse_ms
+        self.fuel_mg = fuel_mg
+        self.speed_valid = speed_valid
+        self.maf_valid = maf_valid
+        self.lambda_valid = lambda_valid
+        self.adaptation_active = adaptation_active
 
 
 @mypyc_attr(serializable=True)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import NamedTuple
 
 from mypy_extensions import mypyc_attr
 
@@ -36,7 +35,9 @@ class Mode(IntEnum):
     LIMP = 3
 
 
-class SensorInputs(NamedTuple):
+@mypyc_attr(serializable=True)
+@dataclass(init=False)
+class SensorInputs:
     """The validated inputs of one step; None means the signal is not valid now."""
 
     speed_rpm: float | None
@@ -45,8 +46,24 @@ class SensorInputs(NamedTuple):
     regen_requested: bool
     target_lambda: float | None
 
+    def __init__(
+        self,
+        speed_rpm: float | None,
+        air_g_per_s: float | None,
+        lambda_measured: float | None,
+        regen_requested: bool,
+        target_lambda: float | None,
+    ) -> None:
+        self.speed_rpm = speed_rpm
+        self.air_g_per_s = air_g_per_s
+        self.lambda_measured = lambda_measured
+        self.regen_requested = regen_requested
+        self.target_lambda = target_lambda
 
-class ModeDecision(NamedTuple):
+
+@mypyc_attr(serializable=True)
+@dataclass(init=False)
+class ModeDecision:
     mode: Mode
     closed_loop: bool
     adapt: bool
@@ -55,6 +72,26 @@ class ModeDecision(NamedTuple):
     speed_rpm: float
     air_g_per_s: float
     air_estimated: bool
+
+    def __init__(
+        self,
+        mode: Mode,
+        closed_loop: bool,
+        adapt: bool,
+        fuel_enabled: bool,
+        lambda_reference: float,
+        speed_rpm: float,
+        air_g_per_s: float,
+        air_estimated: bool,
+    ) -> None:
+        self.mode = mode
+        self.closed_loop = closed_loop
+        self.adapt = adapt
+        self.fuel_enabled = fuel_enabled
+        self.lambda_reference = lambda_reference
+        self.speed_rpm = speed_rpm
+        self.air_g_per_s = air_g_per_s
+        self.air_estimated = air_estimated
 
 
 @mypyc_attr(serializable=True)
