@@ -21,7 +21,11 @@ from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, SensorInp
 @mypyc_attr(serializable=True)
 @dataclass(init=False)
 class AfrStatus:
-    """What the last step decided, for ECU_STATUS, the run recorder and XCP measurements."""
+    """What the last step decided, for ECU_STATUS, the run recorder and XCP measurements.
+
+    Like the step's other records (SensorInputs, ModeDecision, FuelCommand, AfrStepResult): a
+    dataclass for equality and repr, with an __init__ of its own, which mypyc compiles (the
+    generated one, or a NamedTuple's __new__, would run as Python in every step)."""
 
     t_s: float
     mode: Mode
