@@ -110,21 +110,55 @@ def design_row(params: SpeedDesignParameters, speed_rpm: float) -> np.ndarray:
 
 @mypyc_attr(serializable=True)
 class GainTable:
-    """Designs at evenly spaced speeds from speed_min_rpm to speed_max_rpm (both included)."""
+    """Designs at evenly spaced speeds from speed_min_rpm to speed_max_rpm (both included).
 
-    def __init__(self, params: SpeedDesignParameters) -> None:
+    Eager (the default), every speed is designed at construction, so no step ever waits for a
+    design (the real-time service). Not eager, a cell is designed when a step first looks a speed
+    up in it, with the same numbers: for a replay, which visits a few of the cells (designing all
+    fifty takes about as long as the compiled loop of a 10-minute log)."""
+
+    def __init__(self, params: SpeedDesignParameters, eager: bool = True) -> None:
         span = params.speed_max_rpm - params.speed_min_rpm
         count = int(np.ceil(span / params.speed_step_rpm - 1e-9)) + 1
         self.sample_time_s = params.sample_time_s
         self.speeds_rpm = np.linspace(params.speed_min_rpm, params.speed_max_rpm, count)
-        self.rows = np.array([design_row(params, speed) for speed in self.speeds_rpm])
+        self._params = params
         self._speed_min = float(self.speeds_rpm[0])
         self._spacing = float(self.speeds_rpm[1] - self.speeds_rpm[0])
         self._last_cell = count - 2
+        self._rows: list[np.ndarray | None] = [None] * count
         # Per cell: the low row and the step to the high one, as floats (19 numpy element
         # operations cost more than 19 float multiply-adds on the 25 ms path).
-        self._low = [ScheduledGains.of_row([float(v) for v in row]) for row in self.rows[:-1]]
-        self._delta = [ScheduledGains.of_row([float(v) for v in row]) for row in np.diff(self.rows, axis=0)]
+        self._cells: list[tuple[ScheduledGains, ScheduledGains] | None] = [None] * (count - 1)
+        if eager:
+            for cell in range(count - 1):
+                self._design_cell(cell)
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Every speed's design, one packed row each (designing those not designed yet)."""
+        return np.array([self._row(i) for i in range(len(self.speeds_rpm))])
+
+    @property
+    def designed_speeds_rpm(self) -> list[float]:
+        """The speeds designed so far (all of them, eager)."""
+        return [
+            float(speed) for speed, row in zip(self.speeds_rpm, self._rows, strict=True) if row is not None
+        ]
+
+    def _row(self, i: int) -> np.ndarray:
+        row = self._rows[i]
+        if row is None:
+            row = self._rows[i] = design_row(self._params, self.speeds_rpm[i])
+        return row
+
+    def _design_cell(self, cell: int) -> tuple[ScheduledGains, ScheduledGains]:
+        low, high = self._row(cell), self._row(cell + 1)
+        pair = self._cells[cell] = (
+            ScheduledGains.of_row(low.tolist()),
+            ScheduledGains.of_row((high - low).tolist()),
+        )
+        return pair
 
     def __deepcopy__(self, memo: dict[int, object]) -> GainTable:
         """A designed table never changes (a new design is a new table): copies share it."""
@@ -135,4 +169,7 @@ class GainTable:
         position = (speed_rpm - self._speed_min) / self._spacing
         cell = min(max(int(position), 0), self._last_cell)
         weight = min(max(position - cell, 0.0), 1.0)
-        return _interpolated(self._low[cell], self._delta[cell], weight)
+        pair = self._cells[cell]
+        if pair is None:
+            pair = self._design_cell(cell)
+        return _interpolated(pair[0], pair[1], weight)

@@ -34,6 +34,8 @@ import numpy as np
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.control.from_calibration import speed_design_parameters
+from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.replay.comparison import LiveComparison, compare_live, mode_runs, pair_nearest
 from ecu_runtime.replay.following import ReplayWorld, follow_latched
 from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S, FeedInputStage, FrameFeed, ReleaseFeed
@@ -326,7 +328,10 @@ def _replay_world(
     )
     clock.on_advance = ReleaseFeed(feed, schedule.duration_s, progress)
     bus = ReplayBus(clock.now)
-    runtime = build_runtime(cal, bus, clock, db, inputs=lambda router: FeedInputStage(feed, router))
+    table = GainTable(speed_design_parameters(cal), eager=False)  # the cells the log's speeds visit
+    runtime = build_runtime(
+        cal, bus, clock, db, inputs=lambda router: FeedInputStage(feed, router), gain_table=table
+    )
     recorder = Recorder(runtime.afr, _no_truth, math.floor(schedule.duration_s / period) + 2, period)
     runtime.executive.tasks.append(recorder)
     if on_runtime is not None:

@@ -23,6 +23,7 @@ from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
 from ecu_runtime.control.from_calibration import build_controller
+from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.runtime.afr_task import AfrTask, SensorReader
 from ecu_runtime.runtime.clock import Clock, Idle
 from ecu_runtime.runtime.executive import Executive, InputStage, StepTask
@@ -177,11 +178,13 @@ def build_runtime(
     event_tasks: Sequence[EventTask] = (),
     grid: BusClockGrid | None = None,
     inputs: Callable[[FrameRouter], InputStage] | None = None,
+    gain_table: GainTable | None = None,
 ) -> Runtime:
     """With a `grid`, the releases lie on it and the sensor inputs are latched at them
     (`input_latch`): what `ecu-runtime run` does on SocketCAN, whose timestamps it is for.
     `inputs(router)`, if given, is the input stage in place of draining `bus` (a replay's, which
-    hands the router a log's frames); `bus` then only sends."""
+    hands the router a log's frames); `bus` then only sends. `gain_table`, if given, is the
+    controller's (designed for `cal`), else one is designed now, every speed at once."""
     db = db if db is not None else load_contract()
     config = validity if validity is not None else ValidityConfig()
     monitors = {
@@ -193,7 +196,7 @@ def build_runtime(
     transmit = functools.partial(send, bus)  # not a closure: a replay's checkpoint copies it with the bus
 
     afr = AfrTask(
-        controller=build_controller(cal),
+        controller=build_controller(cal, gain_table),
         modes=ModeManager(mode_settings(cal)),
         sensors=SensorReader(
             monitors["ENGINE_SPEED"], monitors["MAF"], monitors["LAMBDA"], monitors["LNT_REGEN_REQUEST"]

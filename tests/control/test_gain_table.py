@@ -55,3 +55,13 @@ def test_lookup_gives_the_gains_as_plain_floats_sliced_from_the_row(table):
     assert (gains.B, gains.Kf, gains.Kx) == (tuple(row[9:12]), tuple(row[12:15]), tuple(row[15:18]))
     assert gains.Ke == row[18]
     assert all(type(v) is float for v in gains.row)
+
+
+def test_a_table_designed_on_first_use_gives_the_eager_tables_numbers(table, params):
+    lazy = GainTable(params, eager=False)
+    assert lazy.designed_speeds_rpm == []
+    speeds = [1523.7, 1550.0, 1599.9, 100.0, 5800.0]
+    assert [lazy.lookup(s).row for s in speeds] == [table.lookup(s).row for s in speeds]
+    assert lazy.designed_speeds_rpm == [600.0, 700.0, 1500.0, 1600.0, 5400.0, 5500.0]  # three cells
+    assert np.array_equal(lazy.rows, table.rows)
+    assert len(lazy.designed_speeds_rpm) == len(table.designed_speeds_rpm) == 50
