@@ -38,10 +38,6 @@ _DIRECTION = np.zeros(256, dtype=bool)
 _DIRECTION[list(b"RTrt")] = True
 _DIGIT = np.zeros(256, dtype=bool)
 _DIGIT[list(b"0123456789")] = True
-_ODD_BYTE = np.zeros(256, dtype=bool)
-_ODD_BYTE[:0x20] = True  # tabs and other separators str.split() would also split on
-_ODD_BYTE[0x80:] = True  # not ASCII: python-can's text decoding decides
-_ODD_BYTE[ord("\n")] = False  # the line ends themselves (a CR is odd unless it ends a line)
 
 
 @dataclass(frozen=True)
@@ -81,13 +77,17 @@ def _gather(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tuple
 
 
 def _hex_values(padded: np.ndarray, starts: np.ndarray, digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The hexadecimal numbers of up to 15 digits at each start, and whether all were hex digits."""
-    rows, inside = _gather(padded, starts, digits)
-    codes = _HEX[rows].astype(np.int64)
-    good = ~((codes < 0) & inside).any(axis=1)
+    """The hexadecimal numbers of up to 15 digits at each start, and whether all were hex digits;
+    the rows of one digit count at a time, as one product with the powers of 16."""
     values = np.zeros(len(starts), dtype=np.int64)
-    for j in range(rows.shape[1]):
-        values = np.where(inside[:, j], values * 16 + codes[:, j], values)
+    good = np.ones(len(starts), dtype=bool)
+    for count in np.flatnonzero(np.bincount(digits)).tolist():
+        rows = np.flatnonzero(digits == count)
+        if count == 0:
+            continue
+        codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, count)[starts[rows]]].astype(np.int64)
+        good[rows] = (codes >= 0).all(axis=1)
+        values[rows] = codes @ (16 ** np.arange(count - 1, -1, -1, dtype=np.int64))
     return values, good
 
 
@@ -183,7 +183,10 @@ def _regular_fields(chars: np.ndarray, at: np.ndarray, starts: np.ndarray, ends:
         & (space2 - close <= FIELD_MAX)
         & (content_end - data_start <= FIELD_MAX)
     )
-    odd_bytes = np.flatnonzero(_ODD_BYTE[chars])
+    # Control bytes (tabs and the other separators str.split() also splits on) and bytes beyond
+    # ASCII (python-can's text decoding decides) make a line odd; a CR only where it ends one.
+    odd_bytes = np.flatnonzero((chars < 0x20) | (chars >= 0x80))
+    odd_bytes = odd_bytes[chars[odd_bytes] != ord("\n")]
     line_ending_cr = (chars[odd_bytes] == ord("\r")) & (at[odd_bytes + 1] == ord("\n"))
     ok &= ~_lines_holding(odd_bytes[~line_ending_cr], starts)
     return _Fields(
@@ -234,7 +237,9 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
         arbitration_id=ids & 0x1FFFFFFF,
         dlc=lengths,
         data=data,
-        channel=[channel_values[i] for i in inverse.tolist()],
+        channel=[channel_values[i] for i in inverse.tolist()]
+        if len(channel_values) > 1
+        else channel_values * len(ids),
         is_extended_id=id_digits > 3,
         is_remote_frame=np.zeros(len(ids), dtype=bool),
         is_error_frame=np.zeros(len(ids), dtype=bool),
@@ -250,19 +255,27 @@ def _seconds(stamps: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """Each row's number (digits and one point) as float() reads it: its digits as one integer N
     over 10**k, k the digits after the point. While N < 2**53 both are exact doubles and IEEE
     division rounds their quotient correctly, which is float()'s result too; rows of more digits
-    are converted as text (numpy's float parsing, slower)."""
-    digit = inside & (stamps != _POINT)
-    values = stamps.astype(np.int64) - ord("0")
-    n = np.zeros(len(stamps), dtype=np.int64)
-    for j in range(stamps.shape[1]):
-        n = np.where(digit[:, j], n * 10 + values[:, j], n)
+    are converted as text (numpy's float parsing, slower). The rows of one layout (width, point)
+    at a time, N as one product with the powers of ten."""
     width = inside.sum(axis=1)
-    decimals = width - np.argmax(stamps == _POINT, axis=1) - 1
-    exact = (width <= 19) & (n < 2**53)  # 18 digits and the point cannot overflow int64
-    seconds = n / 10.0**decimals
-    if not exact.all():
-        text = stamps[~exact]
-        seconds[~exact] = text.view(f"S{text.shape[1]}").ravel().astype(np.float64)
+    point = np.argmax(stamps == _POINT, axis=1)
+    layout = width * (stamps.shape[1] + 1) + point
+    seconds = np.empty(len(stamps))
+    text = np.zeros(len(stamps), dtype=bool)
+    for key in np.flatnonzero(np.bincount(layout)).tolist():
+        rows = np.flatnonzero(layout == key)
+        w, at = divmod(key, stamps.shape[1] + 1)
+        columns = [j for j in range(w) if j != at]
+        if len(columns) > 18:  # would overflow int64
+            text[rows] = True
+            continue
+        digits = stamps[rows][:, columns].astype(np.int64) - ord("0")
+        n = digits @ (10 ** np.arange(len(columns) - 1, -1, -1, dtype=np.int64))
+        seconds[rows] = n / 10.0 ** (w - at - 1)
+        text[rows] = n >= 2**53
+    if text.any():
+        rows = stamps[text]
+        seconds[text] = rows.view(f"S{rows.shape[1]}").ravel().astype(np.float64)
     return seconds
 
 
