@@ -1,5 +1,5 @@
 """Package build. With ECU_RUNTIME_COMPILE=1 the per-step path (`COMPILED_MODULES` of
-ecu_runtime/compiled.py) is compiled with mypyc, about twice as fast in the replay
+ecu_runtime/compiled.py) is compiled with mypyc, about three times as fast in the replay
 (bench/compiled_speedup.py); otherwise, and by default, the package is pure Python. The compiled
 modules are the same source, type-checked by mypy as they build (tools/test-compiled.sh)."""
 

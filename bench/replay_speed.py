@@ -206,7 +206,7 @@ def print_stages(stages: list[Timed], frames_per_step: float) -> None:
     if not stages:
         print("per-stage breakdown: pure Python only (compiled classes take no timing proxies)")
         return
-    print("per call in the instrumented replay-bus run (median, then mean with the load's spikes):")
+    print("per call in the instrumented replay-feed run (median, then mean with the load's spikes):")
     for stage in stages:
         us = np.asarray(stage.samples_ns) / 1000.0
         median = float(np.median(us))

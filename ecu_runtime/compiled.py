@@ -1,5 +1,5 @@
 """The per-step path that `ECU_RUNTIME_COMPILE=1 pip install .` compiles with mypyc (setup.py),
-and which of it runs compiled here. Compiled, the replay loop runs about twice as fast
+and which of it runs compiled here. Compiled, the replay loop runs about three times as fast
 (bench/compiled_speedup.py); the source is the same, type-checked by mypy as it builds."""
 
 from __future__ import annotations
