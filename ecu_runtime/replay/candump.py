@@ -60,11 +60,10 @@ class CandumpRead:
 
 def _first_at_or_after(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Per start, the first of `positions` at or after it (a value past every line if none)."""
+    if not len(positions):
+        return np.full(len(starts), 1 << 62)
     index = np.searchsorted(positions, starts)
-    found = index < len(positions)
-    return np.where(
-        found, positions[np.minimum(index, max(len(positions) - 1, 0))] if len(positions) else 0, 1 << 62
-    )
+    return np.where(index < len(positions), positions[np.minimum(index, len(positions) - 1)], 1 << 62)
 
 
 def _gather(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +130,8 @@ def read_candump(raw: bytes) -> CandumpRead:
     if read:
         keys = np.concatenate((line_numbers[~odd], [line.line_number for line in read]))
         order = np.argsort(keys, kind="stable")
-        table = FrameTable.concatenate([table, *(line.table for line in read if line.table)]).take(order)
+        parsed_alone = [line.table for line in read if line.table is not None]
+        table = FrameTable.concatenate([table, *parsed_alone]).take(order)
     return CandumpRead(table, odd_lines)
 
 
@@ -306,7 +306,7 @@ def _channel(name: str) -> str | int:
 def _odd_line(line_number: int, raw_line: bytes) -> OddLine:
     text = raw_line.decode("utf-8", errors="replace")
     try:
-        messages = list(CanutilsLogReader(io.StringIO(text)))
+        messages = list(CanutilsLogReader(io.StringIO(text, newline=None)))  # newlines as in a file
     except (ValueError, IndexError, KeyError, TypeError) as exc:
         return OddLine(line_number, text.strip()[:200], None, f"{type(exc).__name__}: {exc}")
     return OddLine(line_number, text.strip()[:200], FrameTable.from_messages(messages), None)

@@ -389,9 +389,8 @@ def _drop_safe_last_command(frames: SortedFrames, db: cantools.database.Database
     n = len(commands)
     if n < 2:
         return False
-    modes = decode_columns(db.get_message_by_name("INJECTOR_CMD"), commands.take(np.arange(n - 2, n))).values[
-        "Mode"
-    ]
+    last_two = commands.take(np.arange(n - 2, n))
+    modes = decode_columns(db.get_message_by_name("INJECTOR_CMD"), last_two).values["Mode"]
     if len(modes) == 2 and modes[1] == Mode.LIMP and modes[0] != Mode.LIMP:
         frames.ecu["INJECTOR_CMD"] = commands.take(np.arange(n - 1))
         return True
