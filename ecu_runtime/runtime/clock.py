@@ -11,6 +11,9 @@ handle what arrives. The real-time clock spends its sleep in it, so frames are t
 tasks such as the knock task answer) as they arrive instead of at the next release; the
 simulated clock ignores it, because in lockstep nothing arrives between releases that the drain
 at the release does not see.
+
+Compiled (mypyc), both stay copyable (a replay's checkpoints copy the simulated clock) and open to
+subclasses in interpreted code (a test's late-waking clock).
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from typing import Protocol
+
+from mypy_extensions import mypyc_attr
 
 Idle = Callable[[float], None]
 
@@ -32,6 +37,7 @@ class Clock(Protocol):
         ...
 
 
+@mypyc_attr(serializable=True, allow_interpreted_subclasses=True)
 class RealTimeClock:
     """Monotonic wall time with absolute-deadline waits: sleep, then a short spin."""
 
@@ -51,6 +57,7 @@ class RealTimeClock:
             pass
 
 
+@mypyc_attr(serializable=True, allow_interpreted_subclasses=True)
 class SimulatedClock:
     """Simulated time that moves only when waited on; `on_advance(t)` runs the co-simulation to t."""
 
