@@ -327,7 +327,7 @@ def _replay_world(
         schedule.horizons_s,
     )
     clock.on_advance = ReleaseFeed(feed, schedule.duration_s, progress)
-    bus = ReplayBus(clock.now)
+    bus = ReplayBus(clock)
     table = GainTable(speed_design_parameters(cal), eager=False)  # the cells the log's speeds visit
     runtime = build_runtime(
         cal, bus, clock, db, inputs=lambda router: FeedInputStage(feed, router), gain_table=table

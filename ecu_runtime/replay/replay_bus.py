@@ -5,18 +5,20 @@ stage (`frame_feed`)."""
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
 
 import can
 
+from ecu_runtime.runtime.clock import SimulatedClock
+
 
 class ReplayBus(can.BusABC):
-    def __init__(self, now: Callable[[], float]) -> None:
-        """`now` is the simulated clock that stamps what the runtime sends."""
+    def __init__(self, clock: SimulatedClock) -> None:
+        """`clock` stamps what the runtime sends. The clock, not its bound `now`: a compiled
+        clock's bound method is a builtin, which a checkpoint's deepcopy would not rebind."""
         super().__init__(channel="replay")
         self.channel_info = "replay of a recorded log"
         self.sent: list[can.Message] = []
-        self.now = now
+        self.clock = clock
 
     def __deepcopy__(self, memo: dict[int, object]) -> ReplayBus:
         """A checkpoint's bus (`following`): what was sent so far is copied as a list of the
@@ -24,7 +26,7 @@ class ReplayBus(can.BusABC):
         twin = copy.copy(self)
         memo[id(self)] = twin
         twin.sent = list(self.sent)
-        twin.now = copy.deepcopy(self.now, memo)
+        twin.clock = copy.deepcopy(self.clock, memo)
         return twin
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
@@ -34,5 +36,5 @@ class ReplayBus(can.BusABC):
         return None, True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        msg.timestamp = self.now()
+        msg.timestamp = self.clock.now()
         self.sent.append(msg)

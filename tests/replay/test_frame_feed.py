@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import can
 import pytest
 
@@ -83,10 +85,23 @@ def test_standard_data_frames_reach_the_monitors_as_id_and_payload_the_rest_as_m
 
 def test_sent_frames_are_kept_with_the_simulated_time():
     clock = SimulatedClock()
-    bus = ReplayBus(clock.now)
+    bus = ReplayBus(clock)
     clock.wait_until(0.075)
     msg = can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False)
     bus.send(msg)
     assert bus.sent == [msg] and msg.timestamp == 0.075
     assert bus.recv(timeout=0.0) is None
     bus.shutdown()
+
+
+def test_a_checkpoints_bus_stamps_with_the_checkpoints_clock():
+    """Copied together (a replay's checkpoint), the bus follows its own clock, compiled or not."""
+    clock = SimulatedClock()
+    bus = ReplayBus(clock)
+    clock_copy, bus_copy = copy.deepcopy((clock, bus))
+    clock_copy.wait_until(0.5)
+    msg = can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False)
+    bus_copy.send(msg)
+    assert msg.timestamp == 0.5 and bus.sent == [] and clock.now() == 0.0
+    bus.shutdown()
+    bus_copy.shutdown()
