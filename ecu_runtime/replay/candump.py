@@ -81,9 +81,9 @@ def _hex_values(padded: np.ndarray, starts: np.ndarray, digits: np.ndarray) -> t
     values = np.zeros(len(starts), dtype=np.int64)
     good = np.ones(len(starts), dtype=bool)
     for count in np.flatnonzero(np.bincount(digits)).tolist():
-        rows = np.flatnonzero(digits == count)
         if count == 0:
             continue
+        rows = np.flatnonzero(digits == count)
         codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, count)[starts[rows]]].astype(np.int64)
         good[rows] = (codes >= 0).all(axis=1)
         values[rows] = codes @ (16 ** np.arange(count - 1, -1, -1, dtype=np.int64))
@@ -285,9 +285,9 @@ def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tu
     data: list[bytes] = [b""] * len(starts)
     good = np.ones(len(starts), dtype=bool)
     for length in np.unique(lengths).tolist():
-        rows = np.flatnonzero(lengths == length)
         if length == 0:
             continue
+        rows = np.flatnonzero(lengths == length)
         codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, 2 * length)[starts[rows]]]
         good[rows] = ~(codes < 0).any(axis=1)
         blob = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8).tobytes()

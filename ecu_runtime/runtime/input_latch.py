@@ -112,11 +112,11 @@ class BusClockGrid:
         """Index on the bus clock of the last grid point a guard or more before executive time
         `now_s`, the one the release there takes its inputs up to (a step woken at its release may
         read a clock a hair below it, hence the resolution's slack)."""
-        return (round(now_s * 1e9) + self.offset_ns - self.guard_ns + RESOLUTION_NS) // self.period_ns
+        return int(self.points(np.array([now_s]))[0])
 
     def points(self, times_s: np.ndarray) -> np.ndarray:
-        """`point` of each of an array of times (int64; exact, as Python's round, for the ns of
-        any time below 2^63: a float that large is a whole number already)."""
+        """`point` of each of an array of times (int64), the one formula for the live latch and
+        the replay's dating of its releases (the times' nanoseconds rounded half to even)."""
         ns = np.round(np.asarray(times_s, dtype=np.float64) * 1e9).astype(np.int64)
         return (ns + self.offset_ns - self.guard_ns + RESOLUTION_NS) // self.period_ns
 
