@@ -20,11 +20,13 @@ replay is also compared with it (`comparison`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
+import gc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -234,6 +236,34 @@ def replay_offline(
     the log took its inputs, if its commands are logged, and `input_guard_s` how long after its
     grid points a latched one ran its releases (`ecu-runtime run --input-guard-ms`).
     """
+    with _collector_paused():
+        return _replay(cal, log, db, progress, on_runtime, live, input_guard_s)
+
+
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """The cyclic garbage collector off, then as it was. A replay makes no reference cycles
+    (tested, the checkpoints of stalls included), so the collector would find nothing; but its
+    collections run on the count of live objects made, and a replay keeps every frame it sends:
+    they would traverse a growing heap, a quarter of the replay loop's time."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _replay(
+    cal: Calibration,
+    log: LogContents,
+    db: cantools.database.Database | None,
+    progress: Callable[[float], None] | None,
+    on_runtime: Callable[[Runtime], None] | None,
+    live: LiveInputs,
+    input_guard_s: float,
+) -> ReplayResult:
     db = db if db is not None else load_contract()
     period = cal.plant.sample_time_s
     frames = sort_frames(log.table, db, cal)

@@ -7,6 +7,8 @@ agree to the DBC's quantisation of HIL_TRUTH (1e-4 in α and λ).
 
 from __future__ import annotations
 
+import dataclasses
+import gc
 from pathlib import Path
 from typing import Any
 
@@ -250,6 +252,31 @@ def test_a_step_that_stalled_past_the_next_release_is_read_from_its_command(
     monkeypatch.setattr(following, "same_command", lambda replayed, live: True)
     as_dated = replay_offline(calibration, read_log(capture.path))
     assert as_dated.comparison.command_agreement < 0.999
+
+
+def test_the_replay_runs_without_the_cyclic_collector_and_makes_no_cycles(
+    calibration: Calibration, tmp_path: Path
+):
+    """The collector is paused for a replay (its collections would traverse every frame the
+    replay keeps) and restored after, also when the replay fails; pausing loses no memory
+    because the replay, the checkpoints of stalls and their discarding included, leaves no
+    reference cycles for it to find."""
+    capture = capture_scenario(
+        calibration,
+        hil_sim.load_scenario(str(SCENARIO)),
+        tmp_path / "stalled-before-sending.log",
+        send_delay_s=lambda k: STALLS_BEFORE_SENDING.get(k, 0.0),
+    )
+    log = read_log(capture.path)
+    collecting: list[bool] = []
+    gc.collect()
+    replayed = replay_offline(calibration, log, on_runtime=lambda runtime: collecting.append(gc.isenabled()))
+    assert gc.collect() == 0, "objects only the cyclic collector could free"
+    assert collecting == [False] and gc.isenabled()
+    assert replayed.comparison.command_agreement == 1.0, "the stalls were read from checkpoints"
+    with pytest.raises(ValueError, match="no frames"):
+        replay_offline(calibration, dataclasses.replace(log, table=log.table.take(np.zeros(0, dtype=int))))
+    assert gc.isenabled()
 
 
 @pytest.mark.parametrize("guard_s", [DEFAULT_GUARD_S, 0.0])
