@@ -3,8 +3,9 @@
 python-can's `CanutilsLogReader` takes 5-12 µs a line (a Python loop over the data's hex pairs,
 then a Message); a 10-minute rig log of 240 000 lines is 1.5-3 s of it, where a 1000x replay has
 0.6 s for everything. Here the whole file is one byte array: the line bounds, the field bounds
-(the parentheses, the two spaces, the ``#``) and the hex digits are found and converted for all
-lines at once, and only the payloads become Python objects (one bytes object per frame).
+(the closing parenthesis and the space after the channel searched for, the other separators
+checked where the layout puts them) and the hex digits are found and converted for all lines at
+once, and only the payloads become Python objects (one bytes object per frame).
 
 The lines this parses are the regular ones, ``(SECONDS) CHANNEL ID#HEX`` with an optional
 `` R``/`` T`` direction, an FD frame ``ID##FHEX``, a 3-digit standard or 8-digit extended id,
@@ -29,8 +30,6 @@ for _digit in b"0123456789":
 for _digit in b"abcdef":
     _HEX[_digit] = _digit - ord("a") + 10
     _HEX[_digit - 32] = _digit - ord("a") + 10
-_DECIMAL = np.zeros(256, dtype=bool)
-_DECIMAL[list(b"0123456789.")] = True
 _SPACE, _HASH, _OPEN, _CLOSE, _POINT = (ord(c) for c in " #().")
 FIELD_MAX = 160
 """Bytes a field may span here (an FD frame's 64 data bytes are 128): longer lines are odd."""
@@ -66,13 +65,13 @@ def _first_at_or_after(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return np.where(index < len(positions), positions[np.minimum(index, len(positions) - 1)], 1 << 62)
 
 
-def _gather(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _gather(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> np.ndarray:
     """Rows of `padded[start:start + width]` (widths up to FIELD_MAX), zero-padded to the widest
-    (an 'S' array's padding), and where each row holds its own bytes."""
+    (an 'S' array's padding)."""
     width = int(widths.max()) if len(widths) else 0
     windows = np.lib.stride_tricks.sliding_window_view(padded, width)
     inside = np.arange(width)[None, :] < widths[:, None]
-    return np.where(inside, windows[starts], 0).astype(np.uint8), inside
+    return np.where(inside, windows[starts], 0).astype(np.uint8)
 
 
 def _hex_values(padded: np.ndarray, starts: np.ndarray, digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,6 +89,16 @@ def _hex_values(padded: np.ndarray, starts: np.ndarray, digits: np.ndarray) -> t
     return values, good
 
 
+def _marked(chars: np.ndarray) -> np.ndarray:
+    """Where the bytes lie that lines and their layout are found by: line ends, the separators
+    searched for (space, closing parenthesis) and those that make a line odd (control bytes,
+    bytes beyond ASCII); one pass, as comparisons (a 256-entry table lookup is slower here)."""
+    marks = chars <= ord(" ")
+    marks |= chars >= 0x80
+    marks |= chars == _CLOSE
+    return np.flatnonzero(marks)
+
+
 def _lines_holding(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Per line (by its start), whether one of the sorted `positions` lies on it."""
     hit = np.zeros(len(starts), dtype=bool)
@@ -101,7 +110,9 @@ def _lines_holding(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
 def read_candump(raw: bytes) -> CandumpRead:
     """Every frame of a candump log's bytes; see the module docstring for which lines are parsed here."""
     chars = np.frombuffer(raw, dtype=np.uint8)
-    newlines = np.flatnonzero(chars == ord("\n"))
+    marked = _marked(chars)
+    kinds = chars[marked]
+    newlines = marked[kinds == ord("\n")]
     starts = np.concatenate(([0], newlines + 1)).astype(np.int64)
     ends = np.concatenate((newlines, [len(chars)])).astype(np.int64)
     if raw.endswith(b"\n"):
@@ -116,7 +127,7 @@ def read_candump(raw: bytes) -> CandumpRead:
         not raw[a:b].strip() for a, b in zip(starts[maybe_blank], ends[maybe_blank], strict=True)
     ]
     starts, ends, line_numbers = starts[~blank], ends[~blank], line_numbers[~blank]
-    fields = _regular_fields(chars, at, starts, ends)
+    fields = _regular_fields(chars, at, starts, ends, marked, kinds)
     table, parsed = _table(at, fields)
     odd = ~fields.ok
     odd[np.flatnonzero(fields.ok)[~parsed]] = True
@@ -151,50 +162,53 @@ class _Fields:
     """The direction letter's byte (``R``/``T``, any case), 0 without one."""
 
 
-def _regular_fields(chars: np.ndarray, at: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> _Fields:
+def _regular_fields(
+    chars: np.ndarray,
+    at: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    marked: np.ndarray,
+    kinds: np.ndarray,
+) -> _Fields:
     """Where each line's fields lie, and whether the line is laid out as a regular one; `at`
-    is `chars` with zero bytes appended (to look past the end)."""
-    n_chars = len(chars)
-
-    def first(byte: int, after: np.ndarray) -> np.ndarray:
-        return _first_at_or_after(np.flatnonzero(chars == byte), np.minimum(after, n_chars))
-
-    close = first(_CLOSE, starts)
-    space1 = first(_SPACE, starts)
-    space2 = first(_SPACE, space1 + 1)
-    hash_ = first(_HASH, space2 + 1)
-    space3 = first(_SPACE, space2 + 1)
+    is `chars` with zero bytes appended (to look past the end), `marked` the positions of
+    `_marked` bytes and `kinds` those bytes. Only the closing parenthesis and the space after
+    the channel are searched for; the other separators must sit where the layout puts them,
+    and what lies between is checked as it is converted (`_table`), so a stray separator there
+    makes the line odd too."""
+    close = _first_at_or_after(marked[kinds == _CLOSE], starts)
+    close_at = np.minimum(close, len(chars))
+    channel_end = _first_at_or_after(marked[kinds == _SPACE], close_at + 2)
+    id_end = np.minimum(channel_end, len(chars))
+    id_digits = np.where(at[id_end + 4] == _HASH, 3, np.where(at[id_end + 9] == _HASH, 8, 0))
+    hash_ = id_end + 1 + id_digits
     direction_byte = at[np.maximum(ends - 1, 0)]
     has_direction = (
         (ends - starts >= 2) & (at[np.maximum(ends - 2, 0)] == _SPACE) & _DIRECTION[direction_byte]
     )
     content_end = np.where(has_direction, ends - 2, ends)
-    ok = (at[starts] == _OPEN) & (close + 1 == space1) & (close > starts + 2)
-    ok &= (space2 > space1 + 1) & (space2 + 1 < hash_) & (hash_ < content_end)
-    ok &= np.where(has_direction, space3 == content_end, space3 >= content_end)
-    id_digits = hash_ - space2 - 1
-    ok &= (id_digits == 3) | (id_digits == 8)
-    fd = ok & (at[np.minimum(hash_ + 1, n_chars)] == _HASH)
+    ok = (at[starts] == _OPEN) & (close > starts + 2) & (at[close_at + 1] == _SPACE)
+    ok &= (channel_end > close + 2) & (id_digits > 0) & (hash_ < content_end)
+    fd = ok & (at[hash_ + 1] == _HASH)
     data_start = np.where(fd, hash_ + 3, hash_ + 1)
-    ok &= np.where(fd, _DIGIT[at[np.minimum(hash_ + 2, n_chars)]], True)  # python-can: int(flag)
+    ok &= np.where(fd, _DIGIT[at[hash_ + 2]], True)  # python-can: int(flag)
     ok &= (data_start <= content_end) & ((content_end - data_start) % 2 == 0)
     ok &= (
         (close - starts <= FIELD_MAX)
-        & (space2 - close <= FIELD_MAX)
+        & (channel_end - close <= FIELD_MAX)
         & (content_end - data_start <= FIELD_MAX)
     )
     # Control bytes (tabs and the other separators str.split() also splits on) and bytes beyond
     # ASCII (python-can's text decoding decides) make a line odd; a CR only where it ends one.
-    odd_bytes = np.flatnonzero((chars < 0x20) | (chars >= 0x80))
-    odd_bytes = odd_bytes[chars[odd_bytes] != ord("\n")]
+    odd_bytes = marked[((kinds < 0x20) | (kinds >= 0x80)) & (kinds != ord("\n"))]
     line_ending_cr = (chars[odd_bytes] == ord("\r")) & (at[odd_bytes + 1] == ord("\n"))
     ok &= ~_lines_holding(odd_bytes[~line_ending_cr], starts)
     return _Fields(
         ok,
         starts,
         close,
-        space2,
-        space2 + 1,
+        channel_end,
+        channel_end + 1,
         id_digits,
         fd,
         data_start,
@@ -211,12 +225,9 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
     if not rows.any():
         return FrameTable.from_messages([]), np.zeros(0, dtype=bool)
     starts, close = f.starts[rows], f.close[rows]
-    stamps, inside = _gather(chars, starts + 1, close - starts - 1)
-    parsed = ~(inside & ~_DECIMAL[stamps]).any(axis=1) & ((stamps == _POINT).sum(axis=1) == 1)
-    stamps[~parsed] = ord("0")
-    timestamp = _seconds(stamps, inside)
+    timestamp, parsed = _seconds(chars, starts + 1, close - starts - 1)
     channel_start = close + 2
-    names, _ = _gather(chars, channel_start, f.channel_end[rows] - channel_start)
+    names = _gather(chars, channel_start, f.channel_end[rows] - channel_start)
     if (names == names[0]).all():  # one channel, the usual case: no sorting of names
         channel_values = [_channel(names[0].tobytes().rstrip(b"\0").decode())]
         inverse = np.zeros(len(names), dtype=np.int64)
@@ -251,32 +262,33 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
     return table, parsed
 
 
-def _seconds(stamps: np.ndarray, inside: np.ndarray) -> np.ndarray:
-    """Each row's number (digits and one point) as float() reads it: its digits as one integer N
-    over 10**k, k the digits after the point. While N < 2**53 both are exact doubles and IEEE
-    division rounds their quotient correctly, which is float()'s result too; rows of more digits
-    are converted as text (numpy's float parsing, slower). The rows of one layout (width, point)
-    at a time, N as one product with the powers of ten."""
-    width = inside.sum(axis=1)
-    point = np.argmax(stamps == _POINT, axis=1)
-    layout = width * (stamps.shape[1] + 1) + point
-    seconds = np.empty(len(stamps))
-    text = np.zeros(len(stamps), dtype=bool)
-    for key in np.flatnonzero(np.bincount(layout)).tolist():
-        rows = np.flatnonzero(layout == key)
-        w, at = divmod(key, stamps.shape[1] + 1)
-        columns = [j for j in range(w) if j != at]
-        if len(columns) > 18:  # would overflow int64
-            text[rows] = True
-            continue
-        digits = stamps[rows][:, columns].astype(np.int64) - ord("0")
-        n = digits @ (10 ** np.arange(len(columns) - 1, -1, -1, dtype=np.int64))
-        seconds[rows] = n / 10.0 ** (w - at - 1)
-        text[rows] = n >= 2**53
-    if text.any():
-        rows = stamps[text]
-        seconds[text] = rows.view(f"S{rows.shape[1]}").ravel().astype(np.float64)
-    return seconds
+def _seconds(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each stamp (the `widths` bytes at `starts`) as float() reads it, and whether it is plain
+    digits with one point (the others are python-can's to read). Its digits are one integer N
+    over 10**k, k the digits after the point, N the product of the digits with the powers of ten
+    in doubles: below 2**53 every partial sum is an exact integer, so it is N, and IEEE division
+    rounds N / 10**k correctly, which is float()'s result too. A product of 2**53 or more (it
+    cannot come out below) is converted as text (numpy's float parsing, slower). The stamps of
+    one layout (width, point) at a time."""
+    seconds = np.zeros(len(starts))
+    good = np.zeros(len(starts), dtype=bool)
+    for width in np.flatnonzero(np.bincount(widths)).tolist():
+        rows = np.flatnonzero(widths == width)
+        codes = np.lib.stride_tricks.sliding_window_view(padded, width)[starts[rows]]
+        points = np.argmax(codes == _POINT, axis=1)
+        for point in np.flatnonzero(np.bincount(points)).tolist():
+            mine = points == point
+            group, stamps = (rows, codes) if mine.all() else (rows[mine], codes[mine])
+            columns = [j for j in range(width) if j != point]
+            digits = stamps[:, columns] - np.uint8(ord("0"))  # uint8: the other bytes wrap past 9
+            valid = (stamps[:, point] == _POINT) & (digits < 10).all(axis=1)
+            good[group] = valid
+            n = digits.astype(np.float64) @ (10.0 ** np.arange(len(columns) - 1, -1, -1))
+            seconds[group] = n / 10.0 ** (width - point - 1)
+            as_text = valid & (n >= 2**53)
+            if as_text.any():
+                seconds[group[as_text]] = stamps[as_text].view(f"S{width}").ravel().astype(np.float64)
+    return seconds, good
 
 
 def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[list[bytes], np.ndarray]:
@@ -284,14 +296,14 @@ def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tu
     the rows of one length at a time, each as one block of windows."""
     data: list[bytes] = [b""] * len(starts)
     good = np.ones(len(starts), dtype=bool)
-    for length in np.unique(lengths).tolist():
+    for length in np.flatnonzero(np.bincount(lengths)).tolist():
         if length == 0:
             continue
         rows = np.flatnonzero(lengths == length)
         codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, 2 * length)[starts[rows]]]
         good[rows] = ~(codes < 0).any(axis=1)
-        blob = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8).tobytes()
-        pieces = [blob[i : i + length] for i in range(0, len(blob), length)]
+        octets = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8)
+        pieces = octets.view(f"V{length}").ravel().tolist()  # bytes objects, trailing zeros kept
         if len(rows) == len(starts):
             return pieces, good
         for row, piece in zip(rows.tolist(), pieces, strict=True):

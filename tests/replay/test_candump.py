@@ -122,3 +122,32 @@ def test_messages_are_python_cans(tmp_path: Path):
     for a, b in zip(mine, theirs, strict=True):
         assert a.equals(b, timestamp_delta=None) and a.timestamp == b.timestamp
         assert (a.channel, a.is_rx, a.dlc) == (b.channel, b.is_rx, b.dlc)
+
+
+def test_lines_mutated_at_random_read_as_the_python_can_path(tmp_path: Path):
+    """Regular lines with a byte inserted, removed or replaced (separators, hex and other
+    characters, anywhere): each is either still parsed with array operations exactly as
+    python-can reads it, or handed to python-can; the file reads as python-can's path reads it."""
+    rng = np.random.default_rng(11)
+    alphabet = list(" #().\trRtT0aF9gx\u00e4")
+    lines = []
+    for k in range(3000):
+        line = list(REGULAR[k % len(REGULAR)])
+        at = int(rng.integers(len(line) + 1))
+        what = rng.integers(3)
+        if what == 0:
+            line.insert(at, str(rng.choice(alphabet)))
+        elif at < len(line):
+            if what == 1:
+                del line[at]
+            else:
+                line[at] = str(rng.choice(alphabet))
+        lines.append("".join(line))
+    path = tmp_path / "mutated.log"
+    path.write_bytes("\n".join(lines).encode())
+    fast = read_log(path)
+    slow = _read_with_python_can(path)
+    assert 0 < len(fast.skipped) < len(lines) // 2
+    assert [(s.where, s.text) for s in fast.skipped] == [(s.where, s.text) for s in slow.skipped]
+    order = np.argsort(slow.table.timestamp, kind="stable")
+    assert_same(fast.table, slow.table.take(order))
