@@ -228,7 +228,7 @@ def main() -> None:
         log = read_log(path)
         virtual_s, feed_s, replay_s, result, stages = time_replays(cal, log, args.runs)
         started = time.perf_counter()
-        write_log(Path(tmp) / "out.log", result.output_frames)
+        write_log(Path(tmp) / "out.log", result.output_frames.messages())
         write_s = time.perf_counter() - started
     sensor = len(sort_frames(log.table, load_contract()).sensor)
     span = float(log.table.timestamp[-1] - log.table.timestamp[0])

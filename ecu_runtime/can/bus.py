@@ -107,3 +107,23 @@ def send(bus: can.BusABC, msg: can.Message) -> bool:
         bus_counters(bus).send_errors += 1
         return False
     return True
+
+
+class Transmit(Protocol):
+    """How the runtime's tasks send a frame: its standard id, its payload and whether it is
+    CAN FD; False if it was not sent. A replay records the frames without a bus (no
+    `can.Message` per frame); live they go onto one (`BusTransmit`)."""
+
+    def __call__(self, frame_id: int, data: bytes, is_fd: bool) -> bool: ...
+
+
+class BusTransmit:
+    """`Transmit` onto a python-can bus, never raising (`send`)."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def __call__(self, frame_id: int, data: bytes, is_fd: bool) -> bool:
+        return send(
+            self.bus, can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=is_fd)
+        )

@@ -95,7 +95,7 @@ def _run_offline(args: argparse.Namespace) -> int:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         frames_path = args.out / f"replay.{args.frames_format}"
-        write_log(frames_path, result.output_frames)
+        write_log(frames_path, result.output_frames.messages())
         plots = plot_run(result.trace, f"replay of {args.log.name}, {summary['scheme']} scheme", args.out)
         summary["outputs"] = {"frames": str(frames_path), "plots": [str(p) for p in plots]}
         (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))

@@ -2,8 +2,9 @@
 
 `log_reader` reads any python-can log format and survives malformed records, `log_writer` writes
 one; `frames` sorts a log into what the runtime receives, the virtual engine's ground truth and
-the live ECU's own frames, and decodes columns of them; `replay_bus` hands the sensor frames to the
-runtime as simulated time passes; `offline` runs the replay and its metrics; `comparison` checks a
+the live ECU's own frames, and decodes columns of them; `frame_feed` hands the sensor frames to
+the runtime as simulated time passes and `sent_frames` keeps what it sends; `offline` runs the
+replay and its metrics; `comparison` checks a
 replay against the live ECU it was recorded from; `playback` puts a log's frames on a real bus in
 real time; `recording` writes a bus to a log; `capture` records an in-process closed loop, the
 reference for the replay tests and the benchmark; `progress` is the terminal progress bar.

@@ -23,7 +23,7 @@ import numpy as np
 
 from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.live_skips import LiveSkips
-from ecu_runtime.replay.replay_bus import ReplayBus
+from ecu_runtime.replay.sent_frames import SentFrames
 from ecu_runtime.runtime.app import Runtime
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.simulation.recorder import Recorder
@@ -35,7 +35,7 @@ class ReplayWorld:
 
     clock: SimulatedClock
     feed: FrameFeed
-    bus: ReplayBus
+    sent: SentFrames
     runtime: Runtime
     recorder: Recorder
     skips: LiveSkips | None
@@ -55,16 +55,14 @@ class ReplayWorld:
     def command_of(self, release: int, frame_id: int) -> bytes | None:
         """The payload of the frame `frame_id` the replay sent at `release`, if it sent one."""
         period = self.runtime.executive.period_s
-        for msg in reversed(self.bus.sent):
-            k = round(msg.timestamp / period)
+        sent = self.sent
+        for i in range(len(sent) - 1, -1, -1):
+            k = round(sent.times[i] / period)
             if k < release:
                 return None
-            if k == release and msg.arbitration_id == frame_id:
-                return bytes(msg.data)
+            if k == release and sent.ids[i] == frame_id:
+                return sent.data[i]
         return None
-
-    def discard(self) -> None:
-        self.bus.shutdown()
 
 
 def same_command(replayed: bytes | None, live: bytes) -> bool:
@@ -124,9 +122,6 @@ def _read_gap(
     before_m = world.checkpoint(shared) if gap_after_m else None
     world.run_before(m + 1)
     kept, next_gap = (before_m, m) if before_m is not None else (world, _next_gap(skips, m + 1))
-    unused = [saved]
-    if before_m is not None:
-        unused.append(world)
     if not same_command(world.command_of(m, frame_id), command):
         candidates = [r for r in range(m - 1, j, -1) if r not in skips.stalled_past]
         for n, stalled in enumerate(candidates):
@@ -135,16 +130,8 @@ def _read_gap(
             trial.run_before(j + 1)
             before_stall = trial.checkpoint(shared)
             trial.run_before(stalled + 1)
-            found = same_command(trial.command_of(stalled, frame_id), command)
-            if trial is not saved:
-                trial.discard()
-            if found:
-                unused.append(kept)
+            if same_command(trial.command_of(stalled, frame_id), command):
                 kept, next_gap = before_stall, stalled
                 live[stalled] = live.pop(m)
                 break
-            before_stall.discard()
-    for other in unused:
-        if other is not kept:
-            other.discard()
     return kept, next_gap

@@ -30,7 +30,6 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-import can
 import cantools
 import numpy as np
 
@@ -45,7 +44,7 @@ from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
 from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.log_reader import LogContents
-from ecu_runtime.replay.replay_bus import ReplayBus
+from ecu_runtime.replay.sent_frames import SentFrames
 from ecu_runtime.replay.stamps import logged_microseconds
 from ecu_runtime.runtime.app import Runtime, build_runtime
 from ecu_runtime.runtime.clock import SimulatedClock
@@ -78,8 +77,9 @@ class ReplayResult:
     """Log time of the replay's first release."""
     duration_s: float
     trace: Trace
-    output_frames: list[can.Message]
-    """What the runtime sent, stamped in the log's time base."""
+    output_frames: FrameTable
+    """What the runtime sent (transmitted frames on the log's sensor channel), stamped in the
+    log's time base."""
     timing: TimingSummary
     task_faults: int
     rx_counters: dict[str, dict[str, int]]
@@ -279,25 +279,19 @@ def _replay(
     schedule = release_schedule(frames, float(log.table.timestamp[-1]), period, live, input_guard_s)
     origin, duration = schedule.origin_s, schedule.duration_s
     world = _replay_world(cal, db, frames, schedule, period, on_runtime, progress)
-    try:
-        started = time.perf_counter()
-        if schedule.live_commands is not None:
-            shared = {id(o): o for o in (db, cal, progress, *db.messages)}
-            cmd_id = db.get_message_by_name("INJECTOR_CMD").frame_id
-            world = follow_latched(world, schedule.live_commands, cmd_id, shared)
-        else:
-            world.runtime.executive.run(duration_s=duration)
-        loop_wall = time.perf_counter() - started
-        if progress is not None:
-            progress(1.0)
-    finally:
-        world.discard()
-    runtime, recorder, bus, feed = world.runtime, world.recorder, world.bus, world.feed
+    started = time.perf_counter()
+    if schedule.live_commands is not None:
+        shared = {id(o): o for o in (db, cal, progress, *db.messages)}
+        cmd_id = db.get_message_by_name("INJECTOR_CMD").frame_id
+        world = follow_latched(world, schedule.live_commands, cmd_id, shared)
+    else:
+        world.runtime.executive.run(duration_s=duration)
+    loop_wall = time.perf_counter() - started
+    if progress is not None:
+        progress(1.0)
+    runtime, recorder, feed = world.runtime, world.recorder, world.feed
     timing = runtime.deadlines.summary()
-    channel = frames.sensor.channel[0]
-    for msg in bus.sent:
-        msg.timestamp += origin
-        msg.channel = channel
+    sent = world.sent.table(origin, frames.sensor.channel[0])
     truth = decode_columns(db.get_message_by_name("HIL_TRUTH"), frames.truth, origin)
     speed_message = db.get_message_by_name("ENGINE_SPEED")
     speed = decode_columns(
@@ -315,7 +309,7 @@ def _replay(
         origin_s=origin,
         duration_s=duration,
         trace=trace,
-        output_frames=bus.sent,
+        output_frames=sent,
         timing=timing,
         task_faults=runtime.executive.faults.count,
         rx_counters={name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
@@ -327,7 +321,7 @@ def _replay(
         truth_dropped=truth.dropped,
         metrics=metrics,
         runtime_metrics=runtime_side_metrics(trace),
-        comparison=_compare(frames, bus.sent, db, origin, period, schedule.live_commands),
+        comparison=_compare(frames, sent, db, origin, period, schedule.live_commands),
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
         live_inputs=live.value if len(frames.ecu["INJECTOR_CMD"]) else "none",
@@ -343,7 +337,7 @@ def _replay_world(
     on_runtime: Callable[[Runtime], None] | None,
     progress: Callable[[float], None] | None,
 ) -> ReplayWorld:
-    """The runtime of `build_runtime` fed the schedule's frames, sending on a replay bus, with the
+    """The runtime of `build_runtime` fed the schedule's frames, its frames kept as sent, with the
     recorder and, following a live ECU, its skips."""
     clock = SimulatedClock()
     sensor = frames.sensor
@@ -357,10 +351,16 @@ def _replay_world(
         schedule.horizons_s,
     )
     clock.on_advance = ReleaseFeed(feed, schedule.duration_s, progress)
-    bus = ReplayBus(clock)
+    sent = SentFrames(clock)
     table = GainTable(speed_design_parameters(cal), eager=False)  # the cells the log's speeds visit
     runtime = build_runtime(
-        cal, bus, clock, db, inputs=lambda router: FeedInputStage(feed, router), gain_table=table
+        cal,
+        None,
+        clock,
+        db,
+        inputs=lambda router: FeedInputStage(feed, router),
+        gain_table=table,
+        transmit=sent,
     )
     recorder = Recorder(runtime.afr, _no_truth, math.floor(schedule.duration_s / period) + 2, period)
     runtime.executive.tasks.append(recorder)
@@ -370,7 +370,7 @@ def _replay_world(
     if schedule.live_ran is not None:
         skips = LiveSkips(clock, schedule.live_ran, period)
         runtime.executive.tasks.append(skips)
-    return ReplayWorld(clock, feed, bus, runtime, recorder, skips)
+    return ReplayWorld(clock, feed, sent, runtime, recorder, skips)
 
 
 def _no_truth() -> TruthSample:
@@ -429,7 +429,7 @@ def _drop_safe_last_command(frames: SortedFrames, db: cantools.database.Database
 
 def _compare(
     frames: SortedFrames,
-    sent: list[can.Message],
+    sent: FrameTable,
     db: cantools.database.Database,
     origin: float,
     period: float,
@@ -450,10 +450,7 @@ def _compare(
     live_cmd = decode_columns(cmd, commands, origin)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:
-        ours = [m for m in sent if m.arbitration_id == message.frame_id]
-        stamps = np.fromiter((m.timestamp for m in ours), dtype=np.float64, count=len(ours))
-        payloads = [bytes(m.data) for m in ours]
-        return decode_columns(message, FrameTable.of_data(message.frame_id, stamps, payloads), origin)
+        return decode_columns(message, sent.take(sent.arbitration_id == message.frame_id), origin)
 
     return compare_live(
         live_cmd,

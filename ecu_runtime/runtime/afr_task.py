@@ -1,17 +1,16 @@
 """The 25 ms AFR task: validated CAN inputs → mode → controller step → INJECTOR_CMD.
 
-It owns no timing (the executive calls `on_step`) and no bus (it is handed a send function), so
+It owns no timing (the executive calls `on_step`) and no bus (it is handed a `Transmit`), so
 the same task runs in real time on SocketCAN and in lockstep on the virtual bus.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
-import can
 from mypy_extensions import mypyc_attr
 
+from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.validity import RxMessageMonitor
 from ecu_runtime.control.afr_controller import AfrController
@@ -109,7 +108,7 @@ class AfrTask:
         modes: ModeManager,
         sensors: SensorReader,
         injector_cmd: TxMessage,
-        send: Callable[[can.Message], bool],
+        send: Transmit,
     ) -> None:
         self.controller = controller
         self.modes = modes
@@ -126,16 +125,16 @@ class AfrTask:
         else:
             self.status = self._no_fuel(inputs, decision, now_s)
         s = self.status
-        self.send(
-            self.injector_cmd.frame(
-                {
-                    "Mode": int(s.mode),
-                    "InjectorPulse": s.pulse_ms,
-                    "FuelMass": s.fuel_mg,
-                    "PhiCommand": s.phi_command,
-                }
-            )
+        tx = self.injector_cmd
+        payload = tx.encode(
+            {
+                "Mode": int(s.mode),
+                "InjectorPulse": s.pulse_ms,
+                "FuelMass": s.fuel_mg,
+                "PhiCommand": s.phi_command,
+            }
         )
+        self.send(tx.frame_id, payload, tx.is_fd)
 
     def _run_controller(self, inputs: SensorInputs, decision: ModeDecision, now_s: float) -> AfrStatus:
         result = self.controller.step(

@@ -6,7 +6,6 @@ others. The same wiring serves `ecu-runtime run` (real time) and `ecu-runtime si
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -18,7 +17,7 @@ import cantools
 from mypy_extensions import mypyc_attr
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import FrameSink, bus_counters, drain, send
+from ecu_runtime.can.bus import BusTransmit, FrameSink, Transmit, bus_counters, drain
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
@@ -170,7 +169,7 @@ def mode_settings(cal: Calibration) -> ModeSettings:
 
 def build_runtime(
     cal: Calibration,
-    bus: can.BusABC,
+    bus: can.BusABC | None,
     clock: Clock,
     db: cantools.database.Database | None = None,
     validity: ValidityConfig | None = None,
@@ -179,12 +178,14 @@ def build_runtime(
     grid: BusClockGrid | None = None,
     inputs: Callable[[FrameRouter], InputStage] | None = None,
     gain_table: GainTable | None = None,
+    transmit: Transmit | None = None,
 ) -> Runtime:
     """With a `grid`, the releases lie on it and the sensor inputs are latched at them
     (`input_latch`): what `ecu-runtime run` does on SocketCAN, whose timestamps it is for.
     `inputs(router)`, if given, is the input stage in place of draining `bus` (a replay's, which
-    hands the router a log's frames); `bus` then only sends. `gain_table`, if given, is the
-    controller's (designed for `cal`), else one is designed now, every speed at once."""
+    hands the router a log's frames), and `transmit`, if given, where the tasks send in place of
+    `bus` (a replay's record of what it sent); with both, there is no bus. `gain_table`, if given,
+    is the controller's (designed for `cal`), else one is designed now, every speed at once."""
     db = db if db is not None else load_contract()
     config = validity if validity is not None else ValidityConfig()
     monitors = {
@@ -193,7 +194,10 @@ def build_runtime(
     }
     dispatcher = RxDispatcher({m.message.frame_id: m for m in monitors.values()})
 
-    transmit = functools.partial(send, bus)  # not a closure: a replay's checkpoint copies it with the bus
+    if transmit is None:
+        if bus is None:
+            raise ValueError("a runtime without a bus needs its transmit")
+        transmit = BusTransmit(bus)
 
     afr = AfrTask(
         controller=build_controller(cal, gain_table),
@@ -214,11 +218,13 @@ def build_runtime(
     router = FrameRouter(dispatcher, events, latch)
     stage: InputStage
     idle: Idle | None = None
-    if inputs is None:
+    if inputs is not None:
+        stage = inputs(router)
+    elif bus is not None:
         drained = CanInputStage(bus, router, clock.now)
         stage, idle = drained, drained.idle
     else:
-        stage = inputs(router)
+        raise ValueError("a runtime without a bus needs its input stage")
     executive = Executive(
         clock,
         cal.plant.sample_time_s,

@@ -22,6 +22,7 @@ import cantools
 import numpy as np
 
 from ecu_runtime.calibration.knock_section import KnockSection
+from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage, int16_block, physical_decoder, require_e2e_layout
 from ecu_runtime.can.e2e import CounterCheck, CounterResult, checksum_ok
 from ecu_runtime.knock import KnockDetector, KnockResult, KnockWindow, OperatingPoint, WindowAssembler
@@ -79,7 +80,7 @@ class KnockTask:
         self,
         section: KnockSection,
         db: cantools.database.Database,
-        send: Callable[[can.Message], bool],
+        send: Transmit,
         on_result: Callable[[KnockResult, float], None] | None = None,
         stopwatch: Callable[[], float] = time.perf_counter,
     ) -> None:
@@ -165,19 +166,18 @@ class KnockTask:
             self.counters.invalid_results += 1
         self.last_result = result
         blend = result.blend_fraction
-        self._send(
-            self._tx.frame(
-                {
-                    "CycleCounter": result.cycle,
-                    "Mfb75Angle": _or_nan(result.mfb75_deg),
-                    "KnockIntegral": _or_nan(result.knock_int),
-                    "BlendEstimate": math.nan if blend is None else 100.0 * blend,
-                    "BlendClass": result.blend_class or "SNA",
-                    "KnockValid": int(result.valid),
-                    "Mfb75Detected": int(result.mfb75_deg is not None),
-                }
-            )
+        payload = self._tx.encode(
+            {
+                "CycleCounter": result.cycle,
+                "Mfb75Angle": _or_nan(result.mfb75_deg),
+                "KnockIntegral": _or_nan(result.knock_int),
+                "BlendEstimate": math.nan if blend is None else 100.0 * blend,
+                "BlendClass": result.blend_class or "SNA",
+                "KnockValid": int(result.valid),
+                "Mfb75Detected": int(result.mfb75_deg is not None),
+            }
         )
+        self._send(self._tx.frame_id, payload, self._tx.is_fd)
         if self.on_result is not None:
             self.on_result(result, now_s)
 

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
-import can
 from mypy_extensions import mypyc_attr
 
+from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.control.adaptation import Scheme
 from ecu_runtime.runtime.afr_task import AfrTask
@@ -30,7 +28,7 @@ class StatusTask:
         afr: AfrTask,
         deadlines: DeadlineMonitor,
         ecu_status: TxMessage,
-        send: Callable[[can.Message], bool],
+        send: Transmit,
     ) -> None:
         self.afr = afr
         self.deadlines = deadlines
@@ -41,19 +39,19 @@ class StatusTask:
         s = self.afr.status
         if s is None:
             return
-        self.send(
-            self.ecu_status.frame(
-                {
-                    "Mode": int(s.mode),
-                    "AlphaHat": s.alpha_hat,
-                    "Scheme": SCHEME_CODES[self.afr.controller.adaptation_gains.scheme],
-                    "EthanolContent": min(max(s.ethanol_percent, 0.0), 100.0),
-                    "LambdaEstimate": min(max(s.lambda_estimate, 0.0), 4.0),
-                    "LambdaValid": int(s.lambda_valid),
-                    "MafValid": int(s.maf_valid),
-                    "SpeedValid": int(s.speed_valid),
-                    "AdaptationActive": int(s.adaptation_active),
-                    "DeadlineMisses": min(self.deadlines.overruns, DEADLINE_MISSES_MAX),
-                }
-            )
+        tx = self.ecu_status
+        payload = tx.encode(
+            {
+                "Mode": int(s.mode),
+                "AlphaHat": s.alpha_hat,
+                "Scheme": SCHEME_CODES[self.afr.controller.adaptation_gains.scheme],
+                "EthanolContent": min(max(s.ethanol_percent, 0.0), 100.0),
+                "LambdaEstimate": min(max(s.lambda_estimate, 0.0), 4.0),
+                "LambdaValid": int(s.lambda_valid),
+                "MafValid": int(s.maf_valid),
+                "SpeedValid": int(s.speed_valid),
+                "AdaptationActive": int(s.adaptation_active),
+                "DeadlineMisses": min(self.deadlines.overruns, DEADLINE_MISSES_MAX),
+            }
         )
+        self.send(tx.frame_id, payload, tx.is_fd)

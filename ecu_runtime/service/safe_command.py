@@ -81,4 +81,5 @@ def safe_command(afr: AfrTask, now_s: float) -> SafeCommand:
 def send_safe_command(afr: AfrTask, now_s: float) -> tuple[SafeCommand, bool]:
     """Build and send it through the task's own sender (E2E counter continues); True if sent."""
     command = safe_command(afr, now_s)
-    return command, afr.send(afr.injector_cmd.frame(command.signals()))
+    tx = afr.injector_cmd
+    return command, afr.send(tx.frame_id, tx.encode(command.signals()), tx.is_fd)

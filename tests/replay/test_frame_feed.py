@@ -10,7 +10,7 @@ import pytest
 from ecu_runtime.can.validity import RxDispatcher
 from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.frame_table import FrameTable
-from ecu_runtime.replay.replay_bus import ReplayBus
+from ecu_runtime.replay.sent_frames import SentFrames
 from ecu_runtime.runtime.app import FrameRouter
 from ecu_runtime.runtime.clock import SimulatedClock
 
@@ -85,23 +85,24 @@ def test_standard_data_frames_reach_the_monitors_as_id_and_payload_the_rest_as_m
 
 def test_sent_frames_are_kept_with_the_simulated_time():
     clock = SimulatedClock()
-    bus = ReplayBus(clock)
+    sent = SentFrames(clock)
     clock.wait_until(0.075)
-    msg = can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False)
-    bus.send(msg)
-    assert bus.sent == [msg] and msg.timestamp == 0.075
-    assert bus.recv(timeout=0.0) is None
-    bus.shutdown()
+    assert sent(0x100, bytes(range(8)), False) and sent(0x101, b"\x01\x02", True)
+    table = sent.table(origin_s=100.0, channel="vcan0")
+    assert table.timestamp.tolist() == [100.075, 100.075] and table.arbitration_id.tolist() == [0x100, 0x101]
+    assert table.data == [bytes(range(8)), b"\x01\x02"] and table.dlc.tolist() == [8, 2]
+    assert table.is_fd.tolist() == [False, True] and not table.is_rx.any() and table.channel == ["vcan0"] * 2
+    msg = table.message(0)
+    assert (msg.arbitration_id, bytes(msg.data), msg.is_rx) == (0x100, bytes(range(8)), False)
 
 
-def test_a_checkpoints_bus_stamps_with_the_checkpoints_clock():
-    """Copied together (a replay's checkpoint), the bus follows its own clock, compiled or not."""
+def test_a_checkpoints_record_stamps_with_the_checkpoints_clock():
+    """Copied together (a replay's checkpoint), the record follows its own clock, compiled or not,
+    and keeps what was sent before the copy."""
     clock = SimulatedClock()
-    bus = ReplayBus(clock)
-    clock_copy, bus_copy = copy.deepcopy((clock, bus))
+    sent = SentFrames(clock)
+    sent(0x100, bytes(8), False)
+    clock_copy, sent_copy = copy.deepcopy((clock, sent))
     clock_copy.wait_until(0.5)
-    msg = can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False)
-    bus_copy.send(msg)
-    assert msg.timestamp == 0.5 and bus.sent == [] and clock.now() == 0.0
-    bus.shutdown()
-    bus_copy.shutdown()
+    sent_copy(0x100, bytes(8), False)
+    assert sent_copy.times == [0.0, 0.5] and sent.times == [0.0] and clock.now() == 0.0

@@ -32,8 +32,7 @@ def test_the_knock_results_of_a_log_replay_exactly(tmp_path: Path):
     db = load_contract()
     knock_id = db.get_message_by_name("ECU_KNOCK").frame_id
     live = sort_frames(log.table, db).ecu["ECU_KNOCK"]
-    replayed = [bytes(m.data) for m in result.output_frames if m.arbitration_id == knock_id]
-    assert replayed == live.data
-    assert np.allclose(
-        [m.timestamp for m in result.output_frames if m.arbitration_id == knock_id], live.timestamp, atol=0.03
-    )
+    sent = result.output_frames
+    replayed = sent.take(sent.arbitration_id == knock_id)
+    assert replayed.data == live.data
+    assert np.allclose(replayed.timestamp, live.timestamp, atol=0.03)

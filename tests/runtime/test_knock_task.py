@@ -56,13 +56,14 @@ def window() -> tuple[np.ndarray, float]:
 
 
 def run(frames: list[can.Message]) -> tuple[KnockTask, list[dict]]:
-    sent: list[can.Message] = []
-    task = KnockTask(section(), DB, lambda msg: sent.append(msg) or True)
+    sent: list[tuple[int, bytes, bool]] = []
+    task = KnockTask(section(), DB, lambda *frame: sent.append(frame) or True)
     for k, frame in enumerate(frames):
         task.on_frame(frame, 0.001 * k)
     message = DB.get_message_by_name("ECU_KNOCK")
-    assert all(checksum_ok(message.frame_id, m.data) for m in sent)
-    return task, [decode(message, m.data) for m in sent]
+    assert all(frame_id == message.frame_id and is_fd == message.is_fd for frame_id, _, is_fd in sent)
+    assert all(checksum_ok(message.frame_id, data) for _, data, _ in sent)
+    return task, [decode(message, data) for _, data, _ in sent]
 
 
 def test_a_complete_window_gives_one_valid_result_with_mfb75_near_the_burst(window) -> None:

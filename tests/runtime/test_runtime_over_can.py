@@ -257,3 +257,10 @@ def test_failing_event_task_does_not_stop_the_afr_task(calibration):
     assert mode(runtime) is Mode.OPEN_LOOP
     for bus in buses:
         bus.shutdown()
+
+
+def test_a_runtime_without_a_bus_needs_its_input_stage_and_its_transmit(calibration):
+    with pytest.raises(ValueError, match="transmit"):
+        build_runtime(calibration, None, SimulatedClock(), DB)
+    with pytest.raises(ValueError, match="input stage"):
+        build_runtime(calibration, None, SimulatedClock(), DB, transmit=lambda *frame: True)
