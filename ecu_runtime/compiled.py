@@ -20,6 +20,7 @@ COMPILED_MODULES = (
     "ecu_runtime.control.tracker",
     "ecu_runtime.replay.frame_feed",
     "ecu_runtime.replay.live_skips",
+    "ecu_runtime.replay.sent_frames",
     "ecu_runtime.runtime.afr_task",
     "ecu_runtime.runtime.app",
     "ecu_runtime.runtime.clock",

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from can.io.canutils import CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI, CanutilsLogReader
 
-from ecu_runtime.replay.frame_table import FrameTable
+from ecu_runtime.replay.frame_table import FrameTable, objects
 
 _HEX = np.full(256, -1, dtype=np.int16)
 for _digit in b"0123456789":
@@ -248,9 +248,7 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
         arbitration_id=ids & 0x1FFFFFFF,
         dlc=lengths,
         data=data,
-        channel=[channel_values[i] for i in inverse.tolist()]
-        if len(channel_values) > 1
-        else channel_values * len(ids),
+        channel=objects(channel_values)[inverse],
         is_extended_id=id_digits > 3,
         is_remote_frame=np.zeros(len(ids), dtype=bool),
         is_error_frame=np.zeros(len(ids), dtype=bool),
@@ -291,10 +289,10 @@ def _seconds(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tupl
     return seconds, good
 
 
-def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[list[bytes], np.ndarray]:
-    """Each row's data bytes from the hex digits at its start, and whether all were hex digits;
-    the rows of one length at a time, each as one block of windows."""
-    data: list[bytes] = [b""] * len(starts)
+def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's data bytes (an object column of bytes) from the hex digits at its start, and
+    whether all were hex digits; the rows of one length at a time, each as one block of windows."""
+    data = np.full(len(starts), b"", dtype=object)
     good = np.ones(len(starts), dtype=bool)
     for length in np.flatnonzero(np.bincount(lengths)).tolist():
         if length == 0:
@@ -303,11 +301,10 @@ def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tu
         codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, 2 * length)[starts[rows]]]
         good[rows] = ~(codes < 0).any(axis=1)
         octets = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8)
-        pieces = octets.view(f"V{length}").ravel().tolist()  # bytes objects, trailing zeros kept
+        pieces = octets.view(f"V{length}").ravel().astype(object)  # bytes, trailing zeros kept
         if len(rows) == len(starts):
             return pieces, good
-        for row, piece in zip(rows.tolist(), pieces, strict=True):
-            data[row] = piece
+        data[rows] = pieces
     return data, good
 
 

@@ -2,7 +2,8 @@
 
 Building a python-can Message costs about a microsecond and a half, more than a 1000x replay has
 per frame for everything. So the replay keeps the frames as numpy columns (time, id, flags,
-length) plus one bytes object per payload, selects and decodes them with array operations, and
+length, and object columns of payloads and channels), selects and decodes them with array
+operations, and
 makes Messages only for what needs them (`messages`: a real-time playback, error frames fed to
 the runtime). The columns hold what python-can's readers give (`from_messages` and `messages`
 convert both ways without loss).
@@ -12,14 +13,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from operator import attrgetter, itemgetter
-from typing import TypeVar
+from operator import attrgetter
 
 import can
 import numpy as np
 
 Channel = str | int | None
-T = TypeVar("T")
 
 FLAGS = (
     "is_extended_id",
@@ -40,8 +39,10 @@ class FrameTable:
     """int64."""
     dlc: np.ndarray
     """int64: python-can's dlc (the data length; a remote frame's requested length)."""
-    data: list[bytes]
-    channel: list[Channel]
+    data: np.ndarray
+    """object: one bytes object per frame."""
+    channel: np.ndarray
+    """object: each frame's `Channel`."""
     is_extended_id: np.ndarray
     is_remote_frame: np.ndarray
     is_error_frame: np.ndarray
@@ -63,8 +64,8 @@ class FrameTable:
             timestamp=np.array(timestamp, dtype=np.float64).reshape(n),
             arbitration_id=np.array(arbitration_id, dtype=np.int64).reshape(n),
             dlc=np.array(dlc, dtype=np.int64).reshape(n),
-            data=[bytes(d) for d in data],
-            channel=list(channel),
+            data=objects([bytes(d) for d in data]),
+            channel=objects(channel),
             **{
                 flag: np.array(column, dtype=bool).reshape(n)
                 for flag, column in zip(FLAGS, flags, strict=True)
@@ -80,8 +81,8 @@ class FrameTable:
             timestamp=np.asarray(timestamps, dtype=np.float64),
             arbitration_id=np.full(n, frame_id, dtype=np.int64),
             dlc=np.fromiter(map(len, payloads), dtype=np.int64, count=n),
-            data=list(payloads),
-            channel=[None] * n,
+            data=objects(payloads),
+            channel=np.full(n, None, dtype=object),
             is_extended_id=no,
             is_remote_frame=no,
             is_error_frame=no,
@@ -93,23 +94,12 @@ class FrameTable:
 
     @classmethod
     def concatenate(cls, tables: Sequence[FrameTable]) -> FrameTable:
-        columns: dict[str, object] = {}
-        for f in fields(cls):
-            parts = [getattr(t, f.name) for t in tables]
-            if isinstance(parts[0], list):
-                columns[f.name] = [x for part in parts for x in part]
-            else:
-                columns[f.name] = np.concatenate(parts)
-        return cls(**columns)  # type: ignore[arg-type]
+        return cls(**{f.name: np.concatenate([getattr(t, f.name) for t in tables]) for f in fields(cls)})
 
     def take(self, index: np.ndarray) -> FrameTable:
         """The rows of `index` (positions, or a boolean mask), in its order."""
         rows = np.flatnonzero(index) if index.dtype == bool else np.asarray(index, dtype=np.int64)
-        columns: dict[str, object] = {}
-        for f in fields(self):
-            column = getattr(self, f.name)
-            columns[f.name] = _pick(column, rows) if isinstance(column, list) else column[rows]
-        return FrameTable(**columns)  # type: ignore[arg-type]
+        return FrameTable(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
     def message(self, i: int) -> can.Message:
         """Row `i` as python-can's reader would have given it."""
@@ -133,19 +123,20 @@ class FrameTable:
 
     def payloads_of_length(self, length: int) -> tuple[np.ndarray, np.ndarray]:
         """The rows whose payload has `length` bytes, and those payloads as an (n, length) uint8 array."""
-        lengths = np.fromiter(map(len, self.data), dtype=np.int64, count=len(self.data))
+        payloads = self.data.tolist()
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
         rows = np.flatnonzero(lengths == length)
-        data = self.data if len(rows) == len(self.data) else _pick(self.data, rows)
-        return rows, np.frombuffer(b"".join(data), dtype=np.uint8).reshape(len(rows), length)
+        if len(rows) < len(payloads):
+            payloads = self.data[rows].tolist()
+        return rows, np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(rows), length)
 
 
 _ROW = attrgetter("timestamp", "arbitration_id", "dlc", "data", "channel", *FLAGS)
 
 
-def _pick(column: list[T], rows: np.ndarray) -> list[T]:
-    """column[rows] of a list."""
-    if len(rows) == 0:
-        return []
-    if len(rows) == 1:
-        return [column[int(rows[0])]]
-    return list(itemgetter(*rows.tolist())(column))
+def objects(values: Sequence[object]) -> np.ndarray:
+    """`values` as a 1-D object array (np.array would make bytes an 'S' array, dropping trailing
+    zero bytes, and nest sequences)."""
+    column = np.empty(len(values), dtype=object)
+    column[:] = values
+    return column

@@ -343,7 +343,7 @@ def _replay_world(
     sensor = frames.sensor
     feed = FrameFeed(
         sensor.arbitration_id.tolist(),
-        sensor.data,
+        sensor.data.tolist(),
         (~(sensor.is_error_frame | sensor.is_remote_frame | sensor.is_extended_id)).tolist(),
         sensor.message,
         schedule.times_s,

@@ -8,11 +8,13 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
-from ecu_runtime.replay.frame_table import Channel, FrameTable
+from ecu_runtime.replay.frame_table import Channel, FrameTable, objects
 from ecu_runtime.runtime.clock import SimulatedClock
 
 
+@mypyc_attr(serializable=True)
 class SentFrames:
     def __init__(self, clock: SimulatedClock) -> None:
         """`clock` stamps what the runtime sends. The clock, not its bound `now`: a compiled
@@ -55,8 +57,8 @@ class SentFrames:
             timestamp=np.array(self.times, dtype=np.float64) + origin_s,
             arbitration_id=np.array(self.ids, dtype=np.int64),
             dlc=np.fromiter(map(len, self.data), dtype=np.int64, count=n),
-            data=list(self.data),
-            channel=[channel] * n,
+            data=objects(self.data),
+            channel=np.full(n, channel, dtype=object),
             is_extended_id=no,
             is_remote_frame=no,
             is_error_frame=no,

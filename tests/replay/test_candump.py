@@ -54,8 +54,8 @@ def assert_same(mine: FrameTable, reference: FrameTable) -> None:
     assert len(mine) == len(reference)
     for f in fields(FrameTable):
         a, b = getattr(mine, f.name), getattr(reference, f.name)
-        if isinstance(a, list):
-            assert a == b, f.name
+        if a.dtype == object:
+            assert a.tolist() == b.tolist(), f.name
             assert [type(x) for x in a] == [type(x) for x in b], f.name
         else:
             assert np.array_equal(a, b), f.name

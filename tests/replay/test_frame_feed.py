@@ -39,7 +39,7 @@ def feed_of(frame_ids: list[int], extended: bool = False) -> tuple[FrameFeed, Si
         ]
     )
     plain = (~table.is_extended_id).tolist()
-    feed = FrameFeed(table.arbitration_id.tolist(), table.data, plain, table.message, TIMES, 0.025)
+    feed = FrameFeed(table.arbitration_id.tolist(), table.data.tolist(), plain, table.message, TIMES, 0.025)
     clock = SimulatedClock(on_advance=feed.release_until)
     return feed, clock
 
@@ -90,8 +90,9 @@ def test_sent_frames_are_kept_with_the_simulated_time():
     assert sent(0x100, bytes(range(8)), False) and sent(0x101, b"\x01\x02", True)
     table = sent.table(origin_s=100.0, channel="vcan0")
     assert table.timestamp.tolist() == [100.075, 100.075] and table.arbitration_id.tolist() == [0x100, 0x101]
-    assert table.data == [bytes(range(8)), b"\x01\x02"] and table.dlc.tolist() == [8, 2]
-    assert table.is_fd.tolist() == [False, True] and not table.is_rx.any() and table.channel == ["vcan0"] * 2
+    assert table.data.tolist() == [bytes(range(8)), b"\x01\x02"] and table.dlc.tolist() == [8, 2]
+    assert table.is_fd.tolist() == [False, True] and not table.is_rx.any()
+    assert table.channel.tolist() == ["vcan0"] * 2
     msg = table.message(0)
     assert (msg.arbitration_id, bytes(msg.data), msg.is_rx) == (0x100, bytes(range(8)), False)
 

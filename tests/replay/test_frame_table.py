@@ -50,7 +50,8 @@ def test_rows_are_taken_by_mask_or_position_in_the_given_order():
     by_mask = table.take(table.is_fd | (table.arbitration_id == 0x1ABCDEF0))
     assert by_mask.timestamp.tolist() == [1.6, 1.9] and by_mask.data[1] == bytes(64)
     by_position = table.take(np.array([4, 0]))
-    assert by_position.arbitration_id.tolist() == [0xC4, 0xC0] and by_position.channel == [None, "vcan0"]
+    assert by_position.arbitration_id.tolist() == [0xC4, 0xC0]
+    assert by_position.channel.tolist() == [None, "vcan0"]
     assert len(table.take(np.array([], dtype=np.int64))) == 0
     assert table.take(np.array([3])).is_error_frame.tolist() == [True]
 

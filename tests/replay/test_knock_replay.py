@@ -34,5 +34,5 @@ def test_the_knock_results_of_a_log_replay_exactly(tmp_path: Path):
     live = sort_frames(log.table, db).ecu["ECU_KNOCK"]
     sent = result.output_frames
     replayed = sent.take(sent.arbitration_id == knock_id)
-    assert replayed.data == live.data
+    assert replayed.data.tolist() == live.data.tolist()
     assert np.allclose(replayed.timestamp, live.timestamp, atol=0.03)

@@ -81,7 +81,7 @@ def replay_taken(path: Path) -> list[int]:
     sensor = frames.sensor
     feed = FrameFeed(
         sensor.arbitration_id.tolist(),
-        sensor.data,
+        sensor.data.tolist(),
         [False] * len(sensor),  # every frame as a Message, to the event task that keeps its tag
         sensor.message,
         schedule.times_s,
