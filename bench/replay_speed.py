@@ -42,10 +42,10 @@ from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import LogContents, read_log
 from ecu_runtime.replay.log_writer import write_log
-from ecu_runtime.replay.offline import NO_TRUTH, LiveInputs, ReplayResult, release_schedule, replay_offline
+from ecu_runtime.replay.offline import LiveInputs, ReplayResult, release_schedule, replay_offline
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.simulation.recorder import Recorder
+from ecu_runtime.simulation.recorder import Recorder, no_truth
 
 MINUTES = 10.0
 
@@ -145,7 +145,7 @@ def straightforward(cal: Calibration, log: LogContents) -> tuple[float, np.ndarr
     clock = SimulatedClock(on_advance=feed)
     runtime = build_runtime(cal, ecu_bus, clock, db)
     duration = schedule.duration_s
-    recorder = Recorder(runtime.afr, lambda: NO_TRUTH, int(duration / period) + 2, period)
+    recorder = Recorder(runtime.afr, no_truth, int(duration / period) + 2, period)
     runtime.executive.tasks.append(recorder)
     started = time.perf_counter()
     runtime.executive.run(duration_s=duration)

@@ -16,6 +16,7 @@ import dataclasses
 import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Final
 
 import can
 from cantools.database.can import Message, Signal
@@ -24,6 +25,9 @@ from mypy_extensions import mypyc_attr
 from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
 from ecu_runtime.can.contract import ContractError, cycle_time_s
 from ecu_runtime.can.e2e import CounterCheck, CounterResult, crc8_j1850
+
+_FROM_BYTES: Final = int.from_bytes
+"""Bound once: compiled code would look the method up on `int` for every frame."""
 
 
 class Reason(enum.Enum):
@@ -237,7 +241,7 @@ class RxMessageMonitor:
         self._last_accepted_s = t_s
         self._timed_out = False
         self._drop_reason = None
-        self._take(int.from_bytes(data, "little"), t_s)
+        self._take(_FROM_BYTES(data, "little"), t_s)
         return True
 
     def poll(self, t_s: float) -> None:

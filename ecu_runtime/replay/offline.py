@@ -52,9 +52,8 @@ from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, RESOLUTION_NS, US_P
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
-from ecu_runtime.simulation.recorder import FIELDS, Recorder, Trace, TruthSample
+from ecu_runtime.simulation.recorder import FIELDS, Recorder, Trace, no_truth
 
-NO_TRUTH = TruthSample(alpha=math.nan, lambda_exhaust=math.nan, speed_rpm=math.nan, regen_active=False)
 EARLY_MARGIN_S = 0.001
 """How much earlier than the later commands the first one may come and still be on time."""
 EARLY_PERCENTILE = 5.0
@@ -362,7 +361,7 @@ def _replay_world(
         gain_table=table,
         transmit=sent,
     )
-    recorder = Recorder(runtime.afr, _no_truth, math.floor(schedule.duration_s / period) + 2, period)
+    recorder = Recorder(runtime.afr, no_truth, math.floor(schedule.duration_s / period) + 2, period)
     runtime.executive.tasks.append(recorder)
     if on_runtime is not None:
         on_runtime(runtime)
@@ -371,10 +370,6 @@ def _replay_world(
         skips = LiveSkips(clock, schedule.live_ran, period)
         runtime.executive.tasks.append(skips)
     return ReplayWorld(clock, feed, sent, runtime, recorder, skips)
-
-
-def _no_truth() -> TruthSample:
-    return NO_TRUTH
 
 
 def _with_log_columns(trace: Trace, speed: Columns, truth: Columns) -> Trace:

@@ -36,6 +36,14 @@ class TruthSample(NamedTuple):
     regen_active: bool
 
 
+NO_TRUTH = TruthSample(alpha=math.nan, lambda_exhaust=math.nan, speed_rpm=math.nan, regen_active=False)
+
+
+def no_truth() -> TruthSample:
+    """For a run without ground truth (a replay fills it in from the log afterwards)."""
+    return NO_TRUTH
+
+
 def engine_truth(engine: hil_sim.VirtualEngine) -> Callable[[], TruthSample]:
     """The virtual engine's ground truth for the recorder, read once per step."""
     step_truth = engine.step_truth
