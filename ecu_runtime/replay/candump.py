@@ -17,6 +17,9 @@ exactly what that reader gives, or the reason it fails; the frames keep the file
 from __future__ import annotations
 
 import io
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +35,9 @@ for _digit in b"abcdef":
     _HEX[_digit - 32] = _digit - ord("a") + 10
 _SPACE, _HASH, _OPEN, _CLOSE, _POINT = (ord(c) for c in " #().")
 FIELD_MAX = 160
+BLOCK_BYTES = 1 << 21
+"""About how many bytes of lines are parsed at a time (a block ends at a line end)."""
+MAX_WORKERS = 4
 """Bytes a field may span here (an FD frame's 64 data bytes are 128): longer lines are odd."""
 _DIRECTION = np.zeros(256, dtype=bool)
 _DIRECTION[list(b"RTrt")] = True
@@ -107,8 +113,36 @@ def _lines_holding(positions: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return hit
 
 
-def read_candump(raw: bytes) -> CandumpRead:
-    """Every frame of a candump log's bytes; see the module docstring for which lines are parsed here."""
+def read_candump(raw: bytes, block_bytes: int = BLOCK_BYTES, workers: int | None = None) -> CandumpRead:
+    """Every frame of a candump log's bytes; see the module docstring for which lines are parsed
+    here. The lines are parsed in blocks of about `block_bytes` (whole lines), on `workers`
+    threads (default: the CPUs this process may run on, at most `MAX_WORKERS`): numpy releases
+    the GIL in its array loops, so the blocks' parsing overlaps, and a block's arrays stay in
+    the cache. The frames, the line numbers and the odd lines are the same for any blocks."""
+    bounds = [0]
+    while bounds[-1] < len(raw):
+        end = raw.find(b"\n", bounds[-1] + block_bytes)
+        bounds.append(len(raw) if end < 0 else end + 1)
+    blocks = [raw[a:b] for a, b in itertools.pairwise(bounds)]
+    lines_before = list(itertools.accumulate((block.count(b"\n") for block in blocks[:-1]), initial=0))
+    threads = min(workers if workers is not None else _cpus(), MAX_WORKERS, len(blocks))
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            parts = list(pool.map(_read_block, blocks, lines_before))
+    else:
+        parts = list(map(_read_block, blocks, lines_before))
+    if not parts:
+        return CandumpRead(FrameTable.from_messages([]), [])
+    table = parts[0].table if len(parts) == 1 else FrameTable.concatenate([part.table for part in parts])
+    return CandumpRead(table, [line for part in parts for line in part.odd_lines])
+
+
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _read_block(raw: bytes, lines_before: int) -> CandumpRead:
+    """The frames of whole lines, numbered from `lines_before` + 1."""
     chars = np.frombuffer(raw, dtype=np.uint8)
     marked = _marked(chars)
     kinds = chars[marked]
@@ -117,7 +151,7 @@ def read_candump(raw: bytes) -> CandumpRead:
     ends = np.concatenate((newlines, [len(chars)])).astype(np.int64)
     if raw.endswith(b"\n"):
         starts, ends = starts[:-1], ends[:-1]
-    line_numbers = np.arange(1, len(starts) + 1)
+    line_numbers = np.arange(lines_before + 1, lines_before + len(starts) + 1)
     at = np.zeros(len(chars) + 2 * FIELD_MAX, dtype=np.uint8)  # to look (and gather) past the end
     at[: len(chars)] = chars
     ends = np.where((ends > starts) & (at[np.maximum(ends - 1, 0)] == ord("\r")), ends - 1, ends)

@@ -151,3 +151,16 @@ def test_lines_mutated_at_random_read_as_the_python_can_path(tmp_path: Path):
     assert [(s.where, s.text) for s in fast.skipped] == [(s.where, s.text) for s in slow.skipped]
     order = np.argsort(slow.table.timestamp, kind="stable")
     assert_same(fast.table, slow.table.take(order))
+
+
+@pytest.mark.parametrize(("block_bytes", "workers"), [(1, 1), (60, 1), (60, 3), (500, 2)])
+def test_blocks_and_threads_read_as_one_block(block_bytes: int, workers: int):
+    """Parsed in blocks of lines (here down to one line each), on one thread or several, a file
+    gives the same frames, line numbers and odd lines as in one block."""
+    lines = [*REGULAR, *ODD, *BROKEN, "", "   ", *REGULAR[::-1]] * 3
+    raw = "\r\n".join(lines).encode()  # CR LF, no final line end
+    whole = read_candump(raw, block_bytes=len(raw) + 1, workers=1)
+    blocks = read_candump(raw, block_bytes=block_bytes, workers=workers)
+    assert_same(blocks.table, whole.table)
+    assert blocks.odd_lines == whole.odd_lines
+    assert whole.odd_lines[-1].line_number == len(lines) - len(REGULAR) - 2  # the last BROKEN line
