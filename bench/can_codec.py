@@ -1,7 +1,9 @@
 """Cost of the CAN layer per frame: what the closed loop pays ~10 times per 25 ms step.
 
-Prints µs per call (median, p99, max) for TX encode+protect, checksum checks (fastcrc, compiled, and,
-in the same run, crccheck's pure-Python CRC for comparison), the full RX validity path
+Prints µs per call (median, p99, max) for TX encode+protect, checksum checks (the E2E table CRC
+over the payload, compiled when built, and, in the same run, fastcrc's CRC over the bytes it
+covers, made by slicing and concatenating as a library call needs them, and crccheck's pure-Python
+CRC for comparison), the full RX validity path
 (`on_frame`), dispatch, and a virtual-bus send+drain. Informative only, never gating.
 Run: python bench/can_codec.py
 """
@@ -14,11 +16,12 @@ import itertools
 import can
 from bench_timing import report, time_calls
 from crccheck.crc import Crc8SaeJ1850
+from fastcrc import crc8
 
 from ecu_runtime.can.bus import BusConfig, drain, open_bus, send
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
-from ecu_runtime.can.e2e import checksum_ok, crc8_j1850
+from ecu_runtime.can.e2e import checksum_ok
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
 
 INJECTOR = {"Mode": "OPEN_LOOP", "InjectorPulse": 3.2, "FuelMass": 12.5, "PhiCommand": 1.02}
@@ -51,8 +54,8 @@ def main() -> None:
 
     data = injector.encode(INJECTOR)
     body = data[1:] + b"\x00"
-    report("checksum_ok (fastcrc)", time_calls(lambda k: checksum_ok(0x100, data), n))
-    report("  CRC-8 of 8 bytes, fastcrc", time_calls(lambda k: crc8_j1850(body), n))
+    report("checksum_ok (E2E table CRC)", time_calls(lambda k: checksum_ok(0x100, data), n))
+    report("  fastcrc, slicing, concatenating", time_calls(lambda k: crc8.sae_j1850(data[1:] + b"\x00"), n))
     report("  CRC-8 of 8 bytes, crccheck (pure Python)", time_calls(lambda k: Crc8SaeJ1850.calc(body), n))
 
     config = ValidityConfig()

@@ -17,7 +17,7 @@ from cantools.database.utils import create_encode_decode_formats
 from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.contract import ContractError
-from ecu_runtime.can.e2e import COUNTER_MODULO, crc8_j1850
+from ecu_runtime.can.e2e import COUNTER_MODULO, e2e_checksum
 
 SNA = "SNA"
 CHECKSUM = "Checksum"
@@ -172,7 +172,6 @@ class TxMessage:
         self.is_fd: bool = message.is_fd
         self.counter = 0
         self._length = message.length
-        self._id_byte = bytes((self.frame_id & 0xFF,))
         self._limits: dict[str, tuple[float, float]] = {
             s.name: (
                 float(s.minimum) if s.minimum is not None else -math.inf,
@@ -204,7 +203,7 @@ class TxMessage:
                 lo, hi = f.lo, f.hi
                 raw = round(((lo if value < lo else hi if value > hi else value) - f.offset) / f.scale)
             payload |= (raw & f.mask) << f.start
-        checksum = crc8_j1850(payload.to_bytes(self._length, "little")[1:] + self._id_byte)
+        checksum = e2e_checksum(self.frame_id, payload.to_bytes(self._length, "little"))
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return (payload | checksum).to_bytes(self._length, "little")
 

@@ -3,6 +3,12 @@
 Checksum (byte 0) is CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) over data bytes 1..n-1
 followed by the low byte of the frame id, so a frame routed to the wrong id fails; Counter is the
 low nibble of byte 1, +1 mod 16 per frame, so a frozen sender is seen as stale.
+
+The checksum runs for every frame sent and received. It is computed here from the CRC's byte
+table, a loop over the payload itself that the compiled build runs natively: no slice, no
+concatenation with the id byte, no call into another extension per frame (in the replay loop
+those took about three times the loop's own work). The tests check it against crccheck; the
+virtual engine computes its checksums with fastcrc, independently, and the two meet on the bus.
 """
 
 from __future__ import annotations
@@ -10,32 +16,45 @@ from __future__ import annotations
 import enum
 from typing import Final
 
-from fastcrc import crc8
 from mypy_extensions import mypyc_attr
 
-_CRC8: Final = crc8.sae_j1850
 COUNTER_MODULO = 16
+CRC_POLY = 0x1D
+CRC_INIT = CRC_XOROUT = 0xFF
 
 
-def crc8_j1850(data: bytes | bytearray) -> int:
-    """CRC-8 SAE J1850 in compiled code (fastcrc, Rust): 0.1 µs for a frame, against 0.33 µs for
-    anycrc's C and 4.7 µs for pure-Python crccheck; it runs for every frame sent and received."""
-    return _CRC8(data)
+def _crc_table() -> tuple[int, ...]:
+    """The CRC register after one byte, for each register value XOR that byte (MSB first)."""
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ CRC_POLY if crc & 0x80 else crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
 
 
-def e2e_checksum(frame_id: int, data: bytes | bytearray) -> int:
-    return _CRC8(data[1:] + bytes((frame_id & 0xFF,)))
+CRC_TABLE: Final[tuple[int, ...]] = _crc_table()
+
+
+def e2e_checksum(frame_id: int, data: bytes) -> int:
+    """CRC-8 SAE J1850 over data[1:] and then the low byte of `frame_id` (`data` is bytes: the
+    compiled loop reads bytes natively; `checksum_ok` takes a bytearray too)."""
+    crc = CRC_INIT
+    for i in range(1, len(data)):
+        crc = CRC_TABLE[crc ^ data[i]]
+    return CRC_TABLE[crc ^ (frame_id & 0xFF)] ^ CRC_XOROUT
 
 
 def protect(frame_id: int, data: bytearray, counter: int) -> None:
     """Write the counter nibble (keeping the high nibble of byte 1), then the checksum over it."""
     data[1] = (data[1] & 0xF0) | (counter & 0x0F)
-    data[0] = e2e_checksum(frame_id, data)
+    data[0] = e2e_checksum(frame_id, bytes(data))
 
 
 def checksum_ok(frame_id: int, data: bytes | bytearray) -> bool:
     """False also for frames too short to carry checksum and counter."""
-    return len(data) >= 2 and data[0] == e2e_checksum(frame_id, data)
+    return len(data) >= 2 and data[0] == e2e_checksum(frame_id, bytes(data))
 
 
 def counter_of(data: bytes | bytearray) -> int:

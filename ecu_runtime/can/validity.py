@@ -24,7 +24,7 @@ from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
 from ecu_runtime.can.contract import ContractError, cycle_time_s
-from ecu_runtime.can.e2e import CounterCheck, CounterResult, crc8_j1850
+from ecu_runtime.can.e2e import CounterCheck, CounterResult, e2e_checksum
 
 _FROM_BYTES: Final = int.from_bytes
 """Bound once: compiled code would look the method up on `int` for every frame."""
@@ -193,7 +193,6 @@ class RxMessageMonitor:
             self._state_ok_raw = int(ok[0])
         self._track_list = tuple(self._tracks.values())
         self._length = message.length
-        self._id_byte = bytes((self.frame_id & 0xFF,))
         self._counter = CounterCheck()
         self._counters = RxCounters()
         self._last_accepted_s: float | None = None
@@ -218,7 +217,7 @@ class RxMessageMonitor:
         track = self._tracks[name]
         return track.value if track.valid else None
 
-    def on_frame(self, data: bytes | bytearray, t_s: float) -> bool:
+    def on_frame(self, data: bytes, t_s: float) -> bool:
         """Check and take one frame received at `t_s`; True if accepted (fresh and intact).
 
         Freshness is `poll`'s alone: frames that queued up while the caller was late arrived in
@@ -229,7 +228,7 @@ class RxMessageMonitor:
         if len(data) != self._length:
             counters.malformed += 1
             return self._drop(Reason.MALFORMED)
-        if data[0] != crc8_j1850(data[1:] + self._id_byte):
+        if data[0] != e2e_checksum(self.frame_id, data):
             counters.checksum_errors += 1
             return self._drop(Reason.CHECKSUM)
         result = self._counter.update(data[1] & 0x0F)
@@ -318,9 +317,9 @@ class RxDispatcher:
             else:
                 counters.extended_id += 1
         else:
-            self.on_data(msg.arbitration_id, msg.data, t_s)
+            self.on_data(msg.arbitration_id, bytes(msg.data), t_s)
 
-    def on_data(self, frame_id: int, data: bytes | bytearray, t_s: float) -> None:
+    def on_data(self, frame_id: int, data: bytes, t_s: float) -> None:
         """A standard-id data frame given as id and payload (a replay's, with no Message made)."""
         counters = self.counters
         counters.messages += 1

@@ -24,6 +24,7 @@ from cantools.database.can import Message, Signal
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.codec import E2E_SIGNALS, sna_raw
+from ecu_runtime.can.e2e import CRC_INIT, CRC_TABLE, CRC_XOROUT
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.runtime.app import receive_ids
 
@@ -113,28 +114,17 @@ def _raw(words: np.ndarray, signal: Signal) -> np.ndarray:
     return (words >> np.uint64(signal.start)) & np.uint64((1 << signal.length) - 1)
 
 
-def _crc_byte_table(poly: int = 0x1D) -> np.ndarray:
-    """CRC-8 of each byte value from a zero register (not reflected), the table of `checksums_ok`."""
-    table = np.zeros(256, dtype=np.uint8)
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly if crc & 0x80 else crc << 1) & 0xFF
-        table[byte] = crc
-    return table
-
-
-_CRC_TABLE = _crc_byte_table()
+_CRC_TABLE = np.array(CRC_TABLE, dtype=np.uint8)
 
 
 def checksums_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     """Per row of an (n, length) uint8 array: whether byte 0 is the E2E checksum of the rest
     (`e2e.checksum_ok`: CRC-8 SAE J1850, init and xorout 0xFF, over bytes 1.. and the id's low
     byte), computed for all rows at once with the CRC's byte table."""
-    crc = np.full(len(payloads), 0xFF, dtype=np.uint8)  # the CRC's initial value
+    crc = np.full(len(payloads), CRC_INIT, dtype=np.uint8)
     for column in (*payloads[:, 1:].T, np.full(len(payloads), frame_id & 0xFF, dtype=np.uint8)):
         crc = _CRC_TABLE[crc ^ column]
-    return (crc ^ 0xFF) == payloads[:, 0]
+    return (crc ^ CRC_XOROUT) == payloads[:, 0]
 
 
 def sample_at(columns: Columns, name: str, t: np.ndarray) -> np.ndarray:

@@ -72,7 +72,7 @@ class FrameRouter:
         for frame_id in task.frame_ids:
             self.handlers[frame_id] = task
 
-    def on_data(self, frame_id: int, data: bytes | bytearray, t_s: float) -> bool:
+    def on_data(self, frame_id: int, data: bytes, t_s: float) -> bool:
         """A standard-id data frame given as id and payload (a replay's, with no Message made),
         for the RX monitors; False if it needs `on_message` instead (an event task owns the id,
         or a latch holds the monitors' frames by their stamps)."""

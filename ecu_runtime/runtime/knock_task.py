@@ -58,7 +58,7 @@ class _E2eGate:
         self.counter = CounterCheck()
         self.counters = counters
 
-    def passes(self, data: bytes | bytearray) -> bool:
+    def passes(self, data: bytes) -> bool:
         c = self.counters
         if len(data) != self.length:
             c.malformed += 1
@@ -113,12 +113,13 @@ class KnockTask:
         self.last_result: KnockResult | None = None
 
     def on_frame(self, msg: can.Message, now_s: float) -> None:
+        data = bytes(msg.data)
         if msg.arbitration_id == self.frame_ids[0]:
-            self._on_sync(msg.data, now_s)
+            self._on_sync(data, now_s)
         else:
-            self._on_samples(msg.data, now_s)
+            self._on_samples(data, now_s)
 
-    def _on_sync(self, data: bytearray, now_s: float) -> None:
+    def _on_sync(self, data: bytes, now_s: float) -> None:
         self.counters.sync_frames += 1
         if not self._sync_gate.passes(data):
             return
@@ -132,7 +133,7 @@ class KnockTask:
         for window in ended:
             self._answer(window, now_s, started)
 
-    def _on_samples(self, data: bytearray, now_s: float) -> None:
+    def _on_samples(self, data: bytes, now_s: float) -> None:
         self.counters.sample_frames += 1
         if not self._samples_gate.passes(data):
             return

@@ -12,21 +12,22 @@ from ecu_runtime.can.e2e import (
     CounterResult,
     checksum_ok,
     counter_of,
-    crc8_j1850,
     e2e_checksum,
     protect,
 )
 
 
 def test_crc_check_value() -> None:
-    assert crc8_j1850(b"123456789") == 0x4B
+    """CRC-8 SAE J1850 of "123456789" is 0x4B: here as bytes 1.. of a payload and the id byte "9"."""
+    assert e2e_checksum(ord("9"), b"\x00" + b"12345678") == 0x4B
 
 
 def test_crc_matches_crccheck_on_random_data() -> None:
     rng = random.Random(1)
     for _ in range(2000):
         data = rng.randbytes(rng.randrange(0, 65))
-        assert crc8_j1850(data) == Crc8SaeJ1850.calc(data)
+        frame_id = rng.randrange(0x800)
+        assert e2e_checksum(frame_id, data) == Crc8SaeJ1850.calc(data[1:] + bytes([frame_id & 0xFF]))
 
 
 def test_checksum_covers_bytes_1_to_n_then_id_low_byte() -> None:
@@ -41,7 +42,7 @@ def test_protect_writes_counter_keeps_high_nibble_and_checksums() -> None:
     protect(0x0C2, data, 0x13)
     assert data[1] == 0xA3
     assert counter_of(data) == 3
-    assert data[0] == e2e_checksum(0x0C2, data)
+    assert data[0] == e2e_checksum(0x0C2, bytes(data))
     assert checksum_ok(0x0C2, data)
 
 
