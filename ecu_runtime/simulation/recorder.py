@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -114,7 +115,8 @@ class Recorder:
         )
 
     def trace(self) -> Trace:
-        rows = np.array(self._rows, dtype=float).reshape(-1, len(FIELDS))
+        flat = itertools.chain.from_iterable(self._rows)  # np.array of the tuples takes twice as long
+        rows = np.fromiter(flat, dtype=float, count=len(self._rows) * len(FIELDS)).reshape(-1, len(FIELDS))
         columns = {name: rows[:, j].copy() for j, name in enumerate(FIELDS)}
         columns["mode"] = columns["mode"].astype(np.int64)
         return Trace(period_s=self.period_s, **columns)
