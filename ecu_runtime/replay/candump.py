@@ -35,10 +35,11 @@ for _digit in b"abcdef":
     _HEX[_digit - 32] = _digit - ord("a") + 10
 _SPACE, _HASH, _OPEN, _CLOSE, _POINT = (ord(c) for c in " #().")
 FIELD_MAX = 160
+"""Bytes a field may span here (an FD frame's 64 data bytes are 128): longer lines are odd."""
 BLOCK_BYTES = 1 << 21
 """About how many bytes of lines are parsed at a time (a block ends at a line end)."""
 MAX_WORKERS = 4
-"""Bytes a field may span here (an FD frame's 64 data bytes are 128): longer lines are odd."""
+"""Threads parsing blocks at once, at most (the numpy loops are memory-bound beyond a few)."""
 _DIRECTION = np.zeros(256, dtype=bool)
 _DIRECTION[list(b"RTrt")] = True
 _DIGIT = np.zeros(256, dtype=bool)
