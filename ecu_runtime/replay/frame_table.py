@@ -73,23 +73,32 @@ class FrameTable:
         )
 
     @classmethod
-    def of_data(cls, frame_id: int, timestamps: np.ndarray, payloads: Sequence[bytes]) -> FrameTable:
-        """Standard-id data frames of one id (received, channel None)."""
+    def of_data(
+        cls,
+        frame_ids: int | Sequence[int],
+        timestamps: np.ndarray,
+        payloads: Sequence[bytes],
+        is_fd: Sequence[bool] | None = None,
+        channel: Channel = None,
+        is_rx: bool = True,
+    ) -> FrameTable:
+        """Standard-id data frames on `channel`: of one id or one id per frame, classic frames
+        unless `is_fd` says per frame, received unless `is_rx` is False (a runtime's own)."""
         n = len(payloads)
         no = np.zeros(n, dtype=bool)
         return cls(
             timestamp=np.asarray(timestamps, dtype=np.float64),
-            arbitration_id=np.full(n, frame_id, dtype=np.int64),
+            arbitration_id=np.broadcast_to(np.asarray(frame_ids, dtype=np.int64), (n,)).copy(),
             dlc=np.fromiter(map(len, payloads), dtype=np.int64, count=n),
             data=objects(payloads),
-            channel=np.full(n, None, dtype=object),
+            channel=np.full(n, channel, dtype=object),
             is_extended_id=no,
             is_remote_frame=no,
             is_error_frame=no,
-            is_fd=no,
+            is_fd=no if is_fd is None else np.array(is_fd, dtype=bool),
             bitrate_switch=no,
             error_state_indicator=no,
-            is_rx=np.ones(n, dtype=bool),
+            is_rx=np.full(n, is_rx, dtype=bool),
         )
 
     @classmethod

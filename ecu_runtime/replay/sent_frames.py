@@ -10,7 +10,7 @@ import copy
 import numpy as np
 from mypy_extensions import mypyc_attr
 
-from ecu_runtime.replay.frame_table import Channel, FrameTable, objects
+from ecu_runtime.replay.frame_table import Channel, FrameTable
 from ecu_runtime.runtime.clock import SimulatedClock
 
 
@@ -51,19 +51,5 @@ class SentFrames:
 
     def table(self, origin_s: float = 0.0, channel: Channel = None) -> FrameTable:
         """Everything sent, as transmitted frames on `channel`, stamped `origin_s` + simulated time."""
-        n = len(self.ids)
-        no = np.zeros(n, dtype=bool)
-        return FrameTable(
-            timestamp=np.array(self.times, dtype=np.float64) + origin_s,
-            arbitration_id=np.array(self.ids, dtype=np.int64),
-            dlc=np.fromiter(map(len, self.data), dtype=np.int64, count=n),
-            data=objects(self.data),
-            channel=np.full(n, channel, dtype=object),
-            is_extended_id=no,
-            is_remote_frame=no,
-            is_error_frame=no,
-            is_fd=np.array(self.fd, dtype=bool),
-            bitrate_switch=no,
-            error_state_indicator=no,
-            is_rx=no,
-        )
+        stamps = np.array(self.times, dtype=np.float64) + origin_s
+        return FrameTable.of_data(self.ids, stamps, self.data, self.fd, channel, is_rx=False)
