@@ -16,6 +16,7 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 from cantools.database.utils import create_encode_decode_formats
 from mypy_extensions import mypyc_attr
 
+from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import COUNTER_MODULO, e2e_checksum
 
@@ -206,6 +207,10 @@ class TxMessage:
         checksum = e2e_checksum(self.frame_id, payload.to_bytes(self._length, "little"))
         self.counter = (self.counter + 1) % COUNTER_MODULO
         return (payload | checksum).to_bytes(self._length, "little")
+
+    def send(self, transmit: Transmit, values: Mapping[str, float | str]) -> bool:
+        """Encode `values` and hand the frame (this message's id and FD flag) to `transmit`."""
+        return transmit(self.frame_id, self.encode(values), self.is_fd)
 
     def frame(self, values: Mapping[str, float | str]) -> can.Message:
         return can.Message(

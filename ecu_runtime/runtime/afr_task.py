@@ -125,16 +125,15 @@ class AfrTask:
         else:
             self.status = self._no_fuel(inputs, decision, now_s)
         s = self.status
-        tx = self.injector_cmd
-        payload = tx.encode(
+        self.injector_cmd.send(
+            self.send,
             {
                 "Mode": int(s.mode),
                 "InjectorPulse": s.pulse_ms,
                 "FuelMass": s.fuel_mg,
                 "PhiCommand": s.phi_command,
-            }
+            },
         )
-        self.send(tx.frame_id, payload, tx.is_fd)
 
     def _run_controller(self, inputs: SensorInputs, decision: ModeDecision, now_s: float) -> AfrStatus:
         result = self.controller.step(

@@ -167,7 +167,8 @@ class KnockTask:
             self.counters.invalid_results += 1
         self.last_result = result
         blend = result.blend_fraction
-        payload = self._tx.encode(
+        self._tx.send(
+            self._send,
             {
                 "CycleCounter": result.cycle,
                 "Mfb75Angle": _or_nan(result.mfb75_deg),
@@ -176,9 +177,8 @@ class KnockTask:
                 "BlendClass": result.blend_class or "SNA",
                 "KnockValid": int(result.valid),
                 "Mfb75Detected": int(result.mfb75_deg is not None),
-            }
+            },
         )
-        self._send(self._tx.frame_id, payload, self._tx.is_fd)
         if self.on_result is not None:
             self.on_result(result, now_s)
 

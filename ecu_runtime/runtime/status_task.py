@@ -39,8 +39,8 @@ class StatusTask:
         s = self.afr.status
         if s is None:
             return
-        tx = self.ecu_status
-        payload = tx.encode(
+        self.ecu_status.send(
+            self.send,
             {
                 "Mode": int(s.mode),
                 "AlphaHat": s.alpha_hat,
@@ -52,6 +52,5 @@ class StatusTask:
                 "SpeedValid": int(s.speed_valid),
                 "AdaptationActive": int(s.adaptation_active),
                 "DeadlineMisses": min(self.deadlines.overruns, DEADLINE_MISSES_MAX),
-            }
+            },
         )
-        self.send(tx.frame_id, payload, tx.is_fd)

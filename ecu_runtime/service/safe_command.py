@@ -81,5 +81,4 @@ def safe_command(afr: AfrTask, now_s: float) -> SafeCommand:
 def send_safe_command(afr: AfrTask, now_s: float) -> tuple[SafeCommand, bool]:
     """Build and send it through the task's own sender (E2E counter continues); True if sent."""
     command = safe_command(afr, now_s)
-    tx = afr.injector_cmd
-    return command, afr.send(tx.frame_id, tx.encode(command.signals()), tx.is_fd)
+    return command, afr.injector_cmd.send(afr.send, command.signals())

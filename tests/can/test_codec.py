@@ -81,6 +81,14 @@ def test_frame_is_classic_11_bit(injector: TxMessage) -> None:
     assert checksum_ok(0x100, msg.data)
 
 
+def test_send_hands_the_encoded_frame_to_the_transmit(injector: TxMessage) -> None:
+    sent: list[tuple[int, bytes, bool]] = []
+    assert injector.send(lambda *frame: sent.append(frame) is None, INJ)
+    ((frame_id, data, is_fd),) = sent
+    assert (frame_id, is_fd) == (0x100, False) and checksum_ok(0x100, data) and counter_of(data) == 0
+    assert data == TxMessage(injector.message).encode(INJ)  # what a fresh encoder's first frame is
+
+
 def test_message_without_e2e_is_a_contract_error() -> None:
     bare = cantools.database.can.Message(
         frame_id=0x10, name="BARE", length=8, signals=[cantools.database.can.Signal("X", 0, 8)]
