@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from can.io.canutils import CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI, CanutilsLogReader
 
-from ecu_runtime.replay.frame_table import FrameTable, objects
+from ecu_runtime.replay.frame_table import HEAD_BYTES, FrameTable, objects
 
 _HEX = np.full(256, -1, dtype=np.int16)
 for _digit in b"0123456789":
@@ -275,7 +275,7 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
     fd = f.fd[rows]
     flags = np.where(fd, _HEX[chars[np.where(fd, f.data_start[rows] - 1, 0)]], 0)
     lengths = (f.data_end[rows] - f.data_start[rows]) // 2
-    data, good_data = _payloads(chars, f.data_start[rows], lengths)
+    data, head, good_data = _payloads(chars, f.data_start[rows], lengths)
     parsed &= good_data
     direction = f.direction[rows]
     table = FrameTable(
@@ -283,6 +283,8 @@ def _table(chars: np.ndarray, fields: _Fields) -> tuple[FrameTable, np.ndarray]:
         arbitration_id=ids & 0x1FFFFFFF,
         dlc=lengths,
         data=data,
+        length=lengths,
+        head=head,
         channel=objects(channel_values)[inverse],
         is_extended_id=id_digits > 3,
         is_remote_frame=np.zeros(len(ids), dtype=bool),
@@ -324,10 +326,14 @@ def _seconds(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tupl
     return seconds, good
 
 
-def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each row's data bytes (an object column of bytes) from the hex digits at its start, and
-    whether all were hex digits; the rows of one length at a time, each as one block of windows."""
+def _payloads(
+    padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each row's data bytes (an object column of bytes, and the `FrameTable.head` matrix) from
+    the hex digits at its start, and whether all were hex digits; the rows of one length at a
+    time, each as one block of windows."""
     data = np.full(len(starts), b"", dtype=object)
+    head = np.zeros((len(starts), HEAD_BYTES), dtype=np.uint8)
     good = np.ones(len(starts), dtype=bool)
     for length in np.flatnonzero(np.bincount(lengths)).tolist():
         if length == 0:
@@ -337,10 +343,11 @@ def _payloads(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tu
         good[rows] = ~(codes < 0).any(axis=1)
         octets = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8)
         pieces = octets.view(f"V{length}").ravel().astype(object)  # bytes, trailing zeros kept
-        if len(rows) == len(starts):
-            return pieces, good
+        if len(rows) == len(starts) and length == HEAD_BYTES:
+            return pieces, octets, good
         data[rows] = pieces
-    return data, good
+        head[rows, : min(length, HEAD_BYTES)] = octets[:, :HEAD_BYTES]
+    return data, head, good
 
 
 def _channel(name: str) -> str | int:

@@ -3,10 +3,12 @@
 Building a python-can Message costs about a microsecond and a half, more than a 1000x replay has
 per frame for everything. So the replay keeps the frames as numpy columns (time, id, flags,
 length, and object columns of payloads and channels), selects and decodes them with array
-operations, and
-makes Messages only for what needs them (`messages`: a real-time playback, error frames fed to
-the runtime). The columns hold what python-can's readers give (`from_messages` and `messages`
-convert both ways without loss).
+operations, and makes Messages only for what needs them (`messages`: a real-time playback, error
+frames fed to the runtime). The columns hold what python-can's readers give (`from_messages` and
+`messages` convert both ways without loss). Beside the payload objects, each payload's first
+eight bytes are a row of a uint8 matrix (`head`), which the column decoding of classic frames
+reads: one object per frame, scattered over a log's worth of memory, costs a cache miss or
+more each time it is touched.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import can
 import numpy as np
 
 Channel = str | int | None
+HEAD_BYTES = 8
+"""Payload bytes `FrameTable.head` keeps: a classic frame's."""
 
 FLAGS = (
     "is_extended_id",
@@ -31,7 +35,7 @@ FLAGS = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FrameTable:
     timestamp: np.ndarray
     """Seconds (float64), as the log's reader gives them."""
@@ -41,6 +45,10 @@ class FrameTable:
     """int64: python-can's dlc (the data length; a remote frame's requested length)."""
     data: np.ndarray
     """object: one bytes object per frame."""
+    length: np.ndarray
+    """int64: the payload's length, len(data)."""
+    head: np.ndarray
+    """(n, `HEAD_BYTES`) uint8: the payload's first bytes, zero past its end."""
     channel: np.ndarray
     """object: each frame's `Channel`."""
     is_extended_id: np.ndarray
@@ -54,17 +62,29 @@ class FrameTable:
     def __len__(self) -> int:
         return len(self.timestamp)
 
+    def __eq__(self, other: object) -> bool:
+        """Equal in every column, payloads and channels by value."""
+        if not isinstance(other, FrameTable):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
+
+    __hash__ = None  # type: ignore[assignment]  # columns of arrays: no hash
+
     @classmethod
     def from_messages(cls, messages: Sequence[can.Message]) -> FrameTable:
         n = len(messages)
         rows = list(map(_ROW, messages))
         columns = list(zip(*rows, strict=True)) if rows else [()] * (5 + len(FLAGS))
         timestamp, arbitration_id, dlc, data, channel, *flags = columns
+        payloads = [bytes(d) for d in data]
+        length, head = heads(payloads)
         return cls(
             timestamp=np.array(timestamp, dtype=np.float64).reshape(n),
             arbitration_id=np.array(arbitration_id, dtype=np.int64).reshape(n),
             dlc=np.array(dlc, dtype=np.int64).reshape(n),
-            data=objects([bytes(d) for d in data]),
+            data=objects(payloads),
+            length=length,
+            head=head,
             channel=objects(channel),
             **{
                 flag: np.array(column, dtype=bool).reshape(n)
@@ -86,11 +106,14 @@ class FrameTable:
         unless `is_fd` says per frame, received unless `is_rx` is False (a runtime's own)."""
         n = len(payloads)
         no = np.zeros(n, dtype=bool)
+        length, head = heads(payloads)
         return cls(
             timestamp=np.asarray(timestamps, dtype=np.float64),
             arbitration_id=np.broadcast_to(np.asarray(frame_ids, dtype=np.int64), (n,)).copy(),
-            dlc=np.fromiter(map(len, payloads), dtype=np.int64, count=n),
+            dlc=length,
             data=objects(payloads),
+            length=length,
+            head=head,
             channel=np.full(n, channel, dtype=object),
             is_extended_id=no,
             is_remote_frame=no,
@@ -106,9 +129,10 @@ class FrameTable:
         return cls(**{f.name: np.concatenate([getattr(t, f.name) for t in tables]) for f in fields(cls)})
 
     def take(self, index: np.ndarray) -> FrameTable:
-        """The rows of `index` (positions, or a boolean mask), in its order."""
+        """The rows of `index` (positions, or a boolean mask), in its order (by `np.take`: of the
+        head matrix ten times as fast as indexing)."""
         rows = np.flatnonzero(index) if index.dtype == bool else np.asarray(index, dtype=np.int64)
-        return FrameTable(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+        return FrameTable(**{f.name: np.take(getattr(self, f.name), rows, axis=0) for f in fields(self)})
 
     def message(self, i: int) -> can.Message:
         """Row `i` as python-can's reader would have given it."""
@@ -132,15 +156,23 @@ class FrameTable:
 
     def payloads_of_length(self, length: int) -> tuple[np.ndarray, np.ndarray]:
         """The rows whose payload has `length` bytes, and those payloads as an (n, length) uint8 array."""
-        payloads = self.data.tolist()
-        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
-        rows = np.flatnonzero(lengths == length)
-        if len(rows) < len(payloads):
-            payloads = self.data[rows].tolist()
+        rows = np.flatnonzero(self.length == length)
+        if length <= HEAD_BYTES:
+            return rows, np.take(self.head, rows, axis=0)[:, :length]
+        payloads = self.data[rows].tolist()
         return rows, np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(rows), length)
 
 
 _ROW = attrgetter("timestamp", "arbitration_id", "dlc", "data", "channel", *FLAGS)
+
+
+def heads(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """The `length` and `head` columns of these payloads."""
+    n = len(payloads)
+    length = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    if not (length == HEAD_BYTES).all():
+        payloads = [p[:HEAD_BYTES].ljust(HEAD_BYTES, b"\0") for p in payloads]
+    return length, np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(n, HEAD_BYTES)
 
 
 def objects(values: Sequence[object]) -> np.ndarray:

@@ -60,8 +60,24 @@ def test_payloads_of_one_length_as_a_matrix():
     table = FrameTable.from_messages(messages())
     rows, matrix = table.payloads_of_length(8)
     assert rows.tolist() == [0] and matrix.tolist() == [list(range(8))]
+    rows, matrix = table.payloads_of_length(2)
+    assert rows.tolist() == [1] and matrix.tolist() == [[1, 2]]
+    rows, matrix = table.payloads_of_length(64)
+    assert rows.tolist() == [4] and matrix.shape == (1, 64) and not matrix.any()
     rows, matrix = table.payloads_of_length(3)
     assert rows.tolist() == [] and matrix.shape == (0, 3)
+
+
+def test_each_payloads_length_and_first_bytes_are_columns_that_follow_its_row():
+    long = bytes(range(1, 13))
+    table = FrameTable.of_data([0x1, 0x2, 0x3], np.zeros(3), [bytes(range(10, 18)), b"\x05", long], [0, 0, 1])
+    assert table.length.tolist() == [8, 1, 12]
+    assert table.head.tolist() == [list(range(10, 18)), [5, 0, 0, 0, 0, 0, 0, 0], list(long[:8])]
+    both = FrameTable.concatenate([table, FrameTable.from_messages(messages())])
+    picked = both.take(np.array([5, 2, 3, 7]))
+    assert picked.length.tolist() == [0, 12, 8, 64] and picked.dlc[0] == 4  # a remote frame's dlc
+    assert picked.head[1].tolist() == list(long[:8]) and picked.head[2].tolist() == list(range(8))
+    assert not picked.head[[0, 3]].any()
 
 
 def test_tables_concatenate_and_data_frames_are_built_from_payloads():
@@ -75,3 +91,12 @@ def test_tables_concatenate_and_data_frames_are_built_from_payloads():
 def test_small_tables(count: int):
     table = FrameTable.from_messages(messages()[:count])
     assert len(table) == count and len(table.messages()) == count
+
+
+def test_tables_are_equal_when_every_column_is():
+    table = FrameTable.from_messages(messages())
+    assert table == FrameTable.from_messages(messages())
+    changed = messages()
+    changed[4].data[63] = 1
+    assert table != FrameTable.from_messages(changed)
+    assert table != table.take(np.arange(4))
