@@ -16,6 +16,7 @@ exactly what that reader gives, or the reason it fails; the frames keep the file
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import itertools
 import os
@@ -124,42 +125,69 @@ def read_candump(raw: bytes, block_bytes: int = BLOCK_BYTES, workers: int | None
     while bounds[-1] < len(raw):
         end = raw.find(b"\n", bounds[-1] + block_bytes)
         bounds.append(len(raw) if end < 0 else end + 1)
-    blocks = [raw[a:b] for a, b in itertools.pairwise(bounds)]
-    lines_before = list(itertools.accumulate((block.count(b"\n") for block in blocks[:-1]), initial=0))
+    blocks = [_Block(raw, a, b) for a, b in itertools.pairwise(bounds)]
     threads = min(workers if workers is not None else _cpus(), MAX_WORKERS, len(blocks))
     if threads > 1:
         with ThreadPoolExecutor(threads) as pool:
-            parts = list(pool.map(_read_block, blocks, lines_before))
+            parts = list(pool.map(_read_block, blocks))
     else:
-        parts = list(map(_read_block, blocks, lines_before))
+        parts = list(map(_read_block, blocks))
     if not parts:
         return CandumpRead(FrameTable.from_messages([]), [])
     table = parts[0].table if len(parts) == 1 else FrameTable.concatenate([part.table for part in parts])
-    return CandumpRead(table, [line for part in parts for line in part.odd_lines])
+    lines_before = itertools.accumulate((part.lines for part in parts), initial=0)
+    odd_lines = [
+        dataclasses.replace(line, line_number=line.line_number + before) if before else line
+        for part, before in zip(parts, lines_before, strict=False)  # one more sum than parts
+        for line in part.odd_lines
+    ]
+    return CandumpRead(table, odd_lines)
 
 
 def _cpus() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def _read_block(raw: bytes, lines_before: int) -> CandumpRead:
-    """The frames of whole lines, numbered from `lines_before` + 1."""
-    chars = np.frombuffer(raw, dtype=np.uint8)
+@dataclass(frozen=True)
+class _Block:
+    """Whole lines of a file's bytes, `raw[start:stop]` (not copied)."""
+
+    raw: bytes
+    start: int
+    stop: int
+
+    def text(self, a: int, b: int) -> bytes:
+        """Its bytes a to b."""
+        return self.raw[self.start + a : self.start + b]
+
+
+@dataclass(frozen=True)
+class _BlockRead:
+    table: FrameTable
+    odd_lines: list[OddLine]
+    """Numbered from the block's first line."""
+    lines: int
+
+
+def _read_block(block: _Block) -> _BlockRead:
+    """The frames of a block's lines, its odd lines numbered from its first."""
+    chars = np.frombuffer(block.raw, dtype=np.uint8, count=block.stop - block.start, offset=block.start)
     marked = _marked(chars)
     kinds = chars[marked]
     newlines = marked[kinds == ord("\n")]
     starts = np.concatenate(([0], newlines + 1)).astype(np.int64)
     ends = np.concatenate((newlines, [len(chars)])).astype(np.int64)
-    if raw.endswith(b"\n"):
+    if len(chars) and chars[-1] == ord("\n"):
         starts, ends = starts[:-1], ends[:-1]
-    line_numbers = np.arange(lines_before + 1, lines_before + len(starts) + 1)
+    lines = len(starts)
+    line_numbers = np.arange(1, lines + 1)
     at = np.zeros(len(chars) + 2 * FIELD_MAX, dtype=np.uint8)  # to look (and gather) past the end
     at[: len(chars)] = chars
     ends = np.where((ends > starts) & (at[np.maximum(ends - 1, 0)] == ord("\r")), ends - 1, ends)
     maybe_blank = np.flatnonzero(at[starts] != _OPEN)
     blank = np.zeros(len(starts), dtype=bool)
     blank[maybe_blank] = [
-        not raw[a:b].strip() for a, b in zip(starts[maybe_blank], ends[maybe_blank], strict=True)
+        not block.text(a, b).strip() for a, b in zip(starts[maybe_blank], ends[maybe_blank], strict=True)
     ]
     starts, ends, line_numbers = starts[~blank], ends[~blank], line_numbers[~blank]
     fields = _regular_fields(chars, at, starts, ends, marked, kinds)
@@ -169,7 +197,7 @@ def _read_block(raw: bytes, lines_before: int) -> CandumpRead:
     if not parsed.all():
         table = table.take(parsed)
     odd_lines = [
-        _odd_line(int(n), raw[int(a) : int(b)])
+        _odd_line(int(n), block.text(int(a), int(b)))
         for n, a, b in zip(line_numbers[odd], starts[odd], ends[odd], strict=True)
     ]
     read = [line for line in odd_lines if line.table is not None]
@@ -178,7 +206,7 @@ def _read_block(raw: bytes, lines_before: int) -> CandumpRead:
         order = np.argsort(keys, kind="stable")
         parsed_alone = [line.table for line in read if line.table is not None]
         table = FrameTable.concatenate([table, *parsed_alone]).take(order)
-    return CandumpRead(table, odd_lines)
+    return _BlockRead(table, odd_lines, lines)
 
 
 @dataclass(frozen=True)
