@@ -126,7 +126,7 @@ def straightforward(cal: Calibration, log: LogContents) -> tuple[float, np.ndarr
     period = cal.plant.sample_time_s
     frames = sort_frames(log.table, db)
     schedule = release_schedule(frames, float(log.table.timestamp[-1]), period, LiveInputs.IGNORED)
-    times = schedule.times_s
+    times = schedule.times_s.tolist()
     channel = f"bench-{uuid.uuid4().hex}"
     feeder = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     ecu_bus = open_bus(BusConfig("virtual", channel, receive_ids=receive_ids(db)))

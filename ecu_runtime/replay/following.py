@@ -16,7 +16,7 @@ first reading, if none does).
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,18 +74,22 @@ def same_command(replayed: bytes | None, live: bytes) -> bool:
 
 
 def follow_latched(
-    world: ReplayWorld, live: dict[int, bytes], frame_id: int, shared: Mapping[int, object]
+    world: ReplayWorld,
+    live: dict[int, int],
+    payloads: Sequence[bytes],
+    frame_id: int,
+    shared: Mapping[int, object],
 ) -> ReplayWorld:
     """Run `world` to its end, reading each ambiguous stall as its command says; `live` maps each
-    release the live ECU ran to its command's payload (`frame_id`) and is updated where a command is read
-    as an earlier release's. Returns the world that ran the kept readings."""
+    release the live ECU ran to its command (`frame_id`), an index into `payloads`, and is updated
+    where a command is read as an earlier release's. Returns the world that ran the kept readings."""
     j = _next_gap(_skips(world), 0)
     while j is not None:
         world.run_before(j)
         following = _skips(world).next_ran(j)
         if following is None:
             break
-        world, j = _read_gap(world, j, following, live, frame_id, shared)
+        world, j = _read_gap(world, j, following, live, payloads, frame_id, shared)
     world.run_before(len(_skips(world).ran))
     return world
 
@@ -107,14 +111,15 @@ def _read_gap(
     world: ReplayWorld,
     j: int,
     m: int,
-    live: dict[int, bytes],
+    live: dict[int, int],
+    payloads: Sequence[bytes],
     frame_id: int,
     shared: Mapping[int, object],
 ) -> tuple[ReplayWorld, int | None]:
     """`world` stands before release j, the last the live ECU ran before a gap; m is the next it
     ran. Returns the world of the kept reading and the next gap's start: the world stands before
     it if it is the last release that world has run up to, else anywhere before it."""
-    command = live[m]
+    command = payloads[live[m]]
     skips = _skips(world)
     saved = world.checkpoint(shared)
     world.run_before(j + 1)  # as logged: j's step ends past m - 1, so the executive skips to m

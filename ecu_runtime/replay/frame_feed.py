@@ -11,8 +11,8 @@ for bit: the first release (the ECU's start) sees only frames stamped strictly b
 later release all frames stamped up to and including it (within `TIME_TOLERANCE_S`: text logs keep
 whole microseconds, and a latched live ECU's frames come here on them, see `stamps`). Frames older
 than one period before the start would never have reached a runtime that was not yet listening; they
-are counted and not fed. A release's horizon is its own time unless `horizons` gives another one per
-release (the live ECU's, see `offline`).
+are counted and not fed. A release's horizon is given per release: its own time, or the live ECU's
+(see `offline`).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import copy
 from collections.abc import Callable, Sequence
 
 import can
+import numpy as np
 from mypy_extensions import mypyc_attr
 
 from ecu_runtime.runtime.app import FrameRouter
@@ -39,27 +40,28 @@ class FrameFeed:
         payloads: Sequence[bytes],
         plain: Sequence[bool],
         message: Callable[[int], can.Message],
-        times_s: Sequence[float],
+        times_s: np.ndarray,
         period_s: float,
-        horizons: Sequence[float] | None = None,
+        horizons_s: np.ndarray,
     ) -> None:
         """Frames in time order: their ids, payloads, whether each is a standard data frame, and
-        `message(i)`, frame i as a Message; their replay times `times_s` (the first release is at
-        0); `horizons[k]`, if given, the time up to which release k takes frames."""
+        `message(i)`, frame i as a Message; their replay times `times_s` (sorted; the first release
+        is at 0). Release k takes the frames up to `horizons_s[k]`, a release past them up to its
+        own time. Which frames each release takes is found for all of them at once here, so a
+        step compares no times."""
+        times = np.asarray(times_s, dtype=np.float64)
+        horizons = np.asarray(horizons_s, dtype=np.float64)
         self._ids = list(frame_ids)
         self._payloads = list(payloads)
         self._plain = list(plain)
         self._message = message
-        self._times = list(times_s)
+        self._times = times
         self._period = period_s
-        self._horizons = list(horizons) if horizons is not None else None
-        first = 0
-        while first < len(self._times) and self._times[first] < -period_s:
-            first += 1
-        self.before_start = first
-        self._next = first
-        start = self._horizons[0] if self._horizons else 0.0
-        self._horizon = start - TIME_TOLERANCE_S  # the first release: strictly before it
+        self._ends: list[int] = np.searchsorted(times, horizons + TIME_TOLERANCE_S, side="right").tolist()
+        self.before_start = int(np.searchsorted(times, -period_s, side="left"))
+        self._next = self.before_start
+        start = float(horizons[0]) if len(horizons) else 0.0
+        self._end = int(np.searchsorted(times, start - TIME_TOLERANCE_S, side="right"))  # strictly before
 
     def __deepcopy__(self, memo: dict[int, object]) -> FrameFeed:
         """A checkpoint's feed (`following`): the log's frames and times are shared, never changed."""
@@ -69,24 +71,22 @@ class FrameFeed:
 
     @property
     def remaining(self) -> int:
-        return len(self._times) - self._next
+        return len(self._ids) - self._next
 
     def release_until(self, t_s: float) -> None:
         """Release at `t_s` (the simulated clock's on_advance): its frames are handed over next."""
-        horizons = self._horizons
-        if horizons is not None:
-            k = round(t_s / self._period)
-            if k < len(horizons):
-                t_s = horizons[k]
-        self._horizon = t_s + TIME_TOLERANCE_S
+        k = round(t_s / self._period)
+        if 0 <= k < len(self._ends):
+            self._end = self._ends[k]
+        else:
+            self._end = int(np.searchsorted(self._times, t_s + TIME_TOLERANCE_S, side="right"))
 
     def hand_over(self, router: FrameRouter, now_s: float) -> int:
         """Every released frame not yet handed over, stamped `now_s`; how many."""
-        times, ids, payloads, plain = self._times, self._ids, self._payloads, self._plain
-        horizon = self._horizon
+        ids, payloads, plain = self._ids, self._payloads, self._plain
+        end = self._end
         i = first = self._next
-        n = len(times)
-        while i < n and times[i] <= horizon:
+        while i < end:
             if not (plain[i] and router.on_data(ids[i], payloads[i], now_s)):
                 router.on_message(self._message(i), now_s)
             i += 1

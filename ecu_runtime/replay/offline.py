@@ -143,16 +143,17 @@ def live_horizons(
 class ReleaseSchedule:
     origin_s: float
     """Log time of release 0; release k is at origin + k·T."""
-    times_s: list[float]
+    times_s: np.ndarray
     """The sensor frames' times relative to the origin."""
     duration_s: float
-    horizons_s: list[float] | None
-    """Per release, the time up to which it takes frames (an ARRIVAL live ECU's command, a
-    LATCHED one's grid point), or None: its own time."""
+    horizons_s: np.ndarray
+    """Per release, the time up to which it takes frames: an ARRIVAL live ECU's command, a
+    LATCHED one's grid point, else its own time."""
     live_ran: np.ndarray | None
     """Per release, whether the live ECU ran it (sent a command), or None: not following it."""
-    live_commands: dict[int, bytes] | None
-    """A latched live ECU's command (payload) of each release it ran, or None: not a latched one's."""
+    live_commands: dict[int, int] | None
+    """A latched live ECU's command of each release it ran (its row of the INJECTOR_CMD frames),
+    or None: not a latched one's."""
 
 
 def latched_releases(
@@ -182,34 +183,34 @@ def release_schedule(
     ran its releases `guard_s` after its grid points, each taking the frames up to its point."""
     commands = frames.ecu["INJECTOR_CMD"]
     command_times = commands.timestamp.copy()
-    horizons, ran, live_commands = None, None, None
-    times: list[float] | None = None
+    ran, live_commands = None, None
     if len(command_times) and live is LiveInputs.LATCHED:
         first_point_us, index = latched_releases(command_times, period_s, guard_s)
         # The live release times, each taking inputs a guard before; the frames on the whole
         # microseconds the live latch compared, so a release takes exactly those up to its point.
         origin_us = first_point_us + round(guard_s * US_PER_S)
         origin = origin_us / US_PER_S
-        times = ((logged_microseconds(frames.sensor.timestamp) - origin_us) / US_PER_S).tolist()
+        times = (logged_microseconds(frames.sensor.timestamp) - origin_us) / US_PER_S
         releases = int(index[-1]) + 1
         ran = np.zeros(releases, dtype=bool)
         ran[index] = True
-        live_commands = dict(zip(index.tolist(), commands.data, strict=True))
-        horizons = (np.arange(releases) * period_s - guard_s).tolist()
+        live_commands = dict(zip(index.tolist(), range(len(index)), strict=True))
+        horizons = np.arange(releases) * period_s - guard_s
     else:
         origin = release_origin(command_times, float(frames.sensor.timestamp[0]), period_s)
+        times = frames.sensor.timestamp - origin
         command_times -= origin
         if len(command_times):
             last_release = round(command_times[-1] / period_s)
         else:
             last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
         releases = max(last_release, 0) + 1
+        horizons = np.arange(releases) * period_s  # the executive's release times, k·T
         if len(command_times) and live is LiveInputs.ARRIVAL:
-            horizon_array, ran = live_horizons(command_times, releases, period_s)
-            horizons = horizon_array.tolist()
+            horizons, ran = live_horizons(command_times, releases, period_s)
     return ReleaseSchedule(
         origin_s=origin,
-        times_s=times if times is not None else (frames.sensor.timestamp - origin).tolist(),
+        times_s=times,
         duration_s=(releases - 0.5) * period_s,
         horizons_s=horizons,
         live_ran=ran,
@@ -282,7 +283,8 @@ def _replay(
     if schedule.live_commands is not None:
         shared = {id(o): o for o in (db, cal, progress, *db.messages)}
         cmd_id = db.get_message_by_name("INJECTOR_CMD").frame_id
-        world = follow_latched(world, schedule.live_commands, cmd_id, shared)
+        commands = frames.ecu["INJECTOR_CMD"].data.tolist()
+        world = follow_latched(world, schedule.live_commands, commands, cmd_id, shared)
     else:
         world.runtime.executive.run(duration_s=duration)
     loop_wall = time.perf_counter() - started
@@ -428,20 +430,20 @@ def _compare(
     db: cantools.database.Database,
     origin: float,
     period: float,
-    latched_commands: dict[int, bytes] | None,
+    latched_commands: dict[int, int] | None,
 ) -> LiveComparison | None:
     """Live and replayed frames decoded alike; a latched live ECU's commands are dated at their
-    releases (`latched_commands`, as `following` read them), which is where the replayed ones
-    are, so a command sent late is compared with the replayed one of its own release."""
+    releases (`latched_commands`: release → row, as `following` read them), which is where the
+    replayed ones are, so a command sent late is compared with the replayed one of its own release."""
     if not len(frames.ecu["INJECTOR_CMD"]):
         return None
     cmd, status = db.get_message_by_name("INJECTOR_CMD"), db.get_message_by_name("ECU_STATUS")
     commands = frames.ecu["INJECTOR_CMD"]
     if latched_commands is not None:
         releases = sorted(latched_commands)
-        commands = FrameTable.of_data(
-            cmd.frame_id, origin + np.array(releases) * period, [latched_commands[k] for k in releases]
-        )
+        rows = np.array([latched_commands[k] for k in releases], dtype=np.int64)
+        dated = origin + np.array(releases, dtype=np.int64) * period
+        commands = dataclasses.replace(commands.take(rows), timestamp=dated)
     live_cmd = decode_columns(cmd, commands, origin)
 
     def replay_columns(message: cantools.database.can.Message) -> Columns:

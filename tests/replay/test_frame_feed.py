@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 
 import can
+import numpy as np
 import pytest
 
 from ecu_runtime.can.validity import RxDispatcher
@@ -31,7 +32,12 @@ class Taken:
         self.times.append(msg.timestamp)
 
 
-def feed_of(frame_ids: list[int], extended: bool = False) -> tuple[FrameFeed, SimulatedClock]:
+RELEASES = np.arange(3) * 0.025
+
+
+def feed_of(
+    frame_ids: list[int], extended: bool = False, horizons: np.ndarray = RELEASES
+) -> tuple[FrameFeed, SimulatedClock]:
     table = FrameTable.from_messages(
         [
             can.Message(timestamp=t, arbitration_id=i, data=bytes(8), is_extended_id=extended)
@@ -39,7 +45,8 @@ def feed_of(frame_ids: list[int], extended: bool = False) -> tuple[FrameFeed, Si
         ]
     )
     plain = (~table.is_extended_id).tolist()
-    feed = FrameFeed(table.arbitration_id.tolist(), table.data.tolist(), plain, table.message, TIMES, 0.025)
+    ids, payloads = table.arbitration_id.tolist(), table.data.tolist()
+    feed = FrameFeed(ids, payloads, plain, table.message, np.array(TIMES), 0.025, horizons)
     clock = SimulatedClock(on_advance=feed.release_until)
     return feed, clock
 
@@ -67,6 +74,18 @@ def test_later_releases_see_frames_up_to_and_including_them(owned):
     clock.wait_until(0.05)
     feed.hand_over(router, 0.05)
     assert taken.times[5:] == [0.0251, 0.05]
+    assert feed.remaining == 0
+
+
+def test_a_release_takes_frames_up_to_its_horizon_and_one_past_the_horizons_up_to_its_time():
+    taken = Taken()
+    feed, clock = feed_of([OWNED_ID] * len(TIMES), horizons=np.array([0.0, 0.010]))
+    router = FrameRouter(RxDispatcher({}), [taken])
+    for t_s, frames in ((0.0, [-0.01]), (0.025, [0.0, 0.010]), (0.05, [0.025, 0.0250004, 0.0251, 0.05])):
+        clock.wait_until(t_s)
+        taken.times.clear()
+        feed.hand_over(router, t_s)
+        assert taken.times == frames
     assert feed.remaining == 0
 
 
