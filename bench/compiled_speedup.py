@@ -32,13 +32,13 @@ import hashlib, json, sys, time
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.compiled import compiled_now
-from ecu_runtime.replay.log_reader import read_log
+from ecu_runtime.replay.log_reader import read_with_contract
 from ecu_runtime.replay.offline import replay_offline
 cal = load_calibration(DEFAULT_CALIBRATION)
 started = time.perf_counter()
-log = read_log(sys.argv[1])
+log, db = read_with_contract(sys.argv[1])
 read = time.perf_counter() - started
-result = replay_offline(cal, log)
+result = replay_offline(cal, log, db)
 whole = time.perf_counter() - started - read
 digest = hashlib.sha256(result.trace.alpha_hat.tobytes()).hexdigest()
 print(json.dumps({"loop_s": result.loop_wall_s, "replay_s": whole, "command_s": read + whole,

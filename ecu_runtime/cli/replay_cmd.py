@@ -14,11 +14,10 @@ import can
 
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
-from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.output import emit, to_jsonable
 from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
-from ecu_runtime.replay.log_reader import LogContents, read_log
+from ecu_runtime.replay.log_reader import LogContents, read_with_contract
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, ReplayResult, replay_offline
 from ecu_runtime.replay.playback import play, playable
@@ -82,12 +81,12 @@ def _run_offline(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration)
     cal = apply_overrides(cal, args)
     started = time.perf_counter()
-    log = read_log(args.log)
+    log, db = read_with_contract(args.log)
     load_s = time.perf_counter() - started
     progress = ProgressBar("replay")
     try:
         live, guard_s = LiveInputs(args.live_inputs), args.input_guard_ms / 1e3
-        result = replay_offline(cal, log, progress=progress, live=live, input_guard_s=guard_s)
+        result = replay_offline(cal, log, db, progress=progress, live=live, input_guard_s=guard_s)
     finally:
         progress.close()
     total_s = time.perf_counter() - started
@@ -179,8 +178,8 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def _run_realtime(args: argparse.Namespace) -> int:
-    log = read_log(args.log)
-    frames = playable(log.frames, load_contract())
+    log, db = read_with_contract(args.log)
+    frames = playable(log.frames, db)
     if not frames:
         raise ValueError(f"{args.log}: no frames to play")
     bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))

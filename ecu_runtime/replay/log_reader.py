@@ -21,15 +21,18 @@ import gzip
 import struct
 import zlib
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
 import can
+import cantools
 import numpy as np
 from can.io.blf import BLFParseError
 from can.io.generic import MessageReader, TextIOMessageReader
 
+from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay.candump import read_candump
 from ecu_runtime.replay.frame_table import FrameTable
 
@@ -132,6 +135,18 @@ def read_log(path: str | Path) -> LogContents:
         table = table.take(np.argsort(table.timestamp, kind="stable"))
     contents.table = table
     return contents
+
+
+def read_with_contract(
+    path: str | Path, contract: str | Path | None = None
+) -> tuple[LogContents, cantools.database.Database]:
+    """`read_log(path)` and `load_contract(contract)`, the contract parsed on a second thread
+    meanwhile: parsing the DBC is 15-50 ms of pure Python, which fits in the time the read's
+    numpy loops leave a core idle."""
+    with ThreadPoolExecutor(1) as pool:
+        db = pool.submit(load_contract, contract)
+        log = read_log(path)
+        return log, db.result()
 
 
 def _read_candump(path: Path, compressed: bool) -> LogContents:

@@ -8,7 +8,8 @@ from pathlib import Path
 import can
 import pytest
 
-from ecu_runtime.replay.log_reader import read_log
+from ecu_runtime.can.contract import ContractError, load_contract
+from ecu_runtime.replay.log_reader import read_log, read_with_contract
 from ecu_runtime.replay.log_writer import write_log
 
 
@@ -114,6 +115,17 @@ def test_unknown_format_and_missing_file_are_clear_errors(tmp_path: Path):
         read_log(tmp_path / "x.xyz")
     with pytest.raises(FileNotFoundError, match="no such log file"):
         read_log(tmp_path / "missing.log")
+
+
+def test_the_log_is_read_with_the_contract_and_either_ones_error_reaches_the_caller(tmp_path: Path):
+    path = write(tmp_path / "x.log", frames())
+    log, db = read_with_contract(path)
+    assert log.table == read_log(path).table
+    assert [m.name for m in db.messages] == [m.name for m in load_contract().messages]
+    with pytest.raises(ContractError, match="not found"):
+        read_with_contract(path, tmp_path / "missing.dbc")
+    with pytest.raises(FileNotFoundError, match="no such log file"):
+        read_with_contract(tmp_path / "missing.log")
 
 
 def test_blf_keeps_frames_whose_channel_number_does_not_fit(tmp_path: Path):
