@@ -23,18 +23,19 @@ CRC_POLY = 0x1D
 CRC_INIT = CRC_XOROUT = 0xFF
 
 
-def _crc_table() -> tuple[int, ...]:
-    """The CRC register after one byte, for each register value XOR that byte (MSB first)."""
+def _crc_table() -> bytes:
+    """The CRC register after one byte, for each register value XOR that byte (MSB first); bytes,
+    which the compiled loop indexes natively (a tuple's items are objects to unbox)."""
     table = []
     for byte in range(256):
         crc = byte
         for _ in range(8):
             crc = ((crc << 1) ^ CRC_POLY if crc & 0x80 else crc << 1) & 0xFF
         table.append(crc)
-    return tuple(table)
+    return bytes(table)
 
 
-CRC_TABLE: Final[tuple[int, ...]] = _crc_table()
+CRC_TABLE: Final[bytes] = _crc_table()
 
 
 def e2e_checksum(frame_id: int, data: bytes) -> int:

@@ -115,7 +115,7 @@ def _raw(words: np.ndarray, signal: Signal) -> np.ndarray:
     return (words >> np.uint64(signal.start)) & np.uint64((1 << signal.length) - 1)
 
 
-_CRC_TABLE = np.array(CRC_TABLE, dtype=np.uint8)
+_CRC_TABLE = np.frombuffer(CRC_TABLE, dtype=np.uint8)
 
 
 def checksums_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
