@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import copy
-import itertools
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -68,10 +68,16 @@ class Trace:
     regen_true: np.ndarray
 
 
+_ROW = struct.Struct(f"<{len(FIELDS)}d")
+"""One step's record: the `FIELDS` as little-endian doubles."""
+
+
 @mypyc_attr(serializable=True)
 class Recorder:
-    """A step task (after the AFR task) that appends one tuple per step; the arrays are built once,
-    by `trace` (≈ 0.3 µs a step instead of ≈ 1.5 µs for a numpy row assignment)."""
+    """A step task (after the AFR task) that packs one row of doubles per step into a buffer sized
+    for the run at the start; `trace` reads the buffer as an array. A Python tuple of eleven
+    float objects a step (about 0.4 KB) would take a 10-minute replay 10 MB, and the arrays twice
+    the time to build from them (a numpy row assignment would cost ≈ 1.5 µs a step)."""
 
     period_steps = 1
 
@@ -81,42 +87,43 @@ class Recorder:
         self.truth = truth
         self.period_s = period_s
         self.steps = steps
-        self._rows: list[tuple[float, ...]] = []
+        self._rows = bytearray(steps * _ROW.size)
+        self._count = 0
 
     def __deepcopy__(self, memo: dict[int, object]) -> Recorder:
-        """The rows so far are tuples, never changed: a replay's checkpoint (`replay.following`)
-        copies the list, not each row."""
+        """A replay's checkpoint (`replay.following`) copies the buffer of rows as bytes."""
         twin = copy.copy(self)
         memo[id(self)] = twin
         twin.afr = copy.deepcopy(self.afr, memo)
         twin.truth = copy.deepcopy(self.truth, memo)
-        twin._rows = list(self._rows)
+        twin._rows = bytearray(self._rows)
         return twin
 
     def on_step(self, now_s: float) -> None:
         s = self.afr.status
-        if s is None or len(self._rows) >= self.steps:
+        if s is None or self._count >= self.steps:
             return
         truth = self.truth()
-        self._rows.append(
-            (
-                now_s,
-                s.mode,
-                s.lambda_reference,
-                math.nan if s.lambda_measured is None else s.lambda_measured,
-                truth.lambda_exhaust,
-                s.alpha_hat,
-                truth.alpha,
-                s.phi_command,
-                s.pulse_ms,
-                truth.speed_rpm,
-                truth.regen_active,
-            )
+        _ROW.pack_into(
+            self._rows,
+            self._count * _ROW.size,
+            now_s,
+            float(s.mode),
+            s.lambda_reference,
+            math.nan if s.lambda_measured is None else s.lambda_measured,
+            truth.lambda_exhaust,
+            s.alpha_hat,
+            truth.alpha,
+            s.phi_command,
+            s.pulse_ms,
+            truth.speed_rpm,
+            float(truth.regen_active),
         )
+        self._count += 1
 
     def trace(self) -> Trace:
-        flat = itertools.chain.from_iterable(self._rows)  # np.array of the tuples takes twice as long
-        rows = np.fromiter(flat, dtype=float, count=len(self._rows) * len(FIELDS)).reshape(-1, len(FIELDS))
+        values = np.frombuffer(self._rows, dtype="<f8", count=self._count * len(FIELDS))
+        rows = values.reshape(-1, len(FIELDS))
         columns = {name: rows[:, j].copy() for j, name in enumerate(FIELDS)}
         columns["mode"] = columns["mode"].astype(np.int64)
         return Trace(period_s=self.period_s, **columns)
