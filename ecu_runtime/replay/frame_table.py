@@ -77,7 +77,7 @@ class FrameTable:
         columns = list(zip(*rows, strict=True)) if rows else [()] * (5 + len(FLAGS))
         timestamp, arbitration_id, dlc, data, channel, *flags = columns
         payloads = [bytes(d) for d in data]
-        length, head = heads(payloads)
+        length, head = _heads(payloads)
         return cls(
             timestamp=np.array(timestamp, dtype=np.float64).reshape(n),
             arbitration_id=np.array(arbitration_id, dtype=np.int64).reshape(n),
@@ -106,7 +106,7 @@ class FrameTable:
         unless `is_fd` says per frame, received unless `is_rx` is False (a runtime's own)."""
         n = len(payloads)
         no = np.zeros(n, dtype=bool)
-        length, head = heads(payloads)
+        length, head = _heads(payloads)
         return cls(
             timestamp=np.asarray(timestamps, dtype=np.float64),
             arbitration_id=np.broadcast_to(np.asarray(frame_ids, dtype=np.int64), (n,)).copy(),
@@ -166,7 +166,7 @@ class FrameTable:
 _ROW = attrgetter("timestamp", "arbitration_id", "dlc", "data", "channel", *FLAGS)
 
 
-def heads(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
+def _heads(payloads: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
     """The `length` and `head` columns of these payloads."""
     n = len(payloads)
     length = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
