@@ -373,9 +373,12 @@ def test_a_burst_of_bad_checksum_lambda_frames_and_malformed_frames_change_nothi
     """The burst claims λ 0.7 (rich) for 100 ms while the engine runs lean at 1.3. Taken, it would
     pull the ECU's λ estimate (x̂3, Kf3 = 0.19 per step) to ≈ 0.9 within the burst's four steps; in
     steady open loop the estimate stays above 1.12 (seeds 1-4 and 21 of this scenario in lockstep,
-    a minute each). α̂ is no witness here: it wanders by up to 1.7 % in half a second."""
+    a minute each), and relaxes back over about twenty steps, so the dip would show in the status
+    frames of the second after the burst (a second, not half: an emulated CPU on a loaded host has
+    stalled the guest for half a second). α̂ is no witness here: it wanders by up to 1.7 % in half
+    a second."""
     burst = run.marks["burst"]
-    during = run.of("ECU_STATUS", burst, burst + 0.5)
+    during = run.of("ECU_STATUS", burst, burst + 1.0)
     assert during and min(v["LambdaEstimate"] for _, v in during) > MIN_LAMBDA_ESTIMATE
     assert all(v["Mode"] != 2 for _, v in run.of("INJECTOR_CMD", burst, burst + 1.0))
     rx = run.event("summary")["rx"]["LAMBDA"]
