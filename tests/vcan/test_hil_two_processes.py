@@ -297,11 +297,6 @@ def regeneration_runs(times: list[float], gap_s: float = 0.2) -> list[tuple[floa
     return runs
 
 
-def miss_times(status: list[tuple[float, dict]]) -> list[float]:
-    """Times of the ECU_STATUS frames whose DeadlineMisses counter moved (100 ms resolution)."""
-    return [t for (_, a), (t, b) in itertools.pairwise(status) if b["DeadlineMisses"] != a["DeadlineMisses"]]
-
-
 WATCHED = {
     "INJECTOR_CMD": ("Mode",),
     "ECU_STATUS": ("LambdaValid", "MafValid", "SpeedValid", "AdaptationActive"),
@@ -330,20 +325,35 @@ def timeline(run: Observed, since: float, until: float, zero: float) -> str:
     return "\n".join(f"{t - zero:8.3f} {what}" for t, what in sorted(lines))
 
 
-MISS_SHADOW_S = (-0.2, 1.5)
-"""Truth samples this close to a counted deadline miss are left out: a skipped release on the
-emulated CPU (a guest stall, not the loop) disturbs λ for about the exhaust delay plus the loop's
-recovery, ≈ 1 s. The rest of the regeneration is judged."""
-MIN_JUDGED_SAMPLES = 40  # 1 s of 25 ms HIL_TRUTH frames
+LOOP_OPENED_SHADOW_S = 1.1
+"""Truth samples this long after a command that left REGEN within a regeneration are left out. On
+the emulated CPU the engine process now and then stalls past LAMBDA's 30 ms timeout (alone, or
+with the whole guest: its frames of the stall are then stamped after the ECU's next grid point),
+so for a step λ is invalid and the loop opens, as the mode table says: one lean open-loop
+command, the integrator cleared, then a bumpless restart from that command. In lockstep such a
+step moves true λ by up to 0.26 (rms over seeds 1-8) from 0.1 to 1.0 s after it, and a
+regeneration's mean by about 0.02. A deadline miss alone (a skipped release, the sensor frames
+all there) moves the mean by 0.0006 median, 0.009 at most (three 50 ms skips in each of 20
+regenerations), so misses are reported, not left out."""
+MIN_JUDGED_SAMPLES = 60
+"""1.5 s of 25 ms HIL_TRUTH frames: over a shorter stretch the mean of true λ is noise-bound (the
+worst 1 s window of 40 regenerations in lockstep is 0.038 off the target, the worst 1.5 s one
+0.028, the whole regenerations 0.011)."""
+
+
+def loop_opened_times(commands: list[tuple[float, dict]], runs: list[tuple[float, float]]) -> list[float]:
+    """Times of the commands in another mode than REGEN between a regeneration's first and last."""
+    return [t for t, v in commands if v["Mode"] != 2 and any(first < t < last for first, last in runs)]
 
 
 def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
     run: Observed, report_figure
 ) -> None:
     """Mean true λ (HIL_TRUTH) over each regeneration after its first second (the 1.3 → 1 transition),
-    leaving out the samples in the shadow of a deadline miss (ECU_STATUS.DeadlineMisses moved)."""
+    leaving out the samples in the shadow of a step that opened the loop (see `LOOP_OPENED_SHADOW_S`)."""
     since, until = phase1(run)
-    runs = regeneration_runs([t for t, v in run.of("INJECTOR_CMD", since, until) if v["Mode"] == 2])
+    commands = run.of("INJECTOR_CMD", since, until)
+    runs = regeneration_runs([t for t, v in commands if v["Mode"] == 2])
     assert len(runs) >= 2, (
         f"expected two regenerations, got {[(round(a - since, 1), round(b - since, 1)) for a, b in runs]}"
         f" (s after the engine came up); the bus:\n{timeline(run, run.marks['ecu_up'] - 1.0, until, since)}"
@@ -351,22 +361,32 @@ def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
     )
     target = run.of("LNT_REGEN_REQUEST", since, until)[-1][1]["TargetLambda"]
     truth = [(t, v["TrueLambda"]) for t, v in run.of("HIL_TRUTH", since, until) if v["TruthPage"] == 0]
+    opened = loop_opened_times(commands, runs)
     misses = miss_times(run.of("ECU_STATUS", since, until))
-    before, after = MISS_SHADOW_S
-    means, left_out = [], 0
+    means, details = [], []
     for first, last in runs:
         settled = [(t, lam) for t, lam in truth if first + 1.0 <= t <= last]
-        judged = [lam for t, lam in settled if not any(m + before <= t <= m + after for m in misses)]
-        left_out += len(settled) - len(judged)
+        judged = [lam for t, lam in settled if not any(o <= t <= o + LOOP_OPENED_SHADOW_S for o in opened)]
+        mean = float(np.mean(judged)) if judged else math.nan
         if len(judged) >= MIN_JUDGED_SAMPLES:
-            means.append(float(np.mean(judged)))
+            means.append(mean)
+        details.append(
+            f"{first - since:.1f}-{last - since:.1f} s: {len(judged)}/{len(settled)} samples judged, "
+            f"mean {mean:.3f}, loop opened {sum(first < o < last for o in opened)}x, "
+            f"deadline misses {sum(first <= m <= last for m in misses)}"
+        )
     report_figure(
         f"regenerations: {len(runs)}, judged {len(means)}, mean true λ {[round(m, 3) for m in means]} "
-        f"(target {target:.3f}; {left_out} samples left out near {len(misses)} deadline misses)"
+        f"(target {target:.3f}; {'; '.join(details)})"
     )
-    assert means, "no regeneration with a second of samples clear of deadline misses"
+    assert means, f"no regeneration with 1.5 s of samples clear of an opened loop: {details}"
     for mean in means:
-        assert abs(mean - target) <= REGEN_LAMBDA_TOLERANCE
+        assert abs(mean - target) <= REGEN_LAMBDA_TOLERANCE, details
+
+
+def miss_times(status: list[tuple[float, dict]]) -> list[float]:
+    """Times of the ECU_STATUS frames whose DeadlineMisses counter moved (100 ms resolution)."""
+    return [t for (_, a), (t, b) in itertools.pairwise(status) if b["DeadlineMisses"] != a["DeadlineMisses"]]
 
 
 def test_a_burst_of_bad_checksum_lambda_frames_and_malformed_frames_change_nothing(run: Observed) -> None:
