@@ -332,9 +332,9 @@ with the whole guest: its frames of the stall are then stamped after the ECU's n
 so for a step λ is invalid and the loop opens, as the mode table says: one lean open-loop
 command, the integrator cleared, then a bumpless restart from that command. In lockstep such a
 step moves true λ by up to 0.26 (rms over seeds 1-8) from 0.1 to 1.0 s after it, and a
-regeneration's mean by about 0.02. A deadline miss alone (a skipped release, the sensor frames
-all there) moves the mean by 0.0006 median, 0.009 at most (three 50 ms skips in each of 20
-regenerations), so misses are reported, not left out."""
+regeneration's mean lean by 0.012-0.044 (one such step in each of 8). A deadline miss alone (a
+skipped release, the sensor frames all there) moves the mean by 0.0006 median, 0.009 at most
+(three 50 ms skips in each of 20 regenerations), so misses are reported, not left out."""
 MIN_JUDGED_SAMPLES = 60
 """1.5 s of 25 ms HIL_TRUTH frames: over a shorter stretch the mean of true λ is noise-bound (the
 worst 1 s window of 40 regenerations in lockstep is 0.038 off the target, the worst 1.5 s one
