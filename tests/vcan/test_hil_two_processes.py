@@ -297,6 +297,11 @@ def regeneration_runs(times: list[float], gap_s: float = 0.2) -> list[tuple[floa
     return runs
 
 
+def miss_times(status: list[tuple[float, dict]]) -> list[float]:
+    """Times of the ECU_STATUS frames whose DeadlineMisses counter moved (100 ms resolution)."""
+    return [t for (_, a), (t, b) in itertools.pairwise(status) if b["DeadlineMisses"] != a["DeadlineMisses"]]
+
+
 WATCHED = {
     "INJECTOR_CMD": ("Mode",),
     "ECU_STATUS": ("LambdaValid", "MafValid", "SpeedValid", "AdaptationActive"),
@@ -382,11 +387,6 @@ def test_during_a_regeneration_request_the_engines_lambda_tracks_target_lambda(
     assert means, f"no regeneration with 1.5 s of samples clear of an opened loop: {details}"
     for mean in means:
         assert abs(mean - target) <= REGEN_LAMBDA_TOLERANCE, details
-
-
-def miss_times(status: list[tuple[float, dict]]) -> list[float]:
-    """Times of the ECU_STATUS frames whose DeadlineMisses counter moved (100 ms resolution)."""
-    return [t for (_, a), (t, b) in itertools.pairwise(status) if b["DeadlineMisses"] != a["DeadlineMisses"]]
 
 
 def test_a_burst_of_bad_checksum_lambda_frames_and_malformed_frames_change_nothing(run: Observed) -> None:
