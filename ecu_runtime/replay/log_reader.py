@@ -34,6 +34,7 @@ from can.io.generic import MessageReader, TextIOMessageReader
 
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay.candump import read_candump
+from ecu_runtime.replay.collector import collector_paused
 from ecu_runtime.replay.frame_table import FrameTable
 
 PARSE_ERRORS = (
@@ -142,8 +143,10 @@ def read_with_contract(
 ) -> tuple[LogContents, cantools.database.Database]:
     """`read_log(path)` and `load_contract(contract)`, the contract parsed on a second thread
     meanwhile: parsing the DBC is 15-50 ms of pure Python, which fits in the time the read's
-    numpy loops leave a core idle."""
-    with ThreadPoolExecutor(1) as pool:
+    numpy loops leave a core idle. The cyclic collector is paused meanwhile: the parse makes
+    enough objects to start full collections of the whole heap, 20-50 ms of a 10-minute log's
+    read (measured), and neither makes cycles."""
+    with collector_paused(), ThreadPoolExecutor(1) as pool:
         db = pool.submit(load_contract, contract)
         log = read_log(path)
         return log, db.result()

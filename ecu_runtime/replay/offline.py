@@ -20,13 +20,11 @@ replay is also compared with it (`comparison`).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import enum
-import gc
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,6 +35,7 @@ from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
+from ecu_runtime.replay.collector import collector_paused
 from ecu_runtime.replay.comparison import LiveComparison, compare_live, mode_runs, pair_nearest
 from ecu_runtime.replay.following import ReplayWorld, follow_latched
 from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S, FeedInputStage, FrameFeed, ReleaseFeed
@@ -236,23 +235,8 @@ def replay_offline(
     the log took its inputs, if its commands are logged, and `input_guard_s` how long after its
     grid points a latched one ran its releases (`ecu-runtime run --input-guard-ms`).
     """
-    with _collector_paused():
+    with collector_paused():  # a replay keeps every frame it sends: collections would traverse them all
         return _replay(cal, log, db, progress, on_runtime, live, input_guard_s)
-
-
-@contextlib.contextmanager
-def _collector_paused() -> Iterator[None]:
-    """The cyclic garbage collector off, then as it was. A replay makes no reference cycles
-    (tested, the checkpoints of stalls included), so the collector would find nothing; but its
-    collections run on the count of live objects made, and a replay keeps every frame it sends:
-    they would traverse a growing heap, a quarter of the replay loop's time."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def _replay(

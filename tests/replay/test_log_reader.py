@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import gzip
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import can
 import pytest
 
 from ecu_runtime.can.contract import ContractError, load_contract
+from ecu_runtime.replay import log_reader
 from ecu_runtime.replay.log_reader import read_log, read_with_contract
 from ecu_runtime.replay.log_writer import write_log
 
@@ -117,15 +119,25 @@ def test_unknown_format_and_missing_file_are_clear_errors(tmp_path: Path):
         read_log(tmp_path / "missing.log")
 
 
-def test_the_log_is_read_with_the_contract_and_either_ones_error_reaches_the_caller(tmp_path: Path):
+def test_the_log_is_read_with_the_contract_and_either_ones_error_reaches_the_caller(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """Also without the cyclic collector (its full collections would cost more than the read of a
+    long log), which is back on afterwards, after an error too; nothing is left for it to free."""
     path = write(tmp_path / "x.log", frames())
+    collecting: list[bool] = []
+    monkeypatch.setattr(log_reader, "read_log", lambda p: collecting.append(gc.isenabled()) or read_log(p))
+    gc.collect()
     log, db = read_with_contract(path)
+    assert gc.collect() == 0, "objects only the cyclic collector could free"
+    assert collecting == [False] and gc.isenabled()
     assert log.table == read_log(path).table
     assert [m.name for m in db.messages] == [m.name for m in load_contract().messages]
     with pytest.raises(ContractError, match="not found"):
         read_with_contract(path, tmp_path / "missing.dbc")
     with pytest.raises(FileNotFoundError, match="no such log file"):
         read_with_contract(tmp_path / "missing.log")
+    assert gc.isenabled()
 
 
 def test_blf_keeps_frames_whose_channel_number_does_not_fit(tmp_path: Path):
