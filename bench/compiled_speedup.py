@@ -1,8 +1,9 @@
 """The replay of a 10-minute log, pure Python against the mypyc-compiled per-step path, in
 alternating pairs of fresh processes (so that the machine's load moves both alike). Prints each
 one's loop, whole `replay_offline` and read + replay (what `ecu-runtime replay` reports as its
-time) wall times (median, best and worst over the pairs), their ratio, and checks that both replay
-the same α̂ trajectory bit for bit. Prints figures, never gates.
+time) wall times (median, best and worst over the pairs), their ratio, the page faults of read +
+replay (each child keeps freed memory as the command does, `replay.heap`), and checks that both
+replay the same α̂ trajectory bit for bit. Prints figures, never gates.
 
 The compiled modules are built with tools/build-compiled.sh into a temporary directory (about a
 minute) unless --compiled DIR names an existing build. Each replay runs in `python -P` (no script
@@ -28,21 +29,26 @@ from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 
 ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
-import hashlib, json, sys, time
+import hashlib, json, resource, sys, time
+from ecu_runtime.replay.heap import retain_freed_memory
+retain_freed_memory()  # as `ecu-runtime replay` does
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.compiled import compiled_now
 from ecu_runtime.replay.log_reader import read_with_contract
 from ecu_runtime.replay.offline import replay_offline
 cal = load_calibration(DEFAULT_CALIBRATION)
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 started = time.perf_counter()
 log, db = read_with_contract(sys.argv[1])
 read = time.perf_counter() - started
 result = replay_offline(cal, log, db)
 whole = time.perf_counter() - started - read
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
 digest = hashlib.sha256(result.trace.alpha_hat.tobytes()).hexdigest()
 print(json.dumps({"loop_s": result.loop_wall_s, "replay_s": whole, "command_s": read + whole,
-                  "steps": len(result.trace.t), "compiled": len(compiled_now()), "alpha_hat": digest}))
+                  "steps": len(result.trace.t), "compiled": len(compiled_now()), "alpha_hat": digest,
+                  "page_faults": faults}))
 """
 
 
@@ -101,6 +107,8 @@ def main() -> None:
         print(title)
         ratio = summary("pure", pure, key, span_s) / summary("compiled", compiled, key, span_s)
         print(f"  compiled is {ratio:.2f}x faster (ratio of the medians)")
+    faults = [np.median([run["page_faults"] for run in runs]) for runs in (pure, compiled)]
+    print(f"page faults of the read + replay_offline, median: pure {faults[0]:.0f}, compiled {faults[1]:.0f}")
 
 
 if __name__ == "__main__":

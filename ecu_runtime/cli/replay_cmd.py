@@ -17,6 +17,7 @@ from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.cli.output import emit, to_jsonable
 from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
+from ecu_runtime.replay.heap import retain_freed_memory
 from ecu_runtime.replay.log_reader import LogContents, read_with_contract
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, ReplayResult, replay_offline
@@ -78,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_offline(args: argparse.Namespace) -> int:
+    retain_freed_memory()  # before the read's threads start
     cal = load_calibration(args.calibration)
     cal = apply_overrides(cal, args)
     started = time.perf_counter()
