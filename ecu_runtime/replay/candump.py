@@ -34,6 +34,14 @@ for _digit in b"0123456789":
 for _digit in b"abcdef":
     _HEX[_digit] = _digit - ord("a") + 10
     _HEX[_digit - 32] = _digit - ord("a") + 10
+_HEX_PAIR = np.zeros(1 << 16, dtype=np.uint8)
+"""The byte of two hex digits read as one little-endian uint16 (first digit in the low byte)."""
+_HEX_PAIR_OK = np.zeros(1 << 16, dtype=bool)
+_HEX_DIGITS = np.flatnonzero(_HEX >= 0)
+for _first in _HEX_DIGITS.tolist():
+    _pairs = _first | (_HEX_DIGITS << 8)  # this first digit before every second one
+    _HEX_PAIR[_pairs] = _HEX[_first] * 16 + _HEX[_HEX_DIGITS]
+    _HEX_PAIR_OK[_pairs] = True
 _SPACE, _HASH, _OPEN, _CLOSE, _POINT = (ord(c) for c in " #().")
 FIELD_MAX = 160
 """Bytes a field may span here (an FD frame's 64 data bytes are 128): longer lines are odd."""
@@ -78,6 +86,8 @@ def _gather(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> np.nd
     (an 'S' array's padding)."""
     width = int(widths.max()) if len(widths) else 0
     windows = np.lib.stride_tricks.sliding_window_view(padded, width)
+    if (widths == width).all():  # one width (one channel name, the usual case): nothing to pad
+        return windows[starts]
     inside = np.arange(width)[None, :] < widths[:, None]
     return np.where(inside, windows[starts], 0).astype(np.uint8)
 
@@ -92,9 +102,16 @@ def _hex_values(padded: np.ndarray, starts: np.ndarray, digits: np.ndarray) -> t
             continue
         rows = np.flatnonzero(digits == count)
         codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, count)[starts[rows]]].astype(np.int64)
-        good[rows] = (codes >= 0).all(axis=1)
+        good[rows] = _rows_all(codes >= 0)
         values[rows] = codes @ (16 ** np.arange(count - 1, -1, -1, dtype=np.int64))
     return values, good
+
+
+def _rows_all(matrix: np.ndarray) -> np.ndarray | bool:
+    """Per row, whether all of a boolean matrix's row is true; one True where the whole matrix is
+    (a regular log's case: one pass over it, where numpy's reduction along short rows takes
+    several times as long)."""
+    return True if matrix.all() else matrix.all(axis=1)
 
 
 def _marked(chars: np.ndarray) -> np.ndarray:
@@ -344,7 +361,7 @@ def _seconds(padded: np.ndarray, starts: np.ndarray, widths: np.ndarray) -> tupl
             group, stamps = (rows, codes) if mine.all() else (rows[mine], codes[mine])
             columns = [j for j in range(width) if j != point]
             digits = stamps[:, columns] - np.uint8(ord("0"))  # uint8: the other bytes wrap past 9
-            valid = (stamps[:, point] == _POINT) & (digits < 10).all(axis=1)
+            valid = (stamps[:, point] == _POINT) & _rows_all(digits < 10)
             good[group] = valid
             n = digits.astype(np.float64) @ (10.0 ** np.arange(len(columns) - 1, -1, -1))
             seconds[group] = n / 10.0 ** (width - point - 1)
@@ -359,7 +376,8 @@ def _payloads(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each row's data bytes (an object column of bytes, and the `FrameTable.head` matrix) from
     the hex digits at its start, and whether all were hex digits; the rows of one length at a
-    time, each as one block of windows."""
+    time, each as one block of windows, whose digit pairs are looked up as uint16 (one table
+    lookup a byte, not two and arithmetic)."""
     data = np.full(len(starts), b"", dtype=object)
     head = np.zeros((len(starts), HEAD_BYTES), dtype=np.uint8)
     good = np.ones(len(starts), dtype=bool)
@@ -367,9 +385,9 @@ def _payloads(
         if length == 0:
             continue
         rows = np.flatnonzero(lengths == length)
-        codes = _HEX[np.lib.stride_tricks.sliding_window_view(padded, 2 * length)[starts[rows]]]
-        good[rows] = ~(codes < 0).any(axis=1)
-        octets = (codes[:, 0::2] * 16 + codes[:, 1::2]).astype(np.uint8)
+        pairs = np.lib.stride_tricks.sliding_window_view(padded, 2 * length)[starts[rows]].view("<u2")
+        good[rows] = _rows_all(np.take(_HEX_PAIR_OK, pairs))
+        octets = np.take(_HEX_PAIR, pairs)
         pieces = octets.view(f"V{length}").ravel().astype(object)  # bytes, trailing zeros kept
         if len(rows) == len(starts) and length == HEAD_BYTES:
             return pieces, octets, good
