@@ -131,6 +131,8 @@ class DaqEngine:
         if self._pointer is None:
             raise XcpError(Err.SEQUENCE, "WRITE_DAQ without SET_DAQ_PTR")
         daq, odt, entry = self._pointer
+        if self.lists[daq].running:
+            raise XcpError(Err.DAQ_ACTIVE, f"DAQ list {daq} is running")
         entries = self.lists[daq].odts[odt]
         if entry >= len(entries):
             raise XcpError(Err.OUT_OF_RANGE, "WRITE_DAQ past the last entry of the ODT")
@@ -175,9 +177,16 @@ class DaqEngine:
         return daq_list.first_pid
 
     def start_stop_synch(self, mode: int) -> None:
-        """Mode 0 stops all lists, 1 starts the selected ones, 2 stops the selected ones."""
+        """Mode 0 stops all lists, 1 starts the selected ones, 2 stops the selected ones.
+
+        The selected lists are checked again before any starts: a list selected, then given a
+        timestamp or more entries, would otherwise send DTOs longer than MAX_DTO."""
         if mode not in (0, 1, 2):
             raise XcpError(Err.OUT_OF_RANGE, f"START_STOP_SYNCH mode {mode}")
+        if mode == 1:
+            for index, daq_list in enumerate(self.lists):
+                if daq_list.selected:
+                    self._check_config(index)
         for daq_list in self.lists:
             if mode == 0:
                 daq_list.running = False

@@ -101,6 +101,32 @@ DAQ_COMMANDS = frozenset(
     }
 )
 PROTECTED = Resource.CAL_PAG | Resource.DAQ
+PACKET_LENGTHS = {
+    Cmd.GET_ID: 2,
+    Cmd.GET_SEED: 3,
+    Cmd.UNLOCK: 2,
+    Cmd.SET_MTA: 8,
+    Cmd.UPLOAD: 2,
+    Cmd.SHORT_UPLOAD: 8,
+    Cmd.BUILD_CHECKSUM: 8,
+    Cmd.DOWNLOAD: 2,
+    Cmd.DOWNLOAD_NEXT: 2,
+    Cmd.SET_CAL_PAGE: 4,
+    Cmd.GET_CAL_PAGE: 3,
+    Cmd.COPY_CAL_PAGE: 5,
+    Cmd.SET_DAQ_PTR: 6,
+    Cmd.WRITE_DAQ: 8,
+    Cmd.SET_DAQ_LIST_MODE: 8,
+    Cmd.START_STOP_DAQ_LIST: 4,
+    Cmd.START_STOP_SYNCH: 2,
+    Cmd.GET_DAQ_EVENT_INFO: 4,
+    Cmd.ALLOC_DAQ: 4,
+    Cmd.ALLOC_ODT: 5,
+    Cmd.ALLOC_ODT_ENTRY: 6,
+}
+"""Bytes of each command's packet as the standard lays it out (data bytes not counted): a shorter
+one is ERR_CMD_SYNTAX, never read as if zero-padded. Commands of one byte are not listed; CONNECT
+without its mode byte is taken as mode 0."""
 
 EVENT_TIME_UNIT_1MS = 6
 DAQ_TIMESTAMP_UNIT_1US = 3
@@ -281,6 +307,8 @@ class XcpSlave:
         if handler is None:
             return [XcpError(Err.CMD_UNKNOWN).packet()]
         try:
+            if len(cto) < PACKET_LENGTHS.get(command, 1):
+                raise XcpError(Err.CMD_SYNTAX, f"{len(cto)} bytes, the command has {PACKET_LENGTHS[command]}")
             self._check_unlocked(command)
             return handler(cto)
         except XcpError as exc:

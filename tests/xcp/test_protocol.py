@@ -526,3 +526,53 @@ def test_disconnect_stops_daq(unlocked):
     configure_alpha_daq(unlocked)
     unlocked.slave.handle(bytes((Cmd.DISCONNECT,)))
     assert unlocked.slave.on_event(EVENT_STEP, 0.0) == []
+
+
+@pytest.mark.parametrize(
+    "cto",
+    [
+        bytes((Cmd.SET_MTA, 0, 0, 0, 0x00, 0x04)),  # the address cut to two of its four bytes
+        bytes((Cmd.SHORT_UPLOAD, 4, 0, 0, 0x00)),
+        bytes((Cmd.BUILD_CHECKSUM, 0, 0, 0, 0x10)),
+        bytes((Cmd.GET_DAQ_EVENT_INFO, 0)),
+        bytes((Cmd.ALLOC_DAQ,)),
+        bytes((Cmd.SET_DAQ_LIST_MODE, 0, 0, 0, 0, 0, 1)),  # without the priority byte
+    ],
+    ids=bytes.hex,
+)
+def test_a_packet_shorter_than_its_command_is_err_cmd_syntax(unlocked, cto):
+    mta = unlocked.slave.mta
+    assert unlocked.slave.handle(cto) == err(Err.CMD_SYNTAX)
+    assert unlocked.slave.mta == mta
+
+
+def allocate_one_odt(stack: Stack, entries: int) -> None:
+    handle = stack.slave.handle
+    assert handle(bytes((Cmd.FREE_DAQ,))) == OK
+    assert handle(bytes((Cmd.ALLOC_DAQ, 0, 1, 0))) == OK
+    assert handle(bytes((Cmd.ALLOC_ODT, 0, 0, 0, 1))) == OK
+    assert handle(bytes((Cmd.ALLOC_ODT_ENTRY, 0, 0, 0, 0, entries))) == OK
+    assert handle(bytes((Cmd.SET_DAQ_PTR, 0, 0, 0, 0, 0))) == OK
+
+
+def test_a_running_list_takes_no_more_entries(unlocked):
+    alpha = unlocked.registry.measurements[0]
+    handle = unlocked.slave.handle
+    allocate_one_odt(unlocked, entries=7)
+    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == OK
+    assert handle(bytes((Cmd.SET_DAQ_LIST_MODE, 0, 0, 0, EVENT_STEP, 0, 1, 0))) == OK
+    assert handle(bytes((Cmd.START_STOP_DAQ_LIST, 1, 0, 0)))[0][0] == PID_RES
+    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == err(Err.DAQ_ACTIVE)
+    assert [len(dto) for dto in unlocked.slave.on_event(EVENT_STEP, 0.0)] == [5]
+
+
+def test_a_synchronous_start_checks_lists_changed_after_their_selection(unlocked):
+    alpha = unlocked.registry.measurements[0]
+    handle = unlocked.slave.handle
+    allocate_one_odt(unlocked, entries=2)
+    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == OK
+    assert handle(bytes((Cmd.SET_DAQ_LIST_MODE, 0, 0, 0, EVENT_STEP, 0, 1, 0))) == OK
+    assert handle(bytes((Cmd.START_STOP_DAQ_LIST, 2, 0, 0)))[0][0] == PID_RES  # selected: 4 bytes fit
+    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == OK  # 8 bytes do not
+    assert handle(bytes((Cmd.START_STOP_SYNCH, 1))) == err(Err.DAQ_CONFIG)
+    assert unlocked.slave.on_event(EVENT_STEP, 0.0) == []
