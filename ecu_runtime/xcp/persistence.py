@@ -13,7 +13,8 @@ saying why, and the next candidate is used; the caller falls back to the shipped
 both are refused.
 
 The audit log is JSON lines, one per calibration change request, accepted or refused: when, who
-(the XCP session and transport), what (path, old and new value) and the outcome.
+(the XCP session and transport), what (path, old and new value) and the outcome; a line cut short
+by a power cut stays a line of its own, which the reader skips and reports.
 """
 
 from __future__ import annotations
@@ -22,14 +23,17 @@ import contextlib
 import datetime
 import hashlib
 import json
+import logging
 import os
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from ecu_runtime.calibration import Calibration, CalibrationError, parse_calibration, to_toml_dict
+
+log = logging.getLogger(__name__)
 
 HEADER_PREFIX = "# ecu-runtime calibration sha256="
 
@@ -157,8 +161,21 @@ class CalibrationStore:
             os.close(fd)
 
 
+@dataclass(frozen=True)
+class AuditRecords:
+    """The audit log as read: its entries, and one line of text per line that is not an entry."""
+
+    entries: list[dict[str, Any]]
+    skipped: list[str]
+
+
 class AuditLog:
-    """Append-only JSON lines: one object per calibration change request."""
+    """Append-only JSON lines: one object per calibration change request.
+
+    A power cut during an append can leave the beginning of a line without its newline. The next
+    append then starts on a new line (and logs a warning), so the fragment stays a line of its
+    own: :meth:`read` skips it and reports it in ``skipped``; every other line is intact.
+    """
 
     def __init__(
         self, path: str | os.PathLike[str], clock: Callable[[], datetime.datetime] | None = None
@@ -183,16 +200,47 @@ class AuditLog:
         }
         if reason:
             entry["reason"] = reason
+        line = (json.dumps(entry, ensure_ascii=False) + "\n").encode()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a", encoding="utf-8") as file:
-            file.write(json.dumps(entry, ensure_ascii=False) + "\n")
+        with open(self.path, "a+b") as file:
+            if _ends_unterminated(file):
+                log.warning("%s: its last line was cut short (a power cut during an append?)", self.path)
+                line = b"\n" + line
+            file.write(line)
             file.flush()
             os.fsync(file.fileno())
 
-    def entries(self) -> list[dict[str, Any]]:
+    def read(self) -> AuditRecords:
+        """The entries, and ``<file>:<line>: ...`` for each line that is not one (see the class)."""
         if not self.path.exists():
-            return []
-        return [json.loads(line) for line in self.path.read_text(encoding="utf-8").splitlines() if line]
+            return AuditRecords([], [])
+        entries: list[dict[str, Any]] = []
+        skipped: list[str] = []
+        for number, line in enumerate(self.path.read_bytes().split(b"\n"), 1):
+            if not line.strip():
+                continue
+            try:
+                entry = json.loads(line)
+            except ValueError as exc:  # JSONDecodeError and UnicodeDecodeError
+                skipped.append(f"{self.path}:{number}: not a JSON line ({exc})")
+                continue
+            if isinstance(entry, dict):
+                entries.append(entry)
+            else:
+                skipped.append(f"{self.path}:{number}: not a JSON object")
+        return AuditRecords(entries, skipped)
+
+    def entries(self) -> list[dict[str, Any]]:
+        return self.read().entries
+
+
+def _ends_unterminated(file: BinaryIO) -> bool:
+    """Whether a file opened for appending ends inside a line."""
+    size = file.seek(0, os.SEEK_END)
+    if size == 0:
+        return False
+    file.seek(size - 1)
+    return file.read(1) != b"\n"
 
 
 def _plain(value: Any) -> Any:

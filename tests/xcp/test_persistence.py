@@ -136,3 +136,18 @@ def test_audit_log_records_who_when_what_and_outcome(tmp_path):
     assert first["time"].endswith("+00:00")
     assert second["changes"][0]["old"] == [1.0, 2.0]
     assert second["reason"] == "gain design refused"
+
+
+def test_an_append_after_a_line_cut_short_starts_a_line_of_its_own(tmp_path):
+    """A power cut during an append leaves a fragment without its newline: the next entry must
+    not be glued onto it, and the reader skips the fragment and says where it is."""
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    audit.record("xcp session 1", {"references.open_loop_lambda": (1.3, 1.25)}, "accepted")
+    with open(audit.path, "ab") as file:
+        file.write(b'{"time": "2026-01-01T00:00:00.000+00:00", "who": "xcp se')
+    audit.record("xcp session 2", {"references.open_loop_lambda": (1.25, 1.2)}, "accepted")
+    records = audit.read()
+    assert [entry["who"] for entry in records.entries] == ["xcp session 1", "xcp session 2"]
+    assert len(records.skipped) == 1
+    assert records.skipped[0].startswith(f"{audit.path}:2: not a JSON line")
+    assert audit.path.read_bytes().endswith(b"}\n")
