@@ -7,7 +7,6 @@ others. The same wiring serves `ecu-runtime run` (real time) and `ecu-runtime si
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -17,7 +16,7 @@ import cantools
 from mypy_extensions import mypyc_attr
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import BusTransmit, FrameSink, Transmit, bus_counters, drain
+from ecu_runtime.can.bus import BusTransmit, FrameSink, Transmit, drain, receive
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
@@ -82,7 +81,9 @@ class FrameRouter:
         return True
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
-        task = self.handlers.get(msg.arbitration_id)
+        # an error frame's id holds its error classes (a transceiver error with a restart reads
+        # 0x110, CRANK_SYNC's id), not a frame an event task owns: the dispatcher counts it
+        task = None if msg.is_error_frame else self.handlers.get(msg.arbitration_id)
         if task is None:
             self._sensor_sink.on_message(msg, t_s)
             return
@@ -101,7 +102,8 @@ class CanInputStage:
 
     Between steps, `idle` (the real-time clock's wait) takes frames one by one as they arrive,
     stamped on arrival, so an event task answers within its own execution time of its last
-    frame. A bus that fails while idle (interface down) is counted and the wait sleeps on.
+    frame. A bus that fails while idle (interface down) is counted and the wait sleeps on
+    (`can.bus.receive`).
     """
 
     def __init__(self, bus: can.BusABC, router: FrameRouter, now: Callable[[], float]) -> None:
@@ -119,12 +121,7 @@ class CanInputStage:
         self.router.dispatcher.poll(now_s)
 
     def idle(self, timeout_s: float) -> None:
-        try:
-            msg = self.bus.recv(timeout=timeout_s)
-        except can.CanError:
-            bus_counters(self.bus).receive_errors += 1
-            time.sleep(timeout_s)
-            return
+        msg = receive(self.bus, timeout_s)
         if msg is not None:
             self.router.on_message(msg, self.now())
 
@@ -142,6 +139,8 @@ class Runtime:
     """The knock task, when the calibration has a [knock] section."""
     latch: InputLatch | None
     """The sensor inputs' latch, when the releases lie on a bus-clock grid."""
+    router: FrameRouter
+    """Where received frames go (counts the event tasks' faults)."""
 
 
 def receive_ids(db: cantools.database.Database, cal: Calibration | None = None) -> tuple[int, ...]:
@@ -234,4 +233,4 @@ def build_runtime(
         idle=idle,
         first_release=grid.first_release if grid is not None else None,
     )
-    return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock, latch)
+    return Runtime(executive, afr, status, monitors, dispatcher, deadlines, knock, latch, router)

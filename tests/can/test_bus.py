@@ -1,10 +1,15 @@
-"""Bus: receive filters, non-blocking drain stamped by the caller, and failures that never raise."""
+"""Bus: receive filters, non-blocking drain stamped by the caller, failures that never raise,
+error frames counted by class, and a failed open that says what to do."""
 
 from __future__ import annotations
 
+import errno
 import itertools
+import logging
+import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import can
@@ -12,7 +17,16 @@ import cantools
 import pytest
 
 from ecu_runtime.can import bus as can_bus
-from ecu_runtime.can.bus import BusConfig, BusOpenError, bus_counters, drain, open_bus, send
+from ecu_runtime.can.bus import (
+    BusConfig,
+    BusOpenError,
+    bus_counters,
+    drain,
+    error_classes,
+    open_bus,
+    receive,
+    send,
+)
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
 
@@ -133,8 +147,8 @@ def test_drain_and_send_survive_a_shut_down_bus(
     assert bus_counters(ecu).receive_errors == 1 and bus_counters(engine).send_errors == 1
 
 
-def test_unknown_interface_is_a_bus_open_error() -> None:
-    with pytest.raises(BusOpenError, match="no-such-interface"):
+def test_unknown_interface_is_a_bus_open_error_naming_the_known_ones() -> None:
+    with pytest.raises(BusOpenError, match=r"no-such-interface.*interfaces are .*socketcan, .*virtual"):
         open_bus(BusConfig("no-such-interface", "can0"))
 
 
@@ -162,10 +176,125 @@ def test_open_bus_passes_filters_fd_and_bitrate(monkeypatch: pytest.MonkeyPatch)
     }
 
 
-def test_socketcan_failure_is_a_bus_open_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    def refuse(**kwargs: Any) -> can.BusABC:
-        raise OSError(19, "No such device")
+def refusing(code: int) -> Callable[..., can.BusABC]:
+    """`can.Bus` failing as python-can's socketcan does: an OSError of the socket or its bind,
+    after an error line of its own."""
 
-    monkeypatch.setattr(can_bus.can, "Bus", refuse)
-    with pytest.raises(BusOpenError, match=r"socketcan.*can9.*No such device"):
-        open_bus(BusConfig("socketcan", "can9"))
+    def refuse(**kwargs: Any) -> can.BusABC:
+        logging.getLogger("can.interfaces.socketcan.socketcan").error("Could not access SocketCAN device")
+        raise OSError(code, os.strerror(code))
+
+    return refuse
+
+
+@pytest.mark.parametrize(
+    ("code", "config", "hint"),
+    [
+        (
+            errno.EAFNOSUPPORT,
+            BusConfig("socketcan", "vcan0"),
+            "modprobe can_raw.*modprobe vcan.*tools/test-vcan.sh",
+        ),
+        (errno.EPROTONOSUPPORT, BusConfig("socketcan", "can0"), "modprobe can_raw"),
+        (
+            errno.ENODEV,
+            BusConfig("socketcan", "vcan0"),
+            r"`sudo ip link add dev vcan0 type vcan && sudo ip link set vcan0 up`",
+        ),
+        (errno.ENODEV, BusConfig("socketcan", "vcan1", fd=True), "ip link set vcan1 mtu 72 up"),
+        (
+            errno.ENODEV,
+            BusConfig("socketcan", "can9"),
+            "no network interface can9: `ip -details link show type can`",
+        ),
+        (errno.EACCES, BusConfig("socketcan", "can0"), "not permitted"),
+    ],
+)
+def test_a_socketcan_open_failure_says_why_and_what_to_do(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture, code: int, config: BusConfig, hint: str
+) -> None:
+    caplog.set_level(logging.DEBUG)
+    monkeypatch.setattr(can_bus.can, "Bus", refusing(code))
+    with pytest.raises(BusOpenError, match=rf"{config.channel}.*{os.strerror(code)}.*{hint}") as raised:
+        open_bus(config)
+    assert "\n" not in str(raised.value)
+    assert caplog.records == []  # python-can's own error line: the BusOpenError says it better
+
+
+class Opened(can.BusABC):
+    """`can.Bus` that opens, after a warning of python-can's own."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        logging.getLogger("can.interfaces.socketcan.socketcan").warning("Could not enable CAN-FD frames")
+        super().__init__(channel=kwargs["channel"])
+        self.closed = False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None: ...
+
+    def shutdown(self) -> None:
+        self.closed = True
+        super().shutdown()
+
+
+def test_python_can_warnings_of_a_successful_open_are_passed_on(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture, tmp_path: Path
+) -> None:
+    caplog.set_level(logging.DEBUG)
+    monkeypatch.setattr(can_bus.can, "Bus", Opened)
+    monkeypatch.setattr(can_bus, "NET_DEVICES", tmp_path)
+    open_bus(BusConfig("socketcan", "vcan0", fd=True)).shutdown()
+    assert [r.getMessage() for r in caplog.records] == ["Could not enable CAN-FD frames"]
+    assert logging.getLogger("can").propagate and not logging.getLogger("can").handlers
+
+
+@pytest.mark.parametrize(("channel", "hint"), [("vcan0", "`sudo ip link set vcan0 up`"), ("can0", "bitrate")])
+def test_a_socketcan_interface_that_is_down_is_refused(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, channel: str, hint: str
+) -> None:
+    opened: list[Opened] = []
+
+    def open_recorded(**kwargs: Any) -> Opened:
+        opened.append(Opened(**kwargs))
+        return opened[-1]
+
+    monkeypatch.setattr(can_bus.can, "Bus", open_recorded)
+    monkeypatch.setattr(can_bus, "NET_DEVICES", tmp_path)
+    (tmp_path / channel).mkdir()
+    (tmp_path / channel / "flags").write_text("0x80\n")  # IFF_NOARP, not IFF_UP
+    with pytest.raises(BusOpenError, match=f"{channel}.*is down; .*{hint}"):
+        open_bus(BusConfig("socketcan", channel))
+    assert opened[-1].closed
+    (tmp_path / channel / "flags").write_text("0xc1\n")  # IFF_UP | IFF_RUNNING | IFF_NOARP
+    bus = open_bus(BusConfig("socketcan", channel))
+    assert not bus.closed
+    bus.shutdown()
+
+
+def error_frame(classes: int) -> can.Message:
+    return can.Message(arbitration_id=classes, is_error_frame=True, data=bytes(8))
+
+
+def test_error_classes_name_the_bits_of_linux_can_error_h() -> None:
+    assert error_classes(error_frame(0x040 | 0x100)) == ["bus-off", "restarted"]
+    assert error_classes(error_frame(0x004 | 0x400)) == ["controller", "0x400"]
+
+
+def test_receive_counts_error_frames_by_class_and_returns_them(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    ecu, controller = pair
+    controller.send(error_frame(0x020))  # no ACK
+    controller.send(error_frame(0x020 | 0x004))
+    controller.send(foreign(0x0C0))
+    received = [receive(ecu, 0.0) for _ in range(4)]
+    assert [m.is_error_frame for m in received[:3]] == [True, True, False] and received[3] is None
+    counters = bus_counters(ecu)
+    assert counters.error_frames == 2
+    assert counters.error_classes == {"no-ack": 2, "controller": 1}
+
+
+def test_receive_on_a_failed_bus_waits_out_its_timeout_and_keeps_the_error() -> None:
+    bus = FailingBus()
+    start = time.monotonic()
+    assert receive(bus, 0.05) is None
+    assert time.monotonic() - start >= 0.05  # a caller waiting for input does not spin
+    assert bus_counters(bus).receive_errors == 1
+    assert "Network is down" in bus_counters(bus).last_error
