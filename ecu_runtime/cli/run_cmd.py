@@ -1,9 +1,11 @@
 """`ecu-runtime run`: the runtime as a real-time service on a CAN interface, until SIGINT/SIGTERM.
 
 Everything it says is a structured log line on stderr (JSON by default: journald keeps it, tools
-parse it): `start`, one `rt_option` per requested real-time option, `running`, `bus_error` /
-`bus_recovered`, then at shutdown `safe_command` and `summary`. A problem that prevents the start
-(calibration, bus, a required real-time option) is one `error` line and exit status 2.
+parse it): `start`, one `rt_option` per requested real-time option, `running`, the bus's events
+(`bus_silent` / `bus_frames_back`, `bus_error` / `bus_recovered`, `bus_lost` / `bus_reopened`,
+`bus_error_frames`), then at shutdown `safe_command` and `summary`. A problem that prevents the
+start (calibration, a bus that cannot open, a required real-time option) is one `error` line that
+says what to do, and exit status 2.
 """
 
 from __future__ import annotations
@@ -15,13 +17,14 @@ import os
 from pathlib import Path
 
 from ecu_runtime.calibration import CalibrationError, load_calibration
-from ecu_runtime.can.bus import BusConfig, BusOpenError, open_bus
+from ecu_runtime.can.bus import BusConfig, BusOpenError
 from ecu_runtime.can.contract import ContractError, load_contract
 from ecu_runtime.control.design import DesignError
 from ecu_runtime.runtime.app import Runtime, needs_fd, receive_ids
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, check_guard
 from ecu_runtime.service.logs import FORMATTERS, configure_logging, log_event
 from ecu_runtime.service.realtime_setup import GcPolicy, RealtimeOptions
+from ecu_runtime.service.reopening_bus import ReopeningBus
 from ecu_runtime.service.service import ServiceSettings, run_service
 from ecu_runtime.service.signals import StopRequest, stop_on_signals
 from ecu_runtime.xcp.can_transport import DEFAULT_IDS
@@ -105,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
             scheme=str(cal.adaptation.scheme),
             receive_ids=[f"0x{i:03X}" for i in config.receive_ids],
         )
-        bus = open_bus(config)
+        bus = ReopeningBus(config)
     except START_ERRORS as exc:
         log_event("error", str(exc), logging.ERROR)
         return EXIT_ERROR

@@ -1,10 +1,10 @@
 """The service loop of `ecu-runtime run`: the runtime of `build_runtime` on a real bus in real time.
 
-Order of a run: build the runtime (with the bus-health and watchdog tasks), apply and report the
-real-time options, tell systemd it is ready, run the 25 ms executive until a stop request or the
-duration, then at the next aligned release send the safe last command (see `safe_command`) and log
-the run summary. The safe command goes out even when the loop itself fails, before the error
-propagates.
+Order of a run: build the runtime (with the bus-health, bus-silence and watchdog tasks), apply
+and report the real-time options, tell systemd it is ready, run the 25 ms executive until a stop
+request or the duration, then at the next aligned release send the safe last command (see
+`safe_command`) and log the run summary. The safe command goes out even when the loop itself
+fails, before the error propagates.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-import can
 import cantools
 
 from ecu_runtime.calibration import Calibration
@@ -27,6 +26,7 @@ from ecu_runtime.runtime.executive import StepTask
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.service.bus_health import BusHealthTask
+from ecu_runtime.service.bus_silence import SilenceWatch
 from ecu_runtime.service.logs import log_event
 from ecu_runtime.service.realtime_setup import (
     GcPolicy,
@@ -35,6 +35,7 @@ from ecu_runtime.service.realtime_setup import (
     RealtimeSetupError,
     apply_realtime,
 )
+from ecu_runtime.service.reopening_bus import ReopeningBus
 from ecu_runtime.service.safe_command import send_safe_command
 from ecu_runtime.service.sd_notify import SystemdNotifier, WatchdogTask
 from ecu_runtime.service.signals import StopRequest
@@ -61,7 +62,7 @@ class Closable(Protocol):
 
 def run_service(
     cal: Calibration,
-    bus: can.BusABC,
+    bus: ReopeningBus,
     stop: StopRequest,
     settings: ServiceSettings,
     clock: Clock | None = None,
@@ -71,7 +72,8 @@ def run_service(
 ) -> dict[str, Any]:
     """Run until `stop` is requested or the duration; returns the summary it also logs.
 
-    The caller owns the bus (opens and shuts it down) and the signal handlers that set `stop`.
+    The caller owns the bus (opens and shuts it down) and the signal handlers that set `stop`;
+    the run opens the bus again if its interface is deleted and re-created (`BusHealthTask`).
     `attach(runtime)` adds a service to the built runtime before it starts (the XCP slave) and is
     closed when the run ends.
     """
@@ -88,6 +90,8 @@ def run_service(
         else None
     )
     runtime = build_runtime(cal, bus, clock, db, extra_tasks=extra, grid=grid)
+    silence = SilenceWatch(lambda: consumed_frames(runtime))
+    runtime.executive.tasks.append(silence)
     attachment = attach(runtime) if attach is not None else None
     reports = apply_realtime(settings.realtime)
     try:
@@ -111,7 +115,7 @@ def run_service(
             notifier.notify("STOPPING=1")
             _send_safe_command(runtime, clock)
         reason = stop.reason or "duration reached"
-        summary = run_summary(runtime, timing, health, reason, time.monotonic() - started)
+        summary = run_summary(runtime, timing, health, silence, reason, time.monotonic() - started)
         log_event("summary", **summary)
         return summary
     finally:
@@ -153,10 +157,16 @@ def _restore_gc(policy: GcPolicy) -> None:
         gc.unfreeze()
 
 
+def consumed_frames(runtime: Runtime) -> int:
+    """Frames of the consumed ids received so far, good or bad (they reached an RX monitor)."""
+    return sum(monitor.counters.frames for monitor in runtime.monitors.values())
+
+
 def run_summary(
     runtime: Runtime,
     timing: TimingSummary,
     health: BusHealthTask,
+    silence: SilenceWatch,
     reason: str,
     wall_s: float,
 ) -> dict[str, Any]:
@@ -173,6 +183,7 @@ def run_summary(
             "by_task": dict(executive.faults.by_task),
             "last": executive.faults.last,
         },
+        "event_faults": runtime.router.event_faults,
         "rx": {name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
         "dispatch": dataclasses.asdict(runtime.dispatcher.counters),
         "input_latch": None
@@ -185,7 +196,12 @@ def run_summary(
         "bus": {
             "send_errors": bus.send_errors,
             "receive_errors": bus.receive_errors,
+            "last_error": bus.last_error,
             "outages": health.outages,
+            "error_frames": bus.error_frames,
+            "error_classes": dict(bus.error_classes),
+            "reopens": health.bus.reopens,
+            "silences": silence.silences,
         },
         "final": None
         if status is None

@@ -1,4 +1,5 @@
-"""A runtime in lockstep with the virtual engine, stepped by hand (simulated time)."""
+"""A runtime in lockstep with the virtual engine, stepped by hand (simulated time), and the
+real-time rig of `realtime_rig`."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.modes import Mode
+from tests.service.realtime_rig import Rig
 
 
 @dataclass
@@ -49,3 +51,10 @@ def lockstep(calibration: Calibration) -> Iterator[Callable[[str], Loop]]:
     yield make
     for bus in buses:
         bus.shutdown()
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    rig = Rig()
+    yield rig
+    rig.close()

@@ -8,8 +8,10 @@ which is all the signal path needs.
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
+import os
 import queue
 import signal
 import subprocess
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from ecu_runtime.can import bus as can_bus
 from ecu_runtime.cli.main import main
 from tests.conftest import SHIPPED
 
@@ -68,11 +71,13 @@ class Service:
 
 
 def test_sigterm_sends_the_safe_command_and_logs_the_summary():
+    """Nothing else is on this bus: a second after the start the service says so."""
     service = Service(
         "--calibration", str(SHIPPED), "--rt-priority", "1", "--cpu", "0", "--mlockall", "--gc", "freeze"
     )
     try:
         service.wait_for("running")
+        silent = service.wait_for("bus_silent")
         service.proc.send_signal(signal.SIGTERM)
         summary = service.wait_for("summary")
         assert service.finish() == 0
@@ -92,6 +97,8 @@ def test_sigterm_sends_the_safe_command_and_logs_the_summary():
     assert summary["reason"] == "SIGTERM"
     assert summary["timing"]["steps"] >= 1
     assert summary["gc"]["enabled"]
+    assert silent["level"] == "warning" and "no consumed frame for 1 s" in silent["msg"]
+    assert summary["bus"]["silences"] == 1
 
 
 @pytest.fixture
@@ -132,6 +139,18 @@ def test_unusable_interface_is_one_error_line(run_in_process):
     assert code == 2
     assert [line["event"] for line in lines] == ["start", "error"]
     assert "no-such-interface" in lines[-1]["msg"]
+
+
+def test_a_bus_that_cannot_open_is_one_error_line_that_says_what_to_do(run_in_process, monkeypatch):
+    def no_can_in_this_kernel(**kwargs):
+        raise OSError(errno.EAFNOSUPPORT, os.strerror(errno.EAFNOSUPPORT))
+
+    monkeypatch.setattr(can_bus.can, "Bus", no_can_in_this_kernel)
+    code, lines = run_in_process("--calibration", str(SHIPPED), "--interface", "socketcan")
+    assert code == 2
+    assert [line["event"] for line in lines] == ["start", "error"]
+    assert "Address family not supported by protocol" in lines[-1]["msg"]
+    assert "modprobe can_raw" in lines[-1]["msg"] and "tools/test-vcan.sh" in lines[-1]["msg"]
 
 
 def test_an_input_guard_outside_half_a_period_is_one_error_line(run_in_process):

@@ -1,94 +1,20 @@
-"""`run_service` in real time on python-can's virtual bus, against the virtual engine in a thread:
-INJECTOR_CMD every 25 ms, the safe last command and a summary on stop, and an interface outage
-that the loop survives.
-
-python-can's virtual bus connects buses of one process only, so the engine, a listener and the
-service run as threads here; the cross-process runs on vcan0 are the VM suite's (tests/vcan).
-"""
+"""`run_service` in real time on python-can's virtual bus, against the virtual engine in a thread
+(`realtime_rig`): INJECTOR_CMD every 25 ms, the safe last command and a summary on stop, and an
+interface outage that the loop survives."""
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
-import uuid
-from collections.abc import Iterator
 
-import can
 import numpy as np
 import pytest
 
-import hil_sim
-from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.codec import decode
-from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.e2e import checksum_ok
-from ecu_runtime.runtime.app import receive_ids
-from ecu_runtime.service.service import ServiceSettings, run_service
-from ecu_runtime.service.signals import StopRequest
-from tests.service.faulty_bus import FaultyBus
-
-DB = load_contract()
-INJECTOR_CMD = DB.get_message_by_name("INJECTOR_CMD")
-
-
-class Background(threading.Thread):
-    def __init__(self, body) -> None:
-        super().__init__(daemon=True)
-        self.body = body
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        self.body(self.stop)
-
-
-@pytest.fixture
-def rig() -> Iterator[tuple[str, list[tuple[float, can.Message]]]]:
-    """A channel with the engine playing steady-gasoline in real time and a listener stamping arrivals."""
-    channel = f"run-{uuid.uuid4().hex}"
-    engine_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-    listen_bus = can.Bus(interface="virtual", channel=channel)
-    engine = hil_sim.VirtualEngine(engine_bus, hil_sim.load_scenario("steady-gasoline"))
-    commands: list[tuple[float, can.Message]] = []
-
-    def drive(stop: threading.Event) -> None:
-        start = time.monotonic()
-        while not stop.is_set():
-            engine.advance_to(time.monotonic() - start)
-            time.sleep(0.001)
-
-    def listen(stop: threading.Event) -> None:
-        while not stop.is_set():
-            msg = listen_bus.recv(timeout=0.05)
-            if msg is not None and msg.arbitration_id == INJECTOR_CMD.frame_id:
-                commands.append((time.monotonic(), msg))
-
-    threads = [Background(drive), Background(listen)]
-    for thread in threads:
-        thread.start()
-    yield channel, commands
-    for thread in threads:
-        thread.stop.set()
-        thread.join()
-    engine_bus.shutdown()
-    listen_bus.shutdown()
-
-
-def start_service(
-    cal: Calibration, bus: can.BusABC, stop: StopRequest, settings: ServiceSettings | None = None
-) -> tuple[threading.Thread, dict]:
-    result: dict = {}
-    settings = settings if settings is not None else ServiceSettings()
-    thread = threading.Thread(
-        target=lambda: result.update(run_service(cal, bus, stop, settings, db=DB)), daemon=True
-    )
-    thread.start()
-    return thread, result
-
-
-def modes(commands: list[tuple[float, can.Message]]) -> list[str]:
-    return [str(decode(INJECTOR_CMD, bytes(m.data))["Mode"]) for _, m in commands]
+from ecu_runtime.service.reopening_bus import ReopeningBus
+from ecu_runtime.service.service import ServiceSettings
+from tests.service.realtime_rig import INJECTOR_CMD, events, modes, start_service
 
 
 @pytest.mark.parametrize("latch_inputs", [False, True])
@@ -96,16 +22,14 @@ def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, r
     """Also with the input latch on a bus whose stamps are not on its clock (the engine's own
     time, kept by the virtual bus): such frames are never held, and the loop runs as without."""
     caplog.set_level(logging.INFO)
-    channel, commands = rig
-    bus = open_bus(BusConfig("virtual", channel, receive_ids=receive_ids(DB)))
-    stop = StopRequest()
-    thread, summary = start_service(calibration, bus, stop, ServiceSettings(latch_inputs=latch_inputs))
+    rig.start_engine()
+    rig.start_listener()
+    service = start_service(
+        calibration, ReopeningBus(rig.config()), ServiceSettings(latch_inputs=latch_inputs)
+    )
     time.sleep(2.5)
-    stop.request("SIGTERM")
-    thread.join(timeout=5)
-    time.sleep(0.1)  # the listener takes the last frame
-    bus.shutdown()
-    assert not thread.is_alive()
+    summary = service.finish("SIGTERM")
+    commands = rig.commands
     arrivals = np.array([t for t, _ in commands])
     assert 90 <= len(commands) <= 102
     assert np.median(np.diff(arrivals)) == pytest.approx(0.025, abs=0.002)
@@ -123,11 +47,12 @@ def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, r
     released = (arrivals[-2] - arrivals[0]) / 0.025 + 1
     assert timing["steps"] + timing["skipped_releases"] == pytest.approx(released, abs=2)
     assert timing["skipped_releases"] <= 5
-    assert summary["task_faults"]["count"] == 0
+    assert summary["task_faults"]["count"] == 0 and summary["event_faults"] == 0
     assert summary["rx"]["LAMBDA"]["accepted"] > 150
-    safe = [r.fields for r in caplog.records if getattr(r, "event", "") == "safe_command"]
+    assert summary["bus"]["silences"] == 0  # the engine's frames come from the first step
+    safe = [f for _, f in events(caplog.records, "safe_command")]
     assert safe and safe[0]["sent"] and safe[0]["mode"] == "LIMP"
-    running = [r.fields for r in caplog.records if getattr(r, "event", "") == "running"]
+    running = [f for _, f in events(caplog.records, "running")]
     assert running[0]["input_latch"] == ("bus-clock grid" if latch_inputs else "off")
     assert running[0]["input_guard_ms"] == (2.0 if latch_inputs else None)
     # the engine's stamps (its own time) are off the grid's clock: never held, nor counted late
@@ -137,28 +62,23 @@ def test_commands_every_25_ms_then_the_safe_command_and_a_summary(calibration, r
 
 def test_an_interface_outage_is_counted_and_the_loop_resumes(calibration, rig, caplog):
     caplog.set_level(logging.INFO)
-    channel, commands = rig
-    bus = FaultyBus(open_bus(BusConfig("virtual", channel, receive_ids=receive_ids(DB))))
-    stop = StopRequest()
-    thread, summary = start_service(calibration, bus, stop)
+    interface, bus = rig.faulty_interface()
+    service = start_service(calibration, bus)
     time.sleep(1.5)
-    bus.down = True
+    interface.bus.down = True
     time.sleep(0.3)
-    bus.down = False
+    interface.bus.down = False
     outage_end = time.monotonic()
     time.sleep(0.7)
-    stop.request("test")
-    thread.join(timeout=5)
-    time.sleep(0.1)
-    bus.shutdown()
-    assert not thread.is_alive()
+    summary = service.finish()
     assert summary["bus"]["outages"] == 1
     assert summary["bus"]["send_errors"] >= 10  # ≈ 12 INJECTOR_CMD and 3 ECU_STATUS in 0.3 s
     assert summary["bus"]["receive_errors"] >= 10
+    assert summary["bus"]["reopens"] == 0  # down is not gone: the same socket works again
     timing = summary["timing"]  # the loop never stopped (a loaded machine may skip a release)
     assert timing["steps"] + timing["skipped_releases"] >= summary["wall_s"] / 0.025 - 2
-    after = [m for t, m in commands if t > outage_end + 0.2]
+    after = [m for t, m in rig.commands if t > outage_end + 0.2]
     assert len(after) >= 15
     assert "OPEN_LOOP" in modes([(0.0, m) for m in after])  # inputs valid again
-    names = [r.event for r in caplog.records if getattr(r, "event", "") in ("bus_error", "bus_recovered")]
+    names = [name for name, _ in events(caplog.records, "bus_error", "bus_recovered")]
     assert names == ["bus_error", "bus_recovered"]
