@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import math
 import os
 import time
 from collections.abc import Callable
@@ -103,6 +104,14 @@ class SeedKeyGuard:
             self.failures = 0
             return True
         self.failures += 1
-        backoff = min(self.first_backoff_s * 2 ** (self.failures - 1), self.max_backoff_s)
-        self._blocked_until = self._clock() + backoff
+        self._blocked_until = self._clock() + self._backoff_s()
         return False
+
+    def _backoff_s(self) -> float:
+        """first · 2^(failures - 1), capped; decided on the exponent, since 2^1024 overflows a float
+        (a guesser 1025 wrong keys in would otherwise make every check raise, with no back-off)."""
+        if self.first_backoff_s <= 0.0:
+            return 0.0
+        if self.failures - 1 >= math.log2(self.max_backoff_s / self.first_backoff_s):
+            return self.max_backoff_s
+        return self.first_backoff_s * 2.0 ** (self.failures - 1)

@@ -92,3 +92,16 @@ def test_wrong_keys_back_off_doubling_up_to_the_maximum():
         waits.append(info.value.remaining_s)
         clock.t += info.value.remaining_s + 1e-6
     assert waits == pytest.approx([1.0, 2.0, 4.0, 4.0])
+
+
+def test_the_back_off_holds_after_any_number_of_wrong_keys():
+    """2^(failures - 1) overflows a float at 1025 failures: the check must still answer, capped."""
+    clock = FakeClock()
+    guard = SeedKeyGuard(SECRET, clock=clock, first_backoff_s=1.0, max_backoff_s=60.0)
+    for _ in range(1100):
+        seed = guard.new_seed()
+        assert not guard.check(seed, bytes(8))
+        with pytest.raises(BackoffError) as info:
+            guard.new_seed()
+        clock.t += info.value.remaining_s + 1e-6
+    assert info.value.remaining_s == pytest.approx(60.0)
