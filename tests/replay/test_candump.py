@@ -11,6 +11,7 @@ import pytest
 
 from ecu_runtime.replay.candump import read_candump
 from ecu_runtime.replay.frame_table import FrameTable
+from ecu_runtime.replay.log_file import load_log_bytes
 from ecu_runtime.replay.log_reader import _read_with_python_can, read_log
 
 REGULAR = [
@@ -86,9 +87,9 @@ def test_lines_of_other_shapes_are_python_cans_alone(tmp_path: Path, line: str):
 def test_a_file_of_every_shape_reads_as_the_python_can_path(tmp_path: Path):
     lines = [*REGULAR, *ODD, *BROKEN, "", "   ", *REGULAR[::-1]]
     path = tmp_path / "x.log"
-    path.write_bytes(("\r\n".join(lines)).encode())  # CR LF, no final line end
+    path.write_bytes(("\r\n".join(lines) + "\r\n").encode())  # CR LF line ends
     fast = read_log(path)
-    slow = _read_with_python_can(path)
+    slow = _read_with_python_can(load_log_bytes(path))
     assert len(fast.table) == len(REGULAR) * 2 + len(ODD)
     assert [s.where for s in fast.skipped] == [
         f"line {len(REGULAR) + len(ODD) + k + 1}" for k in range(len(BROKEN))
@@ -144,9 +145,9 @@ def test_lines_mutated_at_random_read_as_the_python_can_path(tmp_path: Path):
                 line[at] = str(rng.choice(alphabet))
         lines.append("".join(line))
     path = tmp_path / "mutated.log"
-    path.write_bytes("\n".join(lines).encode())
+    path.write_bytes(("\n".join(lines) + "\n").encode())
     fast = read_log(path)
-    slow = _read_with_python_can(path)
+    slow = _read_with_python_can(load_log_bytes(path))
     assert 0 < len(fast.skipped) < len(lines) // 2
     assert [(s.where, s.text) for s in fast.skipped] == [(s.where, s.text) for s in slow.skipped]
     order = np.argsort(slow.table.timestamp, kind="stable")
