@@ -5,7 +5,10 @@ consumes (its kernel receive filter), whatever their content (a bad checksum or 
 validity layer to reject and count), plus error frames, which the kernel delivers past the filter.
 HIL_TRUTH (the virtual engine's ground truth) goes to the metrics, the messages the contract has
 the ECU node send (INJECTOR_CMD, ECU_STATUS, ...) are the live ECU's own output (the reference a
-replay is compared with), and everything else is counted by id and left out.
+replay is compared with, whose commands place its releases), and everything else is counted by id
+and left out. A frame on one of the ECU's ids that fails E2E (length, checksum, or a counter that
+continues neither the frame before it nor the one after) is not the live ECU's: another node sent
+it, or it was damaged, so it is counted and never taken as a live command.
 
 `decode_columns` turns many frames of one message into numpy columns with the DBC's signal
 layout (Intel unsigned signals of an 8-byte frame, which is what those messages use; of a
@@ -24,7 +27,7 @@ from cantools.database.can import Message, Signal
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.codec import E2E_SIGNALS, sna_raw
-from ecu_runtime.can.e2e import CRC_INIT, CRC_TABLE, CRC_XOROUT
+from ecu_runtime.can.e2e import COUNTER_MODULO, CRC_INIT, CRC_TABLE, CRC_XOROUT
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.runtime.app import receive_ids
 
@@ -46,6 +49,8 @@ class SortedFrames:
     """The live ECU's frames by message name."""
     ignored_by_id: Counter[int] = field(default_factory=Counter)
     """Frames of no role here (other nodes, extended ids) by arbitration id."""
+    rejected_by_id: Counter[int] = field(default_factory=Counter)
+    """Frames on the live ECU's ids that fail E2E, by arbitration id (left out of `ecu`)."""
 
 
 def sort_frames(
@@ -57,17 +62,53 @@ def sort_frames(
     consumed = np.isin(ids, receive_ids(db, cal), kind="sort")  # ten times the default's speed here
     sensor = frames.is_error_frame | (consumed & standard)
     truth = ~sensor & standard & (ids == db.get_message_by_name(TRUTH_MESSAGE).frame_id)
-    ecu = {name: ~sensor & standard & (ids == frame_id) for frame_id, name in ecu_messages(db).items()}
     ignored = ~(sensor | truth)
-    for mask in ecu.values():
-        ignored &= ~mask
-    kinds, counts = np.unique(ids[ignored], return_counts=True)
+    ecu: dict[str, np.ndarray] = {}
+    rejected: Counter[int] = Counter()
+    for message in (db.get_message_by_frame_id(i) for i in ecu_messages(db)):
+        on_id = np.flatnonzero(~sensor & standard & (ids == message.frame_id))
+        ignored[on_id] = False
+        ecu[message.name] = on_id[e2e_intact(message, frames.take(on_id))]
+        if len(ecu[message.name]) < len(on_id):
+            rejected[message.frame_id] = len(on_id) - len(ecu[message.name])
     return SortedFrames(
         sensor=frames.take(sensor),
         truth=frames.take(truth),
-        ecu={name: frames.take(mask) for name, mask in ecu.items()},
-        ignored_by_id=Counter(dict(zip(kinds.tolist(), counts.tolist(), strict=True))),
+        ecu={name: frames.take(rows) for name, rows in ecu.items()},
+        ignored_by_id=_count_ids(ids[ignored]),
+        rejected_by_id=rejected,
     )
+
+
+def _count_ids(ids: np.ndarray) -> Counter[int]:
+    kinds, counts = np.unique(ids, return_counts=True)
+    return Counter(dict(zip(kinds.tolist(), counts.tolist(), strict=True)))
+
+
+def e2e_intact(message: Message, frames: FrameTable) -> np.ndarray:
+    """Per frame (all of `message`'s id, in time order): whether it passes E2E as its sender's
+    frame: the message's length, the checksum, and an alive counter that continues its sender's.
+    A sender counts up by one a frame, so among the frames with a good checksum one whose
+    neighbours continue each other without it (and which does not continue the one before it) was
+    put in between, and is left out; of the rest, a frame is its sender's if its counter is one
+    past the one before it or one short of the one after it. A foreign frame that passes the
+    checksum by chance (1 in 256 for a random payload) is so still refused 15 times in 16, and a
+    lone gap in the sender's frames (a send that failed) costs no frame."""
+    intact = np.zeros(len(frames), dtype=bool)
+    rows, payload = frames.payloads_of_length(message.length)
+    rows = rows[checksums_ok(message.frame_id, payload)]
+    counters = frames.head[rows, 1].astype(np.int64) & (COUNTER_MODULO - 1)
+    if len(rows) >= 3:
+        bridged = (counters[2:] - counters[:-2]) % COUNTER_MODULO == 1
+        continues = (counters[1:-1] - counters[:-2]) % COUNTER_MODULO == 1
+        inserted = np.concatenate(([False], bridged & ~continues, [False]))
+        rows, counters = rows[~inserted], counters[~inserted]
+    if len(rows) <= 1:
+        intact[rows] = True
+        return intact
+    follows = (np.diff(counters) % COUNTER_MODULO) == 1
+    intact[rows] = np.concatenate(([False], follows)) | np.concatenate((follows, [False]))
+    return intact
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,12 @@ from ecu_runtime.replay.following import ReplayWorld, follow_latched
 from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S, FeedInputStage, FrameFeed, ReleaseFeed
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
+from ecu_runtime.replay.live_phase import OnPhase, live_phase
 from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.log_reader import LogContents
 from ecu_runtime.replay.sent_frames import SentFrames
 from ecu_runtime.replay.stamps import logged_microseconds
-from ecu_runtime.runtime.app import Runtime, build_runtime
+from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, RESOLUTION_NS, US_PER_S, BusClockGrid
 from ecu_runtime.runtime.modes import Mode
@@ -67,6 +68,9 @@ class LiveInputs(enum.Enum):
     """What had arrived when it drained: taken as the frames logged before its command."""
     IGNORED = "ignored"
     """Not followed: releases on the commands' phase, each taking frames up to its own time."""
+    AUTO = "auto"
+    """Whichever of LATCHED and ARRIVAL the log's start replays closest to (`auto_inputs`);
+    resolved before a replay, which takes one of the others."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +89,8 @@ class ReplayResult:
     sensor_frames: int
     before_start: int
     ignored_by_id: dict[int, int]
+    rejected_live_by_id: dict[int, int]
+    """Frames on the live ECU's ids that fail E2E (not the live ECU's, left out)."""
     truth_frames: int
     truth_dropped: int
     metrics: Metrics | None
@@ -207,6 +213,12 @@ def release_schedule(
         horizons = np.arange(releases) * period_s  # the executive's release times, k·T
         if len(command_times) and live is LiveInputs.ARRIVAL:
             horizons, ran = live_horizons(command_times, releases, period_s)
+            first = int(np.argmax(ran))  # the live ECU's first release: the replay's too
+            if first:
+                origin += first * period_s
+                times = times - first * period_s
+                horizons, ran = horizons[first:] - first * period_s, ran[first:]
+                releases -= first
     return ReleaseSchedule(
         origin_s=origin,
         times_s=times,
@@ -235,6 +247,8 @@ def replay_offline(
     the log took its inputs, if its commands are logged, and `input_guard_s` how long after its
     grid points a latched one ran its releases (`ecu-runtime run --input-guard-ms`).
     """
+    if live is LiveInputs.AUTO:
+        raise ValueError("replay_offline follows one way of taking inputs: resolve auto first (auto_inputs)")
     with collector_paused():  # a replay keeps every frame it sends: collections would traverse them all
         return _replay(cal, log, db, progress, on_runtime, live, input_guard_s)
 
@@ -252,7 +266,12 @@ def _replay(
     period = cal.plant.sample_time_s
     frames = sort_frames(log.table, db, cal)
     if not len(frames.sensor):
-        raise ValueError(f"{log.path}: no frames of the ids the runtime consumes")
+        consumed = ", ".join(
+            f"{m.name} 0x{m.frame_id:03X}" for m in map(db.get_message_by_frame_id, receive_ids(db, cal))
+        )
+        raise ValueError(
+            f"{log.path}: {len(log.table)} frames, none of an id the runtime consumes ({consumed})"
+        )
     if live is LiveInputs.LATCHED and len(frames.ecu["INJECTOR_CMD"]) and log.relative_times:
         raise ValueError(
             f"{log.path}: its times count from its first frame, not on the bus clock, so the latched"
@@ -302,6 +321,7 @@ def _replay(
         sensor_frames=len(frames.sensor) - feed.before_start,
         before_start=feed.before_start,
         ignored_by_id=dict(frames.ignored_by_id),
+        rejected_live_by_id=dict(frames.rejected_by_id),
         truth_frames=len(frames.truth),
         truth_dropped=truth.dropped,
         metrics=metrics,
@@ -347,6 +367,11 @@ def _replay_world(
         gain_table=table,
         transmit=sent,
     )
+    status_times = frames.ecu["ECU_STATUS"].timestamp - schedule.origin_s
+    phase = live_phase(status_times, period, runtime.status.period_steps)
+    if phase:
+        tasks = runtime.executive.tasks
+        tasks[tasks.index(runtime.status)] = OnPhase(runtime.status, phase, period)
     recorder = Recorder(runtime.afr, no_truth, math.floor(schedule.duration_s / period) + 2, period)
     runtime.executive.tasks.append(recorder)
     if on_runtime is not None:

@@ -20,14 +20,22 @@ def frame(name_or_id: str | int, data: bytes = bytes(8), t: float = 0.0, **flags
     return can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False, **flags)
 
 
+def intact(name: str, counter: int, fill: int = 0, t: float = 0.0) -> can.Message:
+    """A frame of `name` as its sender makes it: checksum over the payload and the counter."""
+    message = DB.get_message_by_name(name)
+    data = bytearray([fill] * message.length)
+    protect(message.frame_id, data, counter)
+    return frame(name, bytes(data), t)
+
+
 def test_frames_go_where_a_socketcan_ecu_would_see_them():
     log = [
         frame("LAMBDA"),
         frame("ENGINE_SPEED", is_remote_frame=True),
         can.Message(arbitration_id=0xC2, data=bytes(8), is_extended_id=True),  # not our LAMBDA
         frame("HIL_TRUTH"),
-        frame("INJECTOR_CMD"),
-        frame("ECU_STATUS"),
+        intact("INJECTOR_CMD", 3),
+        intact("ECU_STATUS", 0),
         frame(0x123),
         can.Message(is_error_frame=True),
     ]
@@ -42,6 +50,26 @@ def test_frames_go_where_a_socketcan_ecu_would_see_them():
     assert times(sorted_frames.truth) == [3]
     assert times(sorted_frames.ecu["INJECTOR_CMD"]) == [4] and times(sorted_frames.ecu["ECU_STATUS"]) == [5]
     assert dict(sorted_frames.ignored_by_id) == {0xC2: 1, 0x123: 1}
+
+
+def test_a_frame_on_an_ecu_id_that_fails_e2e_is_not_the_live_ecus():
+    """Commands of a live ECU (counters 5, 6, 7, 9, 10: one send lost) among frames on its id
+    from elsewhere: a bad checksum, a short frame, and one with a good checksum whose counter
+    continues neither neighbour (a foreign node's by chance). Only the live ECU's are kept."""
+    log = [
+        intact("INJECTOR_CMD", 5, t=0.0),
+        frame("INJECTOR_CMD", bytes(range(8)), t=0.01),  # checksum wrong
+        intact("INJECTOR_CMD", 6, t=0.025),
+        intact("INJECTOR_CMD", 13, fill=0x77, t=0.03),  # checksum right, counter from nowhere
+        intact("INJECTOR_CMD", 7, t=0.05),
+        frame("INJECTOR_CMD", bytes(3), t=0.06),  # too short
+        intact("INJECTOR_CMD", 9, t=0.1),
+        intact("INJECTOR_CMD", 10, t=0.125),
+    ]
+    sorted_frames = sort_frames(FrameTable.from_messages(log), DB)
+    assert sorted_frames.ecu["INJECTOR_CMD"].timestamp.tolist() == [0.0, 0.025, 0.05, 0.1, 0.125]
+    assert dict(sorted_frames.rejected_by_id) == {0x100: 3}
+    assert not sorted_frames.ignored_by_id
 
 
 def test_the_ecu_messages_are_those_the_contract_has_the_ecu_send():

@@ -148,7 +148,9 @@ def test_without_truth_or_ecu_frames_only_runtime_metrics(
 def test_a_log_without_sensor_frames_is_refused(calibration: Calibration, tmp_path: Path):
     path = tmp_path / "other.log"
     write_log(path, [can.Message(timestamp=1.0, arbitration_id=0x7AB, data=bytes(8), is_extended_id=False)])
-    with pytest.raises(ValueError, match="no frames of the ids the runtime consumes"):
+    with pytest.raises(
+        ValueError, match=r"1 frames, none of an id the runtime consumes \(ENGINE_SPEED 0x0C0"
+    ):
         replay_offline(calibration, read_log(path))
 
 
@@ -274,7 +276,7 @@ def test_the_replay_runs_without_the_cyclic_collector_and_makes_no_cycles(
     assert gc.collect() == 0, "objects only the cyclic collector could free"
     assert collecting == [False] and gc.isenabled()
     assert replayed.comparison.command_agreement == 1.0, "the stalls were read from checkpoints"
-    with pytest.raises(ValueError, match="no frames"):
+    with pytest.raises(ValueError, match="none of an id the runtime consumes"):
         replay_offline(calibration, dataclasses.replace(log, table=log.table.take(np.zeros(0, dtype=int))))
     assert gc.isenabled()
 

@@ -11,6 +11,7 @@ import can
 import pytest
 
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.can.e2e import protect
 from ecu_runtime.can.validity import RxDispatcher
 from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.frames import sort_frames
@@ -43,6 +44,10 @@ def bus_traffic() -> tuple[list[can.Message], list[can.Message]]:
     grid_s = GRID_US / 1e6
     sensors = [message("LAMBDA", grid_s + offset * 1e-6, tag) for tag, offset in enumerate(OFFSETS_US)]
     commands = [message("INJECTOR_CMD", grid_s + k * PERIOD_S + DEFAULT_GUARD_S + 3e-4) for k in (-1, 0)]
+    for counter, command in enumerate(commands):  # the live ECU's: E2E-protected
+        data = bytearray(command.data)
+        protect(command.arbitration_id, data, counter)
+        command.data = data
     return sensors, commands
 
 
