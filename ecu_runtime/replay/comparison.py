@@ -16,6 +16,13 @@ import numpy as np
 from ecu_runtime.replay.frames import Columns
 from ecu_runtime.runtime.modes import Mode
 
+REPRODUCED_COMMAND_AGREEMENT = 0.99
+"""A replay that gives fewer of the live commands equal than this does not reproduce the live ECU."""
+REPRODUCED_ALPHA_HAT_DIFF = 1e-3
+"""... nor one whose α̂ departs from the live one by more than this anywhere (ten of the DBC's
+1e-4 steps of AlphaHat: a replay that takes each release's inputs as the live ECU did gives the
+live α̂ to the step)."""
+
 
 @dataclass(frozen=True)
 class LiveComparison:
@@ -38,6 +45,20 @@ class LiveComparison:
     alpha_hat_mean_abs_diff: float | None
     alpha_hat_final_live: float | None
     alpha_hat_final_replay: float | None
+
+
+def disagreement(comparison: LiveComparison) -> str | None:
+    """Why the replay does not reproduce the live ECU, in one line; None if it does."""
+    problems = []
+    if comparison.command_agreement < REPRODUCED_COMMAND_AGREEMENT:
+        problems.append(
+            f"commands equal to the live ones in {100 * comparison.command_agreement:.2f} % of"
+            f" {comparison.commands_compared} releases (at least {100 * REPRODUCED_COMMAND_AGREEMENT:g} %)"
+        )
+    diff = comparison.alpha_hat_max_abs_diff
+    if diff is not None and diff > REPRODUCED_ALPHA_HAT_DIFF:
+        problems.append(f"|Δα̂| up to {diff:.4f} (at most {REPRODUCED_ALPHA_HAT_DIFF:g})")
+    return "; ".join(problems) or None
 
 
 def mode_runs(t: np.ndarray, modes: np.ndarray) -> tuple[list[str], np.ndarray]:
