@@ -189,6 +189,11 @@ def _bring_up(config: BusConfig) -> str:
     )
 
 
+def interface_exists(config: BusConfig) -> bool:
+    """False only for a SocketCAN channel that is no network interface here (a stat, no socket)."""
+    return config.interface != "socketcan" or (NET_DEVICES / config.channel).exists()
+
+
 def _is_down(channel: str) -> bool:
     """True if `channel` is a network interface without IFF_UP (False if it cannot be read)."""
     try:

@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import can
 
-from ecu_runtime.can.bus import BusConfig, BusOpenError, open_bus
+from ecu_runtime.can.bus import BusConfig, BusOpenError, interface_exists, open_bus
 
 INTERFACE_GONE = frozenset({errno.ENODEV, errno.ENXIO})
 
@@ -56,7 +56,10 @@ class ReopeningBus(can.BusABC):
             self.lost = True
 
     def reopen(self) -> bool:
-        """Open the interface of the same name again; False (still lost) while it cannot be."""
+        """Open the interface of the same name again; False (still lost) while it cannot be.
+        While a SocketCAN interface of that name does not exist, no socket is tried."""
+        if not interface_exists(self.config):
+            return False
         try:
             fresh = self._opener(self.config)
         except BusOpenError:

@@ -88,7 +88,7 @@ def test_an_interface_that_is_only_down_is_not_lost(reopening) -> None:
     assert not bus.lost  # the same socket works again once the interface is up
 
 
-def test_by_default_it_opens_with_open_bus_and_reopens_with_the_same_arguments(
+def test_by_default_it_opens_with_open_bus_and_reopens_an_existing_interface_with_the_same_arguments(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
     calls: list[dict[str, Any]] = []
@@ -101,8 +101,13 @@ def test_by_default_it_opens_with_open_bus_and_reopens_with_the_same_arguments(
         def send(self, msg: can.Message, timeout: float | None = None) -> None: ...
 
     monkeypatch.setattr(can_bus.can, "Bus", Recorded)
-    monkeypatch.setattr(can_bus, "NET_DEVICES", tmp_path)  # no vcan0 there: not known to be down
+    monkeypatch.setattr(can_bus, "NET_DEVICES", tmp_path)
+    vcan0 = tmp_path / "vcan0"
+    vcan0.mkdir()  # there, and without flags not known to be down
     bus = ReopeningBus(BusConfig("socketcan", "vcan0", fd=True, receive_ids=(0x0C0, 0x7E0)))
+    vcan0.rmdir()
+    assert not bus.reopen() and len(calls) == 1  # no such interface: no socket tried
+    vcan0.mkdir()
     assert bus.reopen()
     bus.shutdown()
     assert len(calls) == 2 and calls[0] == calls[1]
