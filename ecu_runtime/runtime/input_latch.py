@@ -128,9 +128,12 @@ class BusClockGrid:
 class InputLatch:
     """In front of the RX dispatcher: frames stamped after the current release wait for the
     release they belong to. Only frames stamped within two periods after it are held; a stamp
-    further out is not on the grid's clock, and such a frame is passed on at once (it never waits
-    forever for a release that will not come). A frame stamped up to a grid point whose step has
-    already drained is late: passed on to the next step, and counted with its age on arrival."""
+    further out is not on the grid's clock, nor is one that is not a finite number, and such a
+    frame is passed on at once (it never waits forever for a release that will not come). Each
+    frame is held or passed by its own stamp alone, never kept behind one held for a later
+    release: a frame stamped ahead, be it a corrupted one the monitors will drop, delays no other.
+    A frame stamped up to a grid point whose step has already drained is late: passed on to the
+    next step, and counted with its age on arrival."""
 
     def __init__(self, sink: FrameSink, grid: BusClockGrid, now: Callable[[], float]) -> None:
         self.sink = sink
@@ -151,8 +154,11 @@ class InputLatch:
         return len(self._held)
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
+        if not math.isfinite(msg.timestamp):
+            self.sink.on_message(msg, t_s)
+            return
         stamp_us = bus_microsecond(msg.timestamp)
-        if self._held or self._cut_us < stamp_us <= self._cut_us + self._hold_span_us:
+        if self._cut_us < stamp_us <= self._cut_us + self._hold_span_us:
             self._held.append((stamp_us, msg))
             return
         if self._taken_us - self._hold_span_us < stamp_us <= self._taken_us:
@@ -164,13 +170,20 @@ class InputLatch:
         self.sink.on_message(msg, t_s)
 
     def release(self, now_s: float) -> None:
-        """At a step, before its drain: pass on the held frames its release takes."""
+        """At a step, before its drain: pass on the held frames its release takes, in the order
+        they came; keep the rest."""
         self._taken_us = self._cut_us
         self._cut_us = cut = self.grid.cut_us(now_s)
-        held, on_message = self._held, self.sink.on_message
-        beyond = cut + self._hold_span_us
-        while held and not cut < held[0][0] <= beyond:
-            on_message(held.popleft()[1], now_s)
+        if not self._held:
+            return
+        kept: deque[tuple[int, can.Message]] = deque()
+        on_message, beyond = self.sink.on_message, cut + self._hold_span_us
+        for entry in self._held:
+            if cut < entry[0] <= beyond:
+                kept.append(entry)
+            else:
+                on_message(entry[1], now_s)
+        self._held = kept
 
     def drained(self) -> None:
         """After the step's drain: what is stamped up to its grid point and comes now is late."""

@@ -150,9 +150,9 @@ def test_a_stamp_off_the_grids_clock_is_passed_on_at_once_never_held_for_good():
     latch.on_message(frame(2e9), 1000.0)  # or far in the future
     assert len(sink.got) == 2 and latch.held == 0
     latch.on_message(frame(1000.01), 1000.001)  # held: it belongs to the next release
-    latch.on_message(frame(3e9), 1000.002)  # behind a held frame: held to keep the order
+    latch.on_message(frame(3e9), 1000.002)  # passed on at once, not kept behind the held frame
     latch.release(1000.025)
-    assert [s for s, _ in sink.got][2:] == [1000.01, 3e9]
+    assert [s for s, _ in sink.got][2:] == [3e9, 1000.01]
 
 
 def test_a_frame_arriving_after_the_release_is_used_at_the_next_step(calibration: Calibration):
