@@ -95,10 +95,10 @@ class KnockTask:
         names = [
             s.name for s in sorted(samples.signals, key=lambda s: s.start) if SAMPLE_SIGNAL.fullmatch(s.name)
         ]
-        self._sample_offset, per_frame = int16_block(samples, names)
+        self._sample_offset, self._samples_per_frame = int16_block(samples, names)
         self._cycle_modulo = 1 << sync.get_signal_by_name("CycleCounter").length
         max_samples = int(sync.get_signal_by_name("SampleCount").maximum)
-        self.assembler = WindowAssembler(per_frame, max_samples, self._cycle_modulo)
+        self.assembler = WindowAssembler(self._samples_per_frame, max_samples, self._cycle_modulo)
         self.detector = KnockDetector(section)
         self.point = OperatingPoint(
             section.load_imep_bar, section.main_timing_deg_btdc, section.pilot_pulse_ms
@@ -140,7 +140,12 @@ class KnockTask:
         started = self._stopwatch()
         h = self._decode_header(data)
         count = int(h["SamplesInFrame"])
-        raw = np.frombuffer(data, dtype="<i2", count=count, offset=self._sample_offset)
+        # More samples than a frame holds (a value beyond the DBC's range): none, a bad frame.
+        raw = (
+            np.frombuffer(data, dtype="<i2", count=count, offset=self._sample_offset)
+            if count <= self._samples_per_frame
+            else _NO_SAMPLES
+        )
         window = self.assembler.on_samples(
             int(h["CycleCounter"]), int(h["FrameIndex"]), raw, h["SampleScale"] * MICRO
         )
