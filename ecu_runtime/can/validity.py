@@ -7,7 +7,9 @@ node between good ones changes nothing, and if no good frame comes any more the 
 bad (SNA, implausible): a signal turns valid only after a streak of good frames and invalid only
 after a streak of bad ones, so one implausible value neither takes a sensor away nor one lucky
 frame gives it back. A timeout, and a sensor that reports its own state as not OK, invalidate at
-once: they are already certain.
+once: they are already certain. So does a signal's own timeout: no good value of it for the
+timeout while its frames still come, carrying bad values too seldom for the debounce (a sender
+that falls silent but for a stray bad frame must not keep the last good value alive).
 """
 
 from __future__ import annotations
@@ -90,6 +92,7 @@ class _Track:
         "bad_streak",
         "good_streak",
         "hi",
+        "last_bad",
         "last_good_s",
         "lo",
         "mask",
@@ -116,6 +119,8 @@ class _Track:
         self.valid = False
         self.reason = Reason.NEVER_RECEIVED
         self.last_good_s: float | None = None
+        self.last_bad = Reason.TIMEOUT
+        """Why the last bad value was bad: the reason a signal that went stale reports."""
         self.good_streak = 0
         self.bad_streak = 0
 
@@ -131,6 +136,7 @@ class _Track:
     def bad(self, reason: Reason, needed: int) -> None:
         self.good_streak = 0
         self.bad_streak += 1
+        self.last_bad = reason
         if self.valid:
             if self.bad_streak >= needed:
                 self.valid = False
@@ -244,9 +250,17 @@ class RxMessageMonitor:
         return True
 
     def poll(self, t_s: float) -> None:
-        """Time out every signal once no frame was accepted for `timeout_s` (strictly longer)."""
+        """Time out every signal once no frame was accepted for `timeout_s` (strictly longer),
+        and a valid signal whose last good value is that old (its frames carried bad ones)."""
         last = self._last_accepted_s
-        if last is None or self._timed_out or t_s - last <= self.timeout_s:
+        if last is None or self._timed_out:
+            return
+        timeout = self.timeout_s
+        if t_s - last <= timeout:
+            for track in self._track_list:
+                good = track.last_good_s
+                if track.valid and good is not None and t_s - good > timeout:
+                    track.invalidate(track.last_bad)
             return
         self._timed_out = True
         self._counters.timeouts += 1
