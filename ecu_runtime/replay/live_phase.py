@@ -13,14 +13,15 @@ import numpy as np
 
 from ecu_runtime.runtime.executive import StepTask
 
-RELEASE_TOLERANCE = 1e-6
-"""Of a period: a frame stamped on its release's time (a lockstep log's) belongs to that release."""
 
-
-def live_phase(times_s: np.ndarray, period_s: float, steps: int) -> int:
-    """The release index mod `steps` that most live frames of a task of that period were sent on;
-    a frame belongs to the last release at or before it (`times_s` relative to release 0)."""
-    releases = np.floor(np.asarray(times_s) / period_s + RELEASE_TOLERANCE).astype(np.int64)
+def live_phase(
+    times_s: np.ndarray, command_times_s: np.ndarray, command_releases: np.ndarray, steps: int
+) -> int:
+    """The release index mod `steps` that most of a task's live frames (`times_s`) were sent on.
+    A live step sends its command, then its other frames: a frame belongs to the release of the
+    last live command at or before it (`command_releases`: each command's release, -1 if none)."""
+    last = np.searchsorted(command_times_s, times_s, side="right") - 1
+    releases = command_releases[last[last >= 0]]
     releases = releases[releases >= 0]
     if not len(releases):
         return 0

@@ -159,6 +159,8 @@ class ReleaseSchedule:
     live_commands: dict[int, int] | None
     """A latched live ECU's command of each release it ran (its row of the INJECTOR_CMD frames),
     or None: not a latched one's."""
+    command_releases: np.ndarray
+    """Per live INJECTOR_CMD frame, the release it was the command of (-1: none)."""
 
 
 def latched_releases(
@@ -201,6 +203,7 @@ def release_schedule(
         ran[index] = True
         live_commands = dict(zip(index.tolist(), range(len(index)), strict=True))
         horizons = np.arange(releases) * period_s - guard_s
+        command_releases = index
     else:
         origin = release_origin(command_times, float(frames.sensor.timestamp[0]), period_s)
         times = frames.sensor.timestamp - origin
@@ -211,6 +214,9 @@ def release_schedule(
             last_release = math.ceil((last_frame_s - origin - TIME_TOLERANCE_S) / period_s)
         releases = max(last_release, 0) + 1
         horizons = np.arange(releases) * period_s  # the executive's release times, k·T
+        on_grid, command = pair_nearest(horizons, command_times, period_s / 2)
+        command_releases = np.full(len(command_times), -1, dtype=np.int64)
+        command_releases[command] = on_grid
         if len(command_times) and live is LiveInputs.ARRIVAL:
             horizons, ran = live_horizons(command_times, releases, period_s)
             first = int(np.argmax(ran))  # the live ECU's first release: the replay's too
@@ -219,6 +225,7 @@ def release_schedule(
                 times = times - first * period_s
                 horizons, ran = horizons[first:] - first * period_s, ran[first:]
                 releases -= first
+                command_releases = np.where(command_releases >= 0, command_releases - first, -1)
     return ReleaseSchedule(
         origin_s=origin,
         times_s=times,
@@ -226,6 +233,7 @@ def release_schedule(
         horizons_s=horizons,
         live_ran=ran,
         live_commands=live_commands,
+        command_releases=command_releases,
     )
 
 
@@ -367,8 +375,10 @@ def _replay_world(
         gain_table=table,
         transmit=sent,
     )
-    status_times = frames.ecu["ECU_STATUS"].timestamp - schedule.origin_s
-    phase = live_phase(status_times, period, runtime.status.period_steps)
+    commands, status = frames.ecu["INJECTOR_CMD"], frames.ecu["ECU_STATUS"]
+    phase = live_phase(
+        status.timestamp, commands.timestamp, schedule.command_releases, runtime.status.period_steps
+    )
     if phase:
         tasks = runtime.executive.tasks
         tasks[tasks.index(runtime.status)] = OnPhase(runtime.status, phase, period)
