@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -37,6 +38,11 @@ def emit(summary: dict[str, Any], as_json: bool, render: Callable[[dict[str, Any
     else:
         print(render(summary))
     return 0
+
+
+def warn(command: str, message: str) -> None:
+    """One warning line on stderr: the command goes on, but the user must know."""
+    print(f"ecu-runtime {command}: warning: {message}", file=sys.stderr)
 
 
 def format_matrix(name: str, matrix: np.ndarray, digits: int = 6) -> str:

@@ -1,4 +1,9 @@
-"""`ecu-runtime record`: write a CAN bus to a log file until SIGINT/SIGTERM or the duration."""
+"""`ecu-runtime record`: write a CAN bus to a log file until SIGINT/SIGTERM or the duration.
+
+The log is written as `NAME.partial.EXT` and renamed to the name asked for when the recording
+ends; killed outright, the recorder leaves the partial log, which holds every frame older than a
+second (`recording`). An existing file is never overwritten without `--force`.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ from pathlib import Path
 
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.cli.output import emit
+from ecu_runtime.cli.outputs import OutputFile
 from ecu_runtime.replay.log_writer import open_log_writer
 from ecu_runtime.replay.recording import record
 from ecu_runtime.service.signals import StopRequest, stop_on_signals
@@ -19,6 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "-o", "--output", required=True, type=Path, help="log file; the extension picks the format"
     )
+    parser.add_argument("--force", action="store_true", help="replace the output file if it exists")
     parser.add_argument(
         "--duration", type=float, metavar="S", help="stop after S seconds (default: on SIGINT)"
     )
@@ -31,17 +38,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         raise ValueError("--duration must be > 0")
+    output = OutputFile(args.output, args.force)
     bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))
     try:
-        writer = open_log_writer(args.output)
+        writer = open_log_writer(output.partial)
         try:
             stop = StopRequest()
             with stop_on_signals(stop):
                 summary = record(bus, writer, stop, args.duration, stamp_arrival=args.interface == "virtual")
         finally:
             writer.stop()
+    except BaseException:
+        if output.partial.exists() and output.partial.stat().st_size == 0:
+            output.discard()  # nothing recorded: no empty file left behind
+        raise
     finally:
         bus.shutdown()
+    output.commit()
     result = {
         "output": str(args.output),
         "frames": summary.frames,

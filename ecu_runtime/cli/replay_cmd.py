@@ -1,11 +1,18 @@
 """`ecu-runtime replay`: a recorded log through the runtime offline (simulated time, as fast as the
-runtime's step allows), or onto a bus in real time against a deployed ECU (`--realtime`)."""
+runtime's step allows), or onto a bus in real time against a deployed ECU (`--realtime`).
+
+Offline, a log with the live ECU's commands is a claim the replay checks: when the replayed
+commands are not the live ones (`comparison.disagreement`), the command says so in one line and
+exits with status 3, the metrics still written. A log cut short is replayed up to the cut, with a
+warning line.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -14,9 +21,12 @@ import can
 
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
-from ecu_runtime.cli.output import emit, to_jsonable
+from ecu_runtime.cli.output import emit, to_jsonable, warn
+from ecu_runtime.cli.outputs import add_output_dir_arguments, output_dir
 from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
+from ecu_runtime.replay.auto_inputs import InputsChoice, choose_live_inputs
+from ecu_runtime.replay.comparison import disagreement
 from ecu_runtime.replay.heap import retain_freed_memory
 from ecu_runtime.replay.log_reader import LogContents, read_with_contract
 from ecu_runtime.replay.log_writer import write_log
@@ -28,6 +38,14 @@ from ecu_runtime.service.signals import StopRequest, stop_on_signals
 from ecu_runtime.simulation.plots import plot_run
 
 FRAME_FORMATS = ("log", "asc", "blf")
+OUTPUTS = (
+    "metrics.json",
+    "afr.png",
+    *(f"replay.{f}" for f in FRAME_FORMATS),
+    *(f"received.{f}" for f in FRAME_FORMATS),
+)
+EXIT_NOT_REPRODUCED = 3
+"""The replay ran, but its commands are not the logged live ECU's (the metrics are written)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--calibration", default=str(DEFAULT_CALIBRATION), help="calibration TOML file")
     add_override_arguments(parser)
-    parser.add_argument("--out", type=Path, help="write the runtime's frames, plots and metrics.json here")
+    add_output_dir_arguments(parser, "the runtime's frames, plots and metrics.json")
     parser.add_argument(
         "--frames-format", choices=FRAME_FORMATS, default="log", help="format of the frames log"
     )
@@ -45,9 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--live-inputs",
         choices=[m.value for m in LiveInputs],
-        default=LiveInputs.LATCHED.value,
+        default=LiveInputs.AUTO.value,
         help="how the logged live ECU took its inputs: latched at releases on the log clock's grid"
-        " (ecu-runtime run on SocketCAN), as they arrived (other ECUs), or ignore the live ECU",
+        " (ecu-runtime run on SocketCAN), as they arrived (other interfaces and ECUs), auto (the one"
+        " its first seconds replay closest to; default), or ignore the live ECU",
     )
     parser.add_argument(
         "--input-guard-ms",
@@ -80,42 +99,65 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_offline(args: argparse.Namespace) -> int:
     retain_freed_memory()  # before the read's threads start
-    cal = load_calibration(args.calibration)
-    cal = apply_overrides(cal, args)
-    started = time.perf_counter()
-    log, db = read_with_contract(args.log)
-    load_s = time.perf_counter() - started
-    progress = ProgressBar("replay")
-    try:
+    cal = apply_overrides(load_calibration(args.calibration), args)
+    inputs = [args.log, Path(args.calibration)]
+    with output_dir(args.out, "replay", OUTPUTS, inputs, args.force) as out:
+        started = time.perf_counter()
+        log, db = read_with_contract(args.log)
+        load_s = time.perf_counter() - started
+        if log.truncated is not None:
+            warn("replay", f"{args.log}: {log.truncated.describe()}; replaying what was read")
         live, guard_s = LiveInputs(args.live_inputs), args.input_guard_ms / 1e3
-        result = replay_offline(cal, log, db, progress=progress, live=live, input_guard_s=guard_s)
-    finally:
-        progress.close()
-    total_s = time.perf_counter() - started
-    summary = offline_summary(log, result, str(cal.adaptation.scheme), load_s, total_s)
-    if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        frames_path = args.out / f"replay.{args.frames_format}"
-        write_log(frames_path, result.output_frames.messages())
-        plots = plot_run(result.trace, f"replay of {args.log.name}, {summary['scheme']} scheme", args.out)
-        summary["outputs"] = {"frames": str(frames_path), "plots": [str(p) for p in plots]}
-        (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
-    return emit(summary, args.json, offline_table)
+        choice = choose_live_inputs(cal, log, db, guard_s) if live is LiveInputs.AUTO else None
+        progress = ProgressBar("replay")
+        try:
+            live = choice.chosen if choice is not None else live
+            result = replay_offline(cal, log, db, progress=progress, live=live, input_guard_s=guard_s)
+        finally:
+            progress.close()
+        total_s = time.perf_counter() - started
+        summary = offline_summary(log, result, str(cal.adaptation.scheme), load_s, total_s, choice)
+        if out is not None:
+            frames_name = f"replay.{args.frames_format}"
+            write_log(out.path(frames_name), result.output_frames.messages())
+            plot_run(
+                result.trace, f"replay of {args.log.name}, {summary['scheme']} scheme", out.path("afr.png")
+            )
+            summary["outputs"] = {"frames": str(out.final(frames_name)), "plots": [str(out.final("afr.png"))]}
+            out.path("metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
+    emit(summary, args.json, offline_table)
+    if summary["not_reproduced"] is not None:
+        print(
+            f"ecu-runtime replay: {args.log}: the replay does not reproduce the logged live ECU"
+            f" (--live-inputs {result.live_inputs}): {summary['not_reproduced']}",
+            file=sys.stderr,
+        )
+        return EXIT_NOT_REPRODUCED
+    return 0
 
 
 def offline_summary(
-    log: LogContents, result: ReplayResult, scheme: str, load_s: float, total_s: float
+    log: LogContents,
+    result: ReplayResult,
+    scheme: str,
+    load_s: float,
+    total_s: float,
+    choice: InputsChoice | None = None,
 ) -> dict[str, Any]:
     replayed = result.trace.t[-1] + result.trace.period_s if len(result.trace.t) else 0.0
+    problem = None if result.comparison is None else disagreement(result.comparison)
     return {
         "log": str(log.path),
         "scheme": scheme,
         "frames_read": len(log.table),
         "skipped_records": log.skipped_count,
         "skipped": [dataclasses.asdict(s) for s in log.skipped],
-        "truncated": log.truncated,
+        "truncated": None if log.truncated is None else log.truncated.as_dict(),
         "reordered": log.reordered,
         "live_inputs": result.live_inputs,
+        "live_inputs_choice": None if choice is None else choice.as_dict(),
+        "reproduces_live": None if result.comparison is None else problem is None,
+        "not_reproduced": problem,
         "origin_s": result.origin_s,
         "replayed_s": replayed,
         "load_s": load_s,
@@ -126,6 +168,7 @@ def offline_summary(
         "sensor_frames": result.sensor_frames,
         "before_start": result.before_start,
         "ignored_by_id": {f"0x{i:03X}": n for i, n in sorted(result.ignored_by_id.items())},
+        "live_rejected_by_id": {f"0x{i:03X}": n for i, n in sorted(result.rejected_live_by_id.items())},
         "truth_frames": result.truth_frames,
         "truth_dropped": result.truth_dropped,
         "runtime": result.runtime_metrics,
@@ -160,15 +203,37 @@ def offline_table(summary: dict[str, Any]) -> str:
     live = summary["live"]
     if live is not None:
         rows += [
+            ("live inputs followed", _inputs(summary)),
             ("same mode sequence as live", "yes" if live["same_mode_sequence"] else "NO"),
             ("mode agreement with live", f"{100 * live['mode_agreement']:.2f} %"),
             ("commands equal to live", f"{100 * live['command_agreement']:.2f} %"),
             ("first command not equal", _num(live["first_difference_s"], "{:.3f} s into the replay")),
             ("alpha_hat vs live, max", _num(live["alpha_hat_max_abs_diff"], "{:.4f}")),
+            ("live ECU reproduced", "yes" if summary["reproduces_live"] else "NO"),
         ]
+    rejected = sum(summary["live_rejected_by_id"].values())
+    if rejected:
+        rows.append(("frames on ECU ids failing E2E", f"{rejected} (not taken as the live ECU's)"))
+    if summary["truncated"] is not None:
+        rows.append(("log truncated", _truncation(summary["truncated"])))
     rows.append(("task faults", str(summary["task_faults"])))
     width = max(len(name) for name, _ in rows)
     return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
+
+
+def _inputs(summary: dict[str, Any]) -> str:
+    choice = summary["live_inputs_choice"]
+    if choice is None:
+        return summary["live_inputs"]
+    scores = ", ".join(
+        f"{m} {_num(v if v is None else 100 * v, '{:.2f} %')}" for m, v in choice["scores"].items()
+    )
+    return f"{choice['chosen']} (auto, over the first {choice['prefix_s']:g} s: {scores})"
+
+
+def _truncation(cut: dict[str, Any]) -> str:
+    where = f"line {cut['at_line']}" if "at_line" in cut else f"byte {cut['at_byte']}"
+    return f"at {where}: {cut['reason']} ({cut['frames']} frames before it)"
 
 
 def _x(value: float | None) -> str:
@@ -180,29 +245,32 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def _run_realtime(args: argparse.Namespace) -> int:
-    log, db = read_with_contract(args.log)
-    frames = playable(log.frames, db)
-    if not frames:
-        raise ValueError(f"{args.log}: no frames to play")
-    bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))
-    received: list[can.Message] = []
-    stop = StopRequest()
-    try:
-        with stop_on_signals(stop):
-            summary = play(frames, bus, stop, received.append if args.out is not None else None)
-    finally:
-        bus.shutdown()
-    result: dict[str, Any] = {
-        "log": str(log.path),
-        "skipped_records": log.skipped_count,
-        **dataclasses.asdict(summary),
-    }
-    result["received_by_id"] = {f"0x{i:03X}": n for i, n in sorted(summary.received_by_id.items())}
-    if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        path = args.out / f"received.{args.frames_format}"
-        write_log(path, received)
-        result["outputs"] = {"received": str(path)}
+    with output_dir(args.out, "replay", OUTPUTS, [args.log], args.force) as out:
+        log, db = read_with_contract(args.log)
+        if log.truncated is not None:
+            warn("replay", f"{args.log}: {log.truncated.describe()}; playing what was read")
+        frames = playable(log.frames, db)
+        if not frames:
+            raise ValueError(f"{args.log}: no frames to play")
+        bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))
+        received: list[can.Message] = []
+        stop = StopRequest()
+        try:
+            with stop_on_signals(stop):
+                summary = play(frames, bus, stop, received.append if out is not None else None)
+        finally:
+            bus.shutdown()
+        result: dict[str, Any] = {
+            "log": str(log.path),
+            "skipped_records": log.skipped_count,
+            "truncated": None if log.truncated is None else log.truncated.as_dict(),
+            **dataclasses.asdict(summary),
+        }
+        result["received_by_id"] = {f"0x{i:03X}": n for i, n in sorted(summary.received_by_id.items())}
+        if out is not None:
+            name = f"received.{args.frames_format}"
+            write_log(out.path(name), received)
+            result["outputs"] = {"received": str(out.final(name))}
     return emit(result, args.json, _realtime_text)
 
 

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import hil_sim
 from ecu_runtime.calibration import load_calibration
+from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.cli.output import emit, to_jsonable
+from ecu_runtime.cli.outputs import add_output_dir_arguments, output_dir
 from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.simulation.knock_matrix import MatrixResult, run_matrix
 from ecu_runtime.simulation.knock_record import knock_stats
@@ -20,6 +22,7 @@ from ecu_runtime.simulation.plots import plot_knock, plot_run
 CALIBRATIONS = Path(__file__).resolve().parents[2] / "calibrations"
 DEFAULT_CALIBRATION = CALIBRATIONS / "lean_burn_e85.toml"
 DEFAULT_DIESEL_CALIBRATION = CALIBRATIONS / "diesel_biodiesel.toml"
+OUTPUTS = ("metrics.json", "afr.png", "knock.png")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_override_arguments(parser)
     parser.add_argument("--seed", type=int, help="override the scenario's random seed")
-    parser.add_argument("--out", type=Path, help="write plots and metrics.json to this directory")
+    add_output_dir_arguments(parser, "plots and metrics.json")
     parser.add_argument(
         "--transport",
         choices=TRANSPORTS,
@@ -48,27 +51,30 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is not None:
         scenario = scenario.model_copy(update={"seed": args.seed})
     default = DEFAULT_DIESEL_CALIBRATION if scenario.diesel is not None else DEFAULT_CALIBRATION
-    cal = load_calibration(args.calibration or default)
-    cal = apply_overrides(cal, args)
-    if scenario.matrix is not None:
-        matrix = run_matrix(cal, scenario)
-        summary = matrix_summary(matrix)
-        if args.out is not None:
-            args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
-        return emit(summary, args.json, matrix_table)
-    result = run_scenario(cal, scenario, transport=args.transport)
-    summary = summary_of(result)
-    if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
-        plot_run(result.trace, f"{result.scenario}, {result.scheme} scheme", args.out)
-        if result.knock is not None and cal.knock is not None:
-            example = result.knock_examples[-1] if result.knock_examples else None
-            rule = cal.knock.mfb75_method == "rule" and isinstance(cal.knock.threshold, float)
-            threshold = cal.knock.threshold if rule else math.nan  # no single line to draw otherwise
-            plot_knock(result.knock, example, threshold, result.scenario, args.out)
-    return emit(summary, args.json, as_table)
+    calibration = Path(args.calibration or default)
+    cal = apply_overrides(load_calibration(calibration), args)
+    inputs = [p for p in (calibration, Path(args.scenario)) if p.is_file()]
+    with output_dir(args.out, "sim", OUTPUTS, inputs, args.force) as out:
+        if scenario.matrix is not None:
+            summary = matrix_summary(run_matrix(cal, scenario))
+            render = matrix_table
+        else:
+            result = run_scenario(cal, scenario, transport=args.transport)
+            summary, render = summary_of(result), as_table
+            if out is not None:
+                plot_run(result.trace, f"{result.scenario}, {result.scheme} scheme", out.path("afr.png"))
+                if result.knock is not None and cal.knock is not None:
+                    _plot_knock(result, cal.knock, out.path("knock.png"))
+        if out is not None:
+            out.path("metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
+    return emit(summary, args.json, render)
+
+
+def _plot_knock(result: SimulationResult, knock: KnockSection, path: Path) -> None:
+    example = result.knock_examples[-1] if result.knock_examples else None
+    rule = knock.mfb75_method == "rule" and isinstance(knock.threshold, float)
+    threshold = knock.threshold if rule else math.nan  # no single line to draw otherwise
+    plot_knock(result.knock, example, threshold, result.scenario, path)
 
 
 def summary_of(result: SimulationResult) -> dict:

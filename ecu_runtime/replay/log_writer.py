@@ -38,6 +38,18 @@ def open_log_writer(path: str | Path) -> can.Listener:
     return BlfChannels(writer) if isinstance(writer, can.BLFWriter) else writer
 
 
+def flush_log(writer: can.Listener) -> None:
+    """Hand everything `writer` holds to the operating system, so that a process killed after
+    this leaves it in the file. python-can's BLF writer keeps up to a 128 KiB container in
+    memory until it is full; its `_flush` is the one way to write that container early."""
+    inner = writer.writer if isinstance(writer, BlfChannels) else writer
+    if isinstance(inner, can.BLFWriter):
+        inner._flush()
+    file = getattr(inner, "file", None)
+    if file is not None and not file.closed:
+        file.flush()
+
+
 def write_log(path: str | Path, frames: Iterable[can.Message]) -> int:
     """Write `frames` (in time order: text writers clamp a timestamp that goes back); returns the count.
 

@@ -8,7 +8,9 @@ writes the kernel's: the whole microseconds the live input latch decides on
 (`input_latch.bus_microsecond`), in every format, so a replay gives each release what the live one
 took even for a frame stamped within a microsecond of its grid point. An interface that fails (down,
 bus-off) is counted and retried; the recording resumes when frames come again. On a stop, frames
-already received are still written.
+already received are still written. What the writer holds is handed to the operating system at
+least every `FLUSH_INTERVAL_S`, so a recorder killed outright (SIGKILL, a crash) leaves a log that
+holds every frame older than a second.
 """
 
 from __future__ import annotations
@@ -20,11 +22,14 @@ from dataclasses import dataclass
 
 import can
 
+from ecu_runtime.replay.log_writer import flush_log
 from ecu_runtime.runtime.input_latch import microsecond_stamp
 
 RECV_TIMEOUT_S = 0.1
 """Longest block in recv, so a stop request or the end of the duration is seen promptly."""
 ERROR_BACKOFF_S = 0.05
+FLUSH_INTERVAL_S = 0.5
+"""Longest time a received frame stays in the writer's buffers (plus one `RECV_TIMEOUT_S`)."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +53,14 @@ def record(
     errors = 0
     start = time.monotonic()
     end = None if duration_s is None else start + duration_s
+    flushed = start
     while not stop():
         now = time.monotonic()
         if end is not None and now >= end:
             break
+        if now - flushed >= FLUSH_INTERVAL_S:
+            flush_log(writer)
+            flushed = now
         timeout = RECV_TIMEOUT_S if end is None else min(RECV_TIMEOUT_S, end - now)
         try:
             msg = bus.recv(timeout=timeout)

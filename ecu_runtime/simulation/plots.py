@@ -18,9 +18,8 @@ if TYPE_CHECKING:
     from ecu_runtime.simulation.lockstep import KnockExample
 
 
-def plot_run(trace: Trace, title: str, out_dir: Path) -> list[Path]:
-    """Write `afr.png` (λ, α, mode, pulse over time); returns the files written."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+def plot_run(trace: Trace, title: str, path: Path) -> None:
+    """Write the run's figure (λ, α, mode, pulse over time) to `path` as a PNG."""
     # A bare Figure renders with Agg and needs no pyplot backend: headless in CI and on the box.
     fig = Figure(figsize=(11, 10))
     axes = fig.subplots(4, 1, sharex=True, height_ratios=(3, 3, 1, 2))
@@ -48,17 +47,15 @@ def plot_run(trace: Trace, title: str, out_dir: Path) -> list[Path]:
         a.grid(alpha=0.3)
     axes[0].set_title(title)
     fig.tight_layout()
-    path = out_dir / "afr.png"
-    fig.savefig(path, dpi=110)
-    return [path]
+    fig.savefig(path, dpi=110, format="png")
 
 
 def plot_knock(
-    trace: KnockTrace, example: KnockExample | None, threshold: float, title: str, out_dir: Path
-) -> Path:
-    """Write `knock.png`, Figs. 4-4/4-5 style: one cycle's knock signal with the MFB curve and the
-    MFB75 flags, its KnockIntCA against the threshold, then MFB75 and the blend cycle by cycle."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    trace: KnockTrace, example: KnockExample | None, threshold: float, title: str, path: Path
+) -> None:
+    """Write the knock figure to `path` as a PNG, Figs. 4-4/4-5 style: one cycle's knock signal
+    with the MFB curve and the MFB75 flags, its KnockIntCA against the threshold, then MFB75 and
+    the blend cycle by cycle."""
     fig = Figure(figsize=(11, 11))
     axes = fig.subplots(4, 1, height_ratios=(3, 2, 2, 2))
     if example is not None:
@@ -98,6 +95,4 @@ def plot_knock(
     for a in axes:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    path = out_dir / "knock.png"
-    fig.savefig(path, dpi=110)
-    return path
+    fig.savefig(path, dpi=110, format="png")

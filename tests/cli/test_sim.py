@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from ecu_runtime.cli.main import main
+
+ROOT = Path(__file__).resolve().parents[2]
 
 REQUIRED = (
     "alpha_settle_time_s",
@@ -64,3 +67,31 @@ def test_json_output_has_no_nan_literals(capsys):
     text = capsys.readouterr().out
     assert "NaN" not in text and "Infinity" not in text
     assert json.loads(text)["alpha_settle_time_s"] is None
+
+
+def test_sim_out_must_be_new_or_empty_and_force_leaves_no_stale_file(tmp_path, capsys):
+    """A diesel run's knock.png must not stay beside a later gasoline run's plots; the user's
+    own files stay, and without --force nothing is touched."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "knock.png").write_bytes(b"of an earlier diesel run")
+    (out / "notes.txt").write_text("mine")
+    argv = ["sim", "--scenario", "steady-gasoline", "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "not empty (knock.png, notes.txt); choose a new directory or pass --force" in err
+    assert len(err.splitlines()) == 1 and (out / "knock.png").read_bytes() == b"of an earlier diesel run"
+    assert main([*argv, "--force"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert names == {"afr.png", "metrics.json", "notes.txt", ".ecu-runtime-outputs.json"}
+
+
+def test_sim_refuses_an_out_directory_holding_its_calibration_as_an_output_name(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    calibration = out / "metrics.json"  # an input that an output would replace
+    calibration.write_bytes((ROOT / "calibrations" / "lean_burn_e85.toml").read_bytes())
+    argv = ["sim", "--scenario", "steady-gasoline", "--calibration", str(calibration), "--out", str(out)]
+    assert main([*argv, "--force"]) == 2
+    assert "is this command's input" in capsys.readouterr().err
+    assert calibration.read_bytes() == (ROOT / "calibrations" / "lean_burn_e85.toml").read_bytes()
