@@ -1,8 +1,9 @@
 """The replay of a 10-minute log, pure Python against the mypyc-compiled per-step path, in
 alternating pairs of fresh processes (so that the machine's load moves both alike). Prints each
-one's loop, whole `replay_offline` and read + replay (what `ecu-runtime replay` reports as its
-time) wall times (median, best and worst over the pairs), their ratio, the page faults of read +
-replay (each child keeps freed memory as the command does, `replay.heap`), and checks that both
+one's loop, whole `replay_offline`, the choice of the live inputs, and read + choice + replay
+(what `ecu-runtime replay` reports as its time, `--live-inputs auto` being its default) wall
+times (median, best and worst over the pairs), their ratio, the page faults of the command's
+work (each child keeps freed memory as the command does, `replay.heap`), and checks that both
 replay the same α̂ trajectory bit for bit. Prints figures, never gates.
 
 The compiled modules are built with tools/build-compiled.sh into a temporary directory (about a
@@ -35,18 +36,23 @@ retain_freed_memory()  # as `ecu-runtime replay` does
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.compiled import compiled_now
+from ecu_runtime.replay.auto_inputs import choose_live_inputs
 from ecu_runtime.replay.log_reader import read_with_contract
 from ecu_runtime.replay.offline import replay_offline
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
 cal = load_calibration(DEFAULT_CALIBRATION)
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 started = time.perf_counter()
 log, db = read_with_contract(sys.argv[1])
 read = time.perf_counter() - started
-result = replay_offline(cal, log, db)
-whole = time.perf_counter() - started - read
+choice = choose_live_inputs(cal, log, db, DEFAULT_GUARD_S)
+chosen = time.perf_counter() - started - read
+result = replay_offline(cal, log, db, live=choice.chosen)
+whole = time.perf_counter() - started - read - chosen
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
 digest = hashlib.sha256(result.trace.alpha_hat.tobytes()).hexdigest()
-print(json.dumps({"loop_s": result.loop_wall_s, "replay_s": whole, "command_s": read + whole,
+print(json.dumps({"loop_s": result.loop_wall_s, "replay_s": whole, "choice_s": chosen,
+                  "command_s": read + chosen + whole,
                   "steps": len(result.trace.t), "compiled": len(compiled_now()), "alpha_hat": digest,
                   "page_faults": faults}))
 """
@@ -102,13 +108,16 @@ def main() -> None:
     for key, title in (
         ("loop_s", "replay loop"),
         ("replay_s", "replay_offline (schedule, loop, metrics, comparison)"),
-        ("command_s", "read the .log + replay_offline (the time `ecu-runtime replay` reports)"),
+        ("choice_s", "choice of the live inputs (the log's first 10 s replayed each way)"),
+        ("command_s", "read the .log + choice + replay_offline (the time `ecu-runtime replay` reports)"),
     ):
         print(title)
         ratio = summary("pure", pure, key, span_s) / summary("compiled", compiled, key, span_s)
         print(f"  compiled is {ratio:.2f}x faster (ratio of the medians)")
     faults = [np.median([run["page_faults"] for run in runs]) for runs in (pure, compiled)]
-    print(f"page faults of the read + replay_offline, median: pure {faults[0]:.0f}, compiled {faults[1]:.0f}")
+    print(
+        f"page faults of the read + choice + replay_offline, median: pure {faults[0]:.0f}, compiled {faults[1]:.0f}"
+    )
 
 
 if __name__ == "__main__":
