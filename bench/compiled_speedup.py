@@ -115,9 +115,7 @@ def main() -> None:
         ratio = summary("pure", pure, key, span_s) / summary("compiled", compiled, key, span_s)
         print(f"  compiled is {ratio:.2f}x faster (ratio of the medians)")
     faults = [np.median([run["page_faults"] for run in runs]) for runs in (pure, compiled)]
-    print(
-        f"page faults of the read + choice + replay_offline, median: pure {faults[0]:.0f}, compiled {faults[1]:.0f}"
-    )
+    print(f"page faults of the command's work, median: pure {faults[0]:.0f}, compiled {faults[1]:.0f}")
 
 
 if __name__ == "__main__":
