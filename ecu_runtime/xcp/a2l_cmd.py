@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.cli.outputs import OutputFile
 from ecu_runtime.xcp.a2l import CanSettings, generate_a2l
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.measurements import measurement_registry
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "-o", "--output", type=Path, help="A2L file to write (default: the ASAM MC2 name + .a2l, here)"
     )
+    parser.add_argument("--force", action="store_true", help="replace the A2L file if it exists")
     add_can_id_arguments(parser)
     parser.add_argument("--bitrate", type=int, default=500_000, help="CAN bit rate announced (500000)")
     parser.set_defaults(run=run)
@@ -45,10 +47,12 @@ def run(args: argparse.Namespace) -> int:
     registry = measurement_registry(layout, load_contract())
     identity = slave_identity(layout, registry)
     output = args.output if args.output is not None else Path(f"{identity.mc2_name}.a2l")
+    target = OutputFile(output, args.force, inputs=[Path(args.calibration)])
     text = generate_a2l(
         layout, registry, identity, CanSettings(args.can_id_master, args.can_id_slave, args.bitrate)
     )
-    output.write_text(text, encoding="ascii")
+    target.partial.write_text(text, encoding="ascii")
+    target.commit()
     print(f"{output}: {len(layout.parameters)} characteristics, {len(registry.measurements)} measurements")
     print(f"ASAM MC2 name (GET_ID 1, EPK): {identity.mc2_name}")
     if output.stem != identity.mc2_name:

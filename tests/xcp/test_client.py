@@ -11,6 +11,7 @@ import pytest
 from pya2l import model
 
 from ecu_runtime.calibration import with_updates
+from ecu_runtime.cli.main import main
 from ecu_runtime.xcp import a2l_cmd, cal_cmd
 from ecu_runtime.xcp.client import ClientError, plan_blocks
 from ecu_runtime.xcp.layout import CalibrationLayout
@@ -80,6 +81,17 @@ def test_a2l_command_writes_a_file_the_parser_reads(tmp_path, capsys, layout):
     module = session.query(model.Module).one()
     (parsed,) = session.parse_ifdata(module.if_data)
     assert parsed["XCP"][1]["XCP_ON_CAN"][1]["CAN_ID_MASTER"] == 0x600
+
+
+def test_a2l_command_never_overwrites_a_file_unless_forced(tmp_path, capsys):
+    output = tmp_path / "ecu.a2l"
+    output.write_text("the calibration engineer's edited A2L")
+    assert main(["a2l", "-o", str(output)]) == 2
+    err = capsys.readouterr().err
+    assert f"{output}: exists; choose another name or pass --force" in err and len(err.splitlines()) == 1
+    assert output.read_text() == "the calibration engineer's edited A2L"
+    assert main(["a2l", "-o", str(output), "--force"]) == 0
+    assert output.read_text().startswith("ASAP2_VERSION") and not (tmp_path / "ecu.partial.a2l").exists()
 
 
 @pytest.fixture
