@@ -4,8 +4,9 @@ The file is ordinary calibration TOML (``ecu-runtime sim --calibration`` reads i
 comment line holding the SHA-256 of everything after it. A write goes to a temporary file in the
 same directory, is fsynced and renamed over the old file (a rename is atomic on POSIX), and the
 directory is fsynced so the rename itself survives a power cut. Before that the current file is
-hard-linked to ``<name>.prev``, so at every instant a complete file exists under the name and the
-last good one under ``.prev``.
+hard-linked to ``<name>.prev`` if its integrity line matches (a damaged file must not replace the
+last good one), so at every instant a complete file exists under the name and the last good one
+under ``.prev``. A save also removes the temporaries of writers that died mid-save.
 
 Loading tries the file, then ``.prev``: a file whose digest does not match (truncated, edited,
 bit rot), that is not valid TOML, or that the calibration model refuses is refused with one line
@@ -88,8 +89,8 @@ def serialise(cal: Calibration) -> bytes:
     return f"{HEADER_PREFIX}{hashlib.sha256(body).hexdigest()}\n".encode() + body
 
 
-def deserialise(data: bytes) -> Calibration:
-    """Check the integrity line, then parse and validate; CalibrationError says what is wrong."""
+def verified_body(data: bytes) -> bytes:
+    """What follows the integrity line; CalibrationError if that line is missing or does not match."""
     header, newline, body = data.partition(b"\n")
     if not newline or not header.startswith(HEADER_PREFIX.encode()):
         raise CalibrationError("no integrity line (not written by ecu-runtime, or truncated)")
@@ -97,6 +98,12 @@ def deserialise(data: bytes) -> Calibration:
     actual = hashlib.sha256(body).hexdigest()
     if expected != actual:
         raise CalibrationError("integrity check failed: SHA-256 of the content does not match its header")
+    return body
+
+
+def deserialise(data: bytes) -> Calibration:
+    """Check the integrity line, then parse and validate; CalibrationError says what is wrong."""
+    body = verified_body(data)
     try:
         data_dict = tomllib.loads(body.decode())
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
@@ -116,11 +123,12 @@ class CalibrationStore:
         temporary = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._remove_stale_temporaries()
             with open(temporary, "wb") as file:
                 file.write(data)
                 file.flush()
                 os.fsync(file.fileno())
-            if self.path.exists():
+            if self._intact(self.path):
                 self._keep_previous()
             os.replace(temporary, self.path)
             self._fsync_directory()
@@ -147,6 +155,22 @@ class CalibrationStore:
             return LoadResult(cal, candidate, tuple(refused))
         return LoadResult(None, None, tuple(refused))
 
+    @staticmethod
+    def _intact(path: Path) -> bool:
+        """Whether ``path`` holds a complete file of ours: a damaged one must not replace ``.prev``."""
+        try:
+            verified_body(path.read_bytes())
+        except (OSError, CalibrationError):
+            return False
+        return True
+
+    def _remove_stale_temporaries(self) -> None:
+        """Temporaries a writer left when it died mid-save (power cut, SIGKILL), once its process is gone."""
+        for path in self.path.parent.glob(f".{self.path.name}.*.tmp"):  # .prev's links match too
+            pid = path.name.rsplit(".", 2)[-2]
+            if pid.isdigit() and int(pid) != os.getpid() and not _process_exists(int(pid)):
+                path.unlink(missing_ok=True)
+
     def _keep_previous(self) -> None:
         link = self.previous.with_name(f".{self.previous.name}.{os.getpid()}.tmp")
         link.unlink(missing_ok=True)
@@ -159,6 +183,16 @@ class CalibrationStore:
             os.fsync(fd)
         finally:
             os.close(fd)
+
+
+def _process_exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's
+        return True
+    return True
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -151,3 +154,32 @@ def test_an_append_after_a_line_cut_short_starts_a_line_of_its_own(tmp_path):
     assert len(records.skipped) == 1
     assert records.skipped[0].startswith(f"{audit.path}:2: not a JSON line")
     assert audit.path.read_bytes().endswith(b"}\n")
+
+
+def test_a_damaged_file_does_not_replace_the_previous_one(calibration, tmp_path):
+    """After a start that refused a damaged working file and used .prev, the next save must keep
+    that .prev (the last good file), not the damaged one."""
+    store = CalibrationStore(tmp_path / "working.toml")
+    good = with_updates(calibration, {"references.open_loop_lambda": 1.25})
+    store.save(good)
+    store.save(with_updates(calibration, {"references.open_loop_lambda": 1.2}))
+    _corrupt_one_byte(store.path, len(store.path.read_bytes()) - 5)
+    assert store.load().calibration == good
+    store.save(with_updates(calibration, {"references.open_loop_lambda": 1.22}))
+    assert load_calibration(store.previous) == good
+
+
+def test_a_save_removes_the_temporaries_of_writers_that_died_mid_save(calibration, tmp_path):
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], check=True, capture_output=True, text=True
+    )
+    dead, alive = int(gone.stdout), os.getppid()
+    for pid in (dead, alive):
+        (tmp_path / f".working.toml.{pid}.tmp").write_bytes(b"# ecu-runtime calibration sha256=")
+        (tmp_path / f".working.toml.prev.{pid}.tmp").write_bytes(b"")
+    CalibrationStore(tmp_path / "working.toml").save(calibration)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        f".working.toml.{alive}.tmp",
+        f".working.toml.prev.{alive}.tmp",
+        "working.toml",
+    ]
