@@ -1,0 +1,125 @@
+"""Power loss during calibration writes, short and seeded: the campaign command (40 SIGKILLs of a
+writer, power-cut effects injected often), its judge on crafted histories, and what `ecu-runtime
+run` says and uses when both persisted files are refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from campaigns.power_loss import History, PowerLossReport, classify, judge_audit, judge_restart, values_of
+from ecu_runtime.calibration import load_calibration, with_updates
+from ecu_runtime.cli.main import main
+from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore
+from tests.conftest import ROOT, SHIPPED
+
+SHIPPED_VALUES = (1.3, 1.0)
+
+
+def test_the_campaign_command_holds_every_invariant():
+    done = subprocess.run(
+        [sys.executable, "bench/power_loss.py", "--kills", "40", "--seed", "3",
+         "--torn", "0.3", "--damage", "0.3", "--json"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:] + done.stdout[-2000:]
+    figures = json.loads(done.stdout)
+    assert figures["violations"] == {}
+    assert figures["kills"] == 40
+    outcomes = figures["outcomes"]
+    assert outcomes["corrupt"] == outcomes["default"] == 0
+    assert sum(outcomes.values()) == 40
+    assert outcomes["old"] > 0 and outcomes["new"] > 0  # kills before and after the rename
+    assert outcomes["refused-with-message"] > 0 and figures["injected"]["damaged working.toml"] > 0
+    assert figures["audit_lines_skipped"] == figures["injected"]["audit line cut short"] > 0
+    assert len(figures["kill_points"]) >= 3
+
+
+def history(**kwargs: object) -> History:
+    h = History(SHIPPED_VALUES, values_of(1), values_of(2))
+    h.written = {values_of(1), values_of(2)}
+    for name, value in kwargs.items():
+        setattr(h, name, value)
+    return h
+
+
+@pytest.mark.parametrize(
+    ("loaded", "messages", "outcome"),
+    [
+        (values_of(1), [], "old"),
+        (values_of(2), [], "new"),
+        ((values_of(1)[0], values_of(2)[1]), [], "corrupt"),  # half of each write
+        (SHIPPED_VALUES, [], "default"),
+        (
+            SHIPPED_VALUES,
+            ["f: refused: integrity check failed", "using the shipped calibration"],
+            "refused-with-message",
+        ),
+        ((2.0, 2.0), ["f: refused: integrity check failed", "using f.prev"], "corrupt"),  # never written
+    ],
+)
+def test_a_restart_is_old_new_or_refused_with_a_message(loaded, messages, outcome):
+    assert classify(loaded, messages, history()) == outcome
+
+
+def test_a_refused_file_the_campaign_did_not_damage_is_a_violation(tmp_path):
+    prev = tmp_path / "w.toml.prev"
+    report = PowerLossReport()
+    messages = [f"{prev}: refused: integrity check failed", "using the shipped calibration instead of w.toml"]
+    judge_restart(SHIPPED_VALUES, messages, {prev: "abc"}, history(damaged={prev: "abc"}), report)
+    assert report.violations == {}
+    judge_restart(SHIPPED_VALUES, messages, {prev: "abc"}, history(damaged={}), report)
+    assert set(report.violations) == {"refused"}
+
+
+def record(audit: AuditLog, old: tuple[float, ...], new: tuple[float, ...]) -> None:
+    paths = ("references.open_loop_lambda", "references.regen_lambda")
+    audit.record("w", dict(zip(paths, zip(old, new, strict=True), strict=True)), "accepted")
+
+
+def test_an_entry_glued_onto_a_fragment_is_a_violation(tmp_path):
+    """What appending without a newline after a cut-short line did: the next entry is lost."""
+    audit, glued = AuditLog(tmp_path / "audit.jsonl"), AuditLog(tmp_path / "glued.jsonl")
+    record(audit, SHIPPED_VALUES, values_of(1))
+    record(glued, values_of(1), values_of(2))
+    with open(audit.path, "ab") as file:
+        file.write(b'{"time": "20' + glued.path.read_bytes())
+    report = PowerLossReport()
+    judge_audit(audit, history(fragments=1, acknowledged=[values_of(1), values_of(2)]), report)
+    assert report.violations["audit log"] == 1
+    assert "acknowledged writes without their line" in report.violations.examples["audit log"][0]
+
+
+def test_an_acknowledged_write_without_its_audit_line_is_a_violation(tmp_path):
+    report = PowerLossReport()
+    judge_audit(AuditLog(tmp_path / "audit.jsonl"), history(acknowledged=[values_of(1)]), report)
+    assert "acknowledged writes without their line" in report.violations.examples["audit log"][0]
+
+
+def test_both_files_refused_the_run_command_says_so_and_runs_the_shipped_calibration(tmp_path, capsys):
+    """Not silently the shipped default: one warning per refused file and one naming what is used."""
+    calibration = tmp_path / "engine.toml"
+    calibration.write_text(SHIPPED.read_text())
+    store = CalibrationStore(tmp_path / "state" / "engine.working.toml")
+    shipped = load_calibration(calibration)
+    for value in (1.25, 1.2):
+        store.save(with_updates(shipped, {"references.open_loop_lambda": value}))
+    for path in (store.path, store.previous):
+        path.write_bytes(path.read_bytes().replace(b"open_loop_lambda", b"open_loop_lambdA"))
+    channel = f"power-loss-{uuid.uuid4().hex}"
+    args = ["run", "--interface", "virtual", "--channel", channel, "--calibration", str(calibration),
+            "--xcp-state-dir", str(tmp_path / "state"), "--duration", "0.2"]  # fmt: skip
+    assert main(args) == 0
+    events = [json.loads(line) for line in capsys.readouterr().err.splitlines() if line.startswith("{")]
+    refused = [e for e in events if e["event"] == "calibration_refused"]
+    assert [e["level"] for e in refused] == ["warning"] * 3
+    assert refused[0]["msg"].startswith(f"{store.path}: refused: integrity check failed")
+    assert refused[1]["msg"].startswith(f"{store.previous}: refused: integrity check failed")
+    assert refused[2]["msg"] == f"using the shipped calibration instead of {store.path}"
+    (start,) = [e for e in events if e["event"] == "start"]
+    assert start["calibration"] == str(Path(calibration).resolve())
