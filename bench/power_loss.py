@@ -8,7 +8,12 @@ effects are injected at random: an audit line cut short (`--torn`), a damaged wo
 and then both files (`--damage`). After every restart the calibration must be the old or the new
 value, never corrupt, never silently the shipped one, and the audit log must parse.
 
+With `--ecu-run` the victims are real `ecu-runtime run` processes on `--interface`/`--channel`
+(SocketCAN: the VM suite's vcan0, or a vcan box), each taking XCP writes from a master on the bus
+and killed with its process group during one (campaigns/power_loss_processes.py).
+
 Run: python bench/power_loss.py [--kills 200] [--seed 1] [--torn 0.1] [--damage 0.05] [--json]
+     python bench/power_loss.py --ecu-run [--kills 20] [--interface socketcan] [--channel vcan0]
 Exit status 1 if any invariant was violated.
 """
 
@@ -25,14 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from campaigns.power_loss import Injection, PowerLossReport, power_loss_campaign
+from campaigns.power_loss_processes import process_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTCOMES = ("old", "new", "refused-with-message", "corrupt", "default")
 
 
-def summary(report: PowerLossReport) -> dict[str, object]:
+def summary(report: PowerLossReport, victim: str) -> dict[str, object]:
     writes_ms = np.asarray(report.write_times_s) * 1e3
     return {
+        "victim": victim,
         "kills": report.kills,
         "seconds": round(report.seconds, 1),
         "outcomes": {name: report.outcomes[name] for name in OUTCOMES},
@@ -55,14 +62,15 @@ def summary(report: PowerLossReport) -> dict[str, object]:
 def print_summary(s: dict) -> None:
     outcomes = ", ".join(f"{name} {count}" for name, count in s["outcomes"].items())
     w = s["write_ms"]
-    print(f"{s['kills']} SIGKILLs of a writer process at random points of its writes, in {s['seconds']} s")
+    print(f"{s['kills']} SIGKILLs of {s['victim']} at random points of its writes, in {s['seconds']} s")
     print(f"  outcomes after restart: {outcomes} (corrupt and default required 0)")
     print("  kill points: " + ", ".join(f"{k} {n}" for k, n in s["kill_points"].items()))
     print(
         "  power-cut effects injected: " + (", ".join(f"{k} {n}" for k, n in s["injected"].items()) or "none")
     )
     print(
-        f"  writes (validate, persist, audit): median {w['median']} ms, p99 {w['p99']} ms, max {w['max']} ms "
+        f"  writes answered (validate, persist, audit): median {w['median']} ms, p99 {w['p99']} ms, "
+        f"max {w['max']} ms "
         f"(n={w['n']})"
     )
     print(
@@ -77,7 +85,7 @@ def print_summary(s: dict) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calibration", type=Path, default=ROOT / "calibrations" / "lean_burn_e85.toml")
-    parser.add_argument("--kills", type=int, default=200)
+    parser.add_argument("--kills", type=int, help="default 200, with --ecu-run 20")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--torn", type=float, default=0.1, help="share of kills that leave an audit fragment")
     parser.add_argument("--damage", type=float, default=0.05, help="share of kills that damage the file")
@@ -85,14 +93,26 @@ def main() -> int:
         "--dir", type=Path, help="keep the writers' files here (default: a temporary directory)"
     )
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    parser.add_argument(
+        "--ecu-run", action="store_true", help="kill real `ecu-runtime run` processes (SocketCAN)"
+    )
+    parser.add_argument("--interface", default="socketcan", help="with --ecu-run")
+    parser.add_argument("--channel", default="vcan0", help="with --ecu-run")
     args = parser.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
     injection = Injection(args.torn, args.damage)
     with tempfile.TemporaryDirectory(prefix="power-loss-") as scratch:
         directory = args.dir if args.dir is not None else Path(scratch)
         directory.mkdir(parents=True, exist_ok=True)
-        report = power_loss_campaign(args.calibration, args.kills, args.seed, directory, injection)
-    figures = summary(report)
+        if args.ecu_run:
+            kills, victim = args.kills or 20, "an `ecu-runtime run` process taking XCP writes"
+            report = process_campaign(
+                args.calibration, kills, args.seed, directory, args.interface, args.channel, injection
+            )
+        else:
+            kills, victim = args.kills or 200, "a writer process"
+            report = power_loss_campaign(args.calibration, kills, args.seed, directory, injection)
+    figures = summary(report, victim)
     if args.json:
         print(json.dumps(figures))
     else:

@@ -8,7 +8,6 @@ costs no import time in the emulated guest. It speaks through the same packets a
 from __future__ import annotations
 
 import math
-import struct
 import time
 
 import can
@@ -35,10 +34,8 @@ class CanMaster:
         self.send(cto)
         deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
         received: list[bytes] = []
-        while len(received) < answers and (left := deadline - time.monotonic()) > 0:
-            msg = self.bus.recv(timeout=left)
-            if msg is not None and msg.arbitration_id == self.ids.response and not msg.is_error_frame:
-                received.append(bytes(msg.data))
+        while len(received) < answers and (answer := self.answer(deadline - time.monotonic())) is not None:
+            received.append(answer)
         return received
 
     def drain(self) -> None:
@@ -54,18 +51,23 @@ class CanMaster:
         data = b"".join(frame[1:] for frame in frames if is_positive(frame))
         return data if len(data) == size else None
 
-    def read_double(self, address: int) -> float | None:
-        data = self.read(address, 8)
-        return None if data is None else struct.unpack("<d", data)[0]
-
-    def write(self, address: int, data: bytes, timeout_s: float) -> list[bytes]:
-        """SET_MTA + one DOWNLOAD block; the answer once the ECU has validated and persisted it."""
+    def start_write(self, address: int, data: bytes) -> bool:
+        """SET_MTA and one DOWNLOAD block, its answer (once the ECU has validated and persisted the
+        change) left to `answer`; False if SET_MTA was refused or unanswered."""
         if not self.ok(packet(Cmd.SET_MTA, 0, address)):
-            return []
-        *block, last = download_frames(data)
-        for frame in block:
+            return False
+        for frame in download_frames(data):
             self.send(frame)
-        return self.request(last, timeout_s=timeout_s)
+        return True
+
+    def answer(self, timeout_s: float) -> bytes | None:
+        """The next response packet, if one comes within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.bus.recv(timeout=left)
+            if msg is not None and msg.arbitration_id == self.ids.response and not msg.is_error_frame:
+                return bytes(msg.data)
+        return None
 
     def ok(self, cto: bytes) -> bool:
         answers = self.request(cto)
