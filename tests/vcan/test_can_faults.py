@@ -191,6 +191,10 @@ def test_the_service_ends_cleanly_with_every_fault_in_its_summary(faults: Faults
         if line["event"] in (*watched, "bus_reopened"):
             fields = {k: v for k, v in line.items() if k not in ("ts", "level", "logger", "msg")}
             report_figure(f"CAN faults: {line['ts']} {fields}")
+    lines = [json.dumps(line, sort_keys=True) for line in faults.ecu_log]
+    assert len(set(lines)) == len(lines), [
+        line for line in lines if lines.count(line) > 1
+    ]  # one event, one line
     timing = faults.summary["timing"]
     report_figure(
         f"CAN faults: ECU lateness p50 {timing['lateness_p50_ms']:.2f} ms, "
