@@ -546,33 +546,35 @@ def test_a_packet_shorter_than_its_command_is_err_cmd_syntax(unlocked, cto):
     assert unlocked.slave.mta == mta
 
 
-def allocate_one_odt(stack: Stack, entries: int) -> None:
-    handle = stack.slave.handle
-    assert handle(bytes((Cmd.FREE_DAQ,))) == OK
-    assert handle(bytes((Cmd.ALLOC_DAQ, 0, 1, 0))) == OK
-    assert handle(bytes((Cmd.ALLOC_ODT, 0, 0, 0, 1))) == OK
-    assert handle(bytes((Cmd.ALLOC_ODT_ENTRY, 0, 0, 0, 0, entries))) == OK
-    assert handle(bytes((Cmd.SET_DAQ_PTR, 0, 0, 0, 0, 0))) == OK
+def list_of_alpha(stack: Stack, entries: int) -> bytes:
+    """One DAQ list on the 25 ms event with one ODT of ``entries`` entries, the first α̂ (4 bytes);
+    the next WRITE_DAQ fills the second. Returns WRITE_DAQ of α̂ (to send again)."""
+    write_alpha = bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(stack.registry.measurements[0].address)
+    for cto in (
+        bytes((Cmd.FREE_DAQ,)),
+        bytes((Cmd.ALLOC_DAQ, 0, 1, 0)),
+        bytes((Cmd.ALLOC_ODT, 0, 0, 0, 1)),
+        bytes((Cmd.ALLOC_ODT_ENTRY, 0, 0, 0, 0, entries)),
+        bytes((Cmd.SET_DAQ_PTR, 0, 0, 0, 0, 0)),
+        write_alpha,
+        bytes((Cmd.SET_DAQ_LIST_MODE, 0, 0, 0, EVENT_STEP, 0, 1, 0)),
+    ):
+        assert stack.slave.handle(cto) == OK
+    return write_alpha
 
 
 def test_a_running_list_takes_no_more_entries(unlocked):
-    alpha = unlocked.registry.measurements[0]
+    write_alpha = list_of_alpha(unlocked, entries=7)
     handle = unlocked.slave.handle
-    allocate_one_odt(unlocked, entries=7)
-    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == OK
-    assert handle(bytes((Cmd.SET_DAQ_LIST_MODE, 0, 0, 0, EVENT_STEP, 0, 1, 0))) == OK
     assert handle(bytes((Cmd.START_STOP_DAQ_LIST, 1, 0, 0)))[0][0] == PID_RES
-    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == err(Err.DAQ_ACTIVE)
+    assert handle(write_alpha) == err(Err.DAQ_ACTIVE)
     assert [len(dto) for dto in unlocked.slave.on_event(EVENT_STEP, 0.0)] == [5]
 
 
 def test_a_synchronous_start_checks_lists_changed_after_their_selection(unlocked):
-    alpha = unlocked.registry.measurements[0]
+    write_alpha = list_of_alpha(unlocked, entries=2)
     handle = unlocked.slave.handle
-    allocate_one_odt(unlocked, entries=2)
-    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == OK
-    assert handle(bytes((Cmd.SET_DAQ_LIST_MODE, 0, 0, 0, EVENT_STEP, 0, 1, 0))) == OK
     assert handle(bytes((Cmd.START_STOP_DAQ_LIST, 2, 0, 0)))[0][0] == PID_RES  # selected: 4 bytes fit
-    assert handle(bytes((Cmd.WRITE_DAQ, 0xFF, 4, 0)) + u32(alpha.address)) == OK  # 8 bytes do not
+    assert handle(write_alpha) == OK  # 8 bytes do not
     assert handle(bytes((Cmd.START_STOP_SYNCH, 1))) == err(Err.DAQ_CONFIG)
     assert unlocked.slave.on_event(EVENT_STEP, 0.0) == []
