@@ -35,7 +35,6 @@ import signal
 import statistics
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -273,7 +272,6 @@ def power_loss_campaign(
     seed: int,
     directory: Path,
     injection: Injection | None = None,
-    progress: Callable[[PowerLossReport], None] | None = None,
 ) -> PowerLossReport:
     """``kills`` writers killed at random points of their writes, each restart judged."""
     injection = injection if injection is not None else Injection()
@@ -307,8 +305,6 @@ def power_loss_campaign(
         report.kill_points[kill_point(state, history)] += 1
         injection.apply(rng, state, history, report)
         judge_audit(state.audit, history, report)
-        if progress is not None:
-            progress(report)
     report.leftover_temporaries = len(list(state_dir.glob(".*.tmp")))
     report.seconds = time.monotonic() - started
     return report

@@ -97,7 +97,6 @@ def run_campaign(
     directory: Path,
     trace_path: Path | None = None,
     minimise_s: float = 60.0,
-    progress: Callable[[FuzzReport], None] | None = None,
 ) -> FuzzReport:
     """Draw episodes until ``ctos`` packets were sent; the first violating input goes to ``trace_path``."""
     rng = random.Random(seed)
@@ -116,8 +115,6 @@ def run_campaign(
                 done.append(action)
                 if first_violation is None and judge.report.violation_count > before:
                     first_violation = list(done)
-            if progress is not None and judge.report.episodes.total() % 500 == 0:
-                progress(judge.report)
         judge.act(Complete())
         judge.finish()
     finally:
