@@ -13,7 +13,7 @@ and restart cost milliseconds, not an interpreter start.
 A SIGKILL loses no data the kernel has taken, so the campaign also does what a power cut does
 beyond it, at random (``torn``, ``damage``): it leaves the start of an audit line without its
 newline, as an append cut short, and it damages the working file or both files (a flipped byte),
-as a failing medium would. Judged after each restart (`judge_restart`):
+as a failing medium would. Judged after each restart (`judge_restart`, `judge_audit`):
 
 * the calibration it runs is the old one (the last acknowledged write's) or the new one (the
   write in flight), both parameters from the same write: never a mix, never anything else;
@@ -296,8 +296,9 @@ def power_loss_campaign(
             if number < kills:
                 time.sleep(rng.uniform(0.0, kill_window(report)))
         finally:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
+            with contextlib.suppress(ProcessLookupError, ChildProcessError):  # unless it died by itself
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
         if number == kills:
             break
         report.kills += 1
