@@ -1,11 +1,12 @@
-"""The replay of a log of a real `ecu-runtime run` off SocketCAN, which takes its inputs as they
-arrive (`input_latch=off`): the default `--live-inputs auto` must see that and follow it.
+"""The replay of logs of real `ecu-runtime run`s: off SocketCAN it takes its inputs as they arrive
+(`input_latch=off`), on SocketCAN it latches them; the default `--live-inputs auto` must see
+which and follow it.
 
 The run is the real one (`ecu-runtime run --interface virtual`), in real time, against the
 virtual engine under hil-sim's real-time loop in a thread, with `record`'s recorder in another
 thread listening to the bus, as `candump -l` would beside the ECU. (python-can's `virtual` bus
-connects the buses of one process; this host has no kernel CAN. The latched case, `run` on
-SocketCAN, is the VM suite's replay of its recorded run.)
+connects the buses of one process; this host has no kernel CAN.) The latched case is a log the VM
+suite's guest recorded, kept here, and the VM suite's replay of the run it records.
 """
 
 from __future__ import annotations
@@ -71,3 +72,21 @@ def test_a_log_of_a_live_run_without_the_latch_is_replayed_by_arrival_and_reprod
     # command, the live ECU took it a release later): 99.6 % here on a quiet machine.
     assert live["command_agreement"] > 0.97
     assert code == (0 if summary["reproduces_live"] else 3) and (code == 0) == (err == "")
+
+
+RECORDED = Path(__file__).parent / "logs" / "vcan-run-engine-late.log.gz"
+"""`candump -l vcan0` of the VM suite's guest: `ecu-runtime run` on SocketCAN (latched), started
+12 s before `hil-sim` (its INIT phase, with no sensor frame), then a regeneration; 24 s."""
+
+
+def test_a_log_of_a_live_run_on_socketcan_is_replayed_latched_and_reproduced(capsys):
+    """The live ECU commanded for 12 s before any sensor frame: the log's start on which the way
+    of taking inputs is judged must be where both send, not the first 10 s of commands."""
+    assert main(["replay", str(RECORDED), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    choice = summary["live_inputs_choice"]
+    assert choice["chosen"] == "latched" and choice["scores"]["latched"] == 1.0
+    assert choice["scores"]["arrival"] < 0.9
+    live = summary["live"]
+    assert live["command_agreement"] == 1.0 and live["alpha_hat_max_abs_diff"] == 0.0
+    assert summary["runtime"]["regenerations"] == 1
