@@ -22,6 +22,7 @@ of the run, to show whether lateness drifts; the time in each mode and the regen
 from __future__ import annotations
 
 import logging
+import math
 import tempfile
 import threading
 import time
@@ -42,7 +43,7 @@ from ecu_runtime.can.bus import BusConfig
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.runtime.app import Runtime, receive_ids
 from ecu_runtime.runtime.modes import Mode
-from ecu_runtime.runtime.timing import LatencyHistogram
+from ecu_runtime.runtime.timing import N_BINS, LatencyHistogram
 from ecu_runtime.service.reopening_bus import ReopeningBus
 from ecu_runtime.service.service import ServiceSettings, run_service
 from ecu_runtime.service.signals import StopRequest
@@ -143,16 +144,24 @@ class ModeTally:
 
 class Background:
     """The engine under hil-sim's real-time loop and the RSS and lateness sampler, each in a
-    thread, started once the service's runtime is built (`start`, from its attach hook)."""
+    thread, started once the service's runtime is built (`start`, from its attach hook).
 
-    def __init__(self, engine: hil_sim.VirtualEngine, sample_s: float) -> None:
+    The sampler allocates nothing while the run goes on (its own growth would be measured):
+    RSS samples and the four copies of the lateness histogram (at the start, after a tenth of
+    the run, at nine tenths and at the end) go into arrays filled before the start."""
+
+    def __init__(self, engine: hil_sim.VirtualEngine, sample_s: float, duration_s: float) -> None:
         self.engine = engine
         self.sample_s = sample_s
         self.runtime: Runtime | None = None
         self.t0 = 0.0
-        self.rss: list[tuple[float, float]] = []
-        self.lateness: list[tuple[float, list[int]]] = []
-        """(time, copy of the lateness histogram's counts): the releases between two samples."""
+        self.rss = np.full((math.ceil(duration_s / sample_s) + 3, 2), np.nan)
+        """(time, RSS MB) rows, NaN where not (yet) sampled."""
+        self.samples = 0
+        self.histogram_at_s = np.array([0.0, duration_s / 10, duration_s * 0.9, math.inf])
+        self.histograms = np.full((len(self.histogram_at_s), N_BINS + 1), -1, dtype=np.int64)
+        """Copies of the lateness histogram's counts: the releases between two of them."""
+        self._histograms_taken = 0
         self.engine_run: RunSummary | None = None
         self._engine_stop = SimpleNamespace(stop=False)  # the flag hil-sim's loop polls
         self._sampler_stop = threading.Event()
@@ -171,13 +180,20 @@ class Background:
         for thread in self._threads:
             thread.join()
         if self.runtime is not None:
+            self.histogram_at_s[self._histograms_taken :] = 0.0  # the ones still due (the last): now
             self.sample()
 
     def sample(self) -> None:
         now = time.monotonic() - self.t0
-        self.rss.append((now, rss_mb()))
-        if self.runtime is not None:
-            self.lateness.append((now, list(self.runtime.deadlines.lateness.counts)))
+        row = min(self.samples, len(self.rss) - 1)
+        self.rss[row] = now, rss_mb()
+        self.samples = row + 1
+        if self.runtime is None:
+            return
+        while (taken := self._histograms_taken) < len(self.histograms) and now >= self.histogram_at_s[taken]:
+            self.histograms[taken] = self.runtime.deadlines.lateness.counts
+            self.histogram_at_s[taken] = now
+            self._histograms_taken = taken + 1
 
     def _drive(self) -> None:
         self.engine_run = run_engine(self.engine, self.engine.scenario.duration_s, 1.0, self._engine_stop)
@@ -246,9 +262,8 @@ def run_soak(
     config = BusConfig("virtual", channel, receive_ids=(*receive_ids(db, cal), DEFAULT_IDS.command))
     ecu_bus = ReopeningBus(config)
     engine_bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)  # as hil-sim's
-    background = Background(
-        hil_sim.VirtualEngine(engine_bus, soak_scenario(minutes, seed)), min(sample_s, duration_s / 30)
-    )
+    engine = hil_sim.VirtualEngine(engine_bus, soak_scenario(minutes, seed))
+    background = Background(engine, min(sample_s, duration_s / 30), duration_s)
     tally: list[ModeTally] = []
     log = ErrorLog()
     root = logging.getLogger()
@@ -285,8 +300,7 @@ def _report(
     log: ErrorLog,
     engine: RunSummary,
 ) -> SoakReport:
-    t = np.array([s for s, _ in background.rss])
-    rss = np.array([r for _, r in background.rss])
+    t, rss = background.rss[: background.samples].T
     wall_s = float(t[-1])
     fit_after = min(SETTLE_S, wall_s / 2)
     settled = t >= fit_after
@@ -317,8 +331,8 @@ def _report(
             "p99": timing["lateness_p99_ms"],
             "max": timing["lateness_max_ms"],
         },
-        lateness_first_tenth_ms=_window(background.lateness, 0.0, wall_s / 10, max_s),
-        lateness_last_tenth_ms=_window(background.lateness, wall_s * 0.9, wall_s, max_s),
+        lateness_first_tenth_ms=_window(background.histograms[0], background.histograms[1], max_s),
+        lateness_last_tenth_ms=_window(background.histograms[2], background.histograms[3], max_s),
         execution_us={
             "p50": timing["execution_p50_us"],
             "p99": timing["execution_p99_us"],
@@ -332,16 +346,11 @@ def _report(
     )
 
 
-def _window(
-    snapshots: list[tuple[float, list[int]]], since_s: float, until_s: float, max_s: float
-) -> dict[str, float]:
-    """Lateness p50 and p99 of the releases between the snapshots nearest to `since_s` and
-    `until_s` (the difference of the two histograms; `max_s` the run's, past the last bin)."""
-    times = np.array([t for t, _ in snapshots])
-    first = snapshots[int(np.argmin(np.abs(times - since_s)))][1]
-    last = snapshots[int(np.argmin(np.abs(times - until_s)))][1]
+def _window(before: np.ndarray, after: np.ndarray, max_s: float) -> dict[str, float]:
+    """Lateness p50 and p99 of the releases between two copies of the histogram (`max_s`, the
+    run's, stands past its last bin)."""
     window = LatencyHistogram()
-    window.counts = [b - a for a, b in zip(first, last, strict=True)]
+    window.counts = (after - before).tolist()
     window.count = sum(window.counts)
     window.max_s = max_s
     return {"p50": window.percentile(50) * 1e3, "p99": window.percentile(99) * 1e3}
