@@ -386,3 +386,14 @@ def test_a_recorder_stopped_by_sigterm_writes_its_log_under_the_name_asked_for(t
     assert not (tmp_path / "rig.partial.log").exists()
     numbers = [n for n, _ in sent_in(path)]
     assert len(numbers) > 10 and numbers == list(range(len(numbers)))
+
+
+def test_a_log_of_relative_times_is_followed_by_arrival_by_default(captured: Capture, tmp_path: Path, capsys):
+    """python-can's .asc keeps times from the first frame: no bus-clock grid can be placed on
+    them, so auto follows the arrival order (latched would be refused with a reason)."""
+    asc = tmp_path / "run.asc"
+    write_log(asc, read_log(captured.path).frames)
+    code, summary, _ = replay_json(["replay", str(asc)], capsys)
+    assert code == 0 and summary["live_inputs"] == "arrival"
+    assert list(summary["live_inputs_choice"]["scores"]) == ["arrival"]
+    assert ".asc" in summary["live_inputs_choice"]["reason"] and summary["reproduces_live"] is True
