@@ -90,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
         state = XcpState.open(reference, Path(args.calibration), args.xcp_state_dir)
         for message in state.messages:
             log_event("calibration_refused", message, logging.WARNING)
+        if state.recovered is not None:  # a write the last run stopped in, resolved in the audit log
+            fields = {key: state.recovered.get(key) for key in ("outcome", "request", "who", "changes")}
+            log_event("calibration_recovered", state.recovered["reason"], logging.WARNING, **fields)
         secret = load_secret(args.xcp_key_file) if args.xcp_key_file else None
         cal = state.working  # the last accepted calibration writes, else the file
         check_guard(cal.plant.sample_time_s, args.input_guard_ms / 1e3)

@@ -8,10 +8,13 @@ thread, in order:
    whatever ``speed_design_parameters`` reads), a new speed table is designed by ``designer`` and
    refused unless every breakpoint's LQ-integral loop and estimator are stable; otherwise the
    running table is reused (no design, microseconds);
-3. the controller is built, the calibration written to the store (atomic, integrity-checked);
+3. the controller is built; the audit log gets the request's pending line (who, what, old → new,
+   the new file's digest), and only then the calibration is written to the store (atomic,
+   integrity-checked): a request whose pending line cannot be written is refused, so no change
+   takes effect that its audit trail could miss after a power cut;
 4. only then it becomes the working calibration and is posted to the mailbox (if the ECU uses the
    working page), so the runtime applies it at its next 25 ms boundary;
-5. the audit log records who, when, what (old → new) and the outcome, refused requests included.
+5. the audit log records the outcome, refused requests included.
 
 A refused request changes nothing. The design itself can run in a separate process
 (:class:`ProcessDesigner`) so that its ~50 ms of NumPy/SciPy work never holds the interpreter lock
@@ -43,7 +46,14 @@ from ecu_runtime.xcp.constants import Err
 from ecu_runtime.xcp.layout import CalibrationLayout, plain_value
 from ecu_runtime.xcp.mailbox import CalibrationChange, CalibrationMailbox
 from ecu_runtime.xcp.memory import REFERENCE_PAGE, WORKING_PAGE
-from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore, StoreError
+from ecu_runtime.xcp.persistence import (
+    ACCEPTED,
+    REFUSED,
+    AuditLog,
+    CalibrationStore,
+    StoreError,
+    calibration_digest,
+)
 
 log = logging.getLogger(__name__)
 
@@ -228,18 +238,26 @@ class CalibrationService:
             controller = build_controller(new, table)
         except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             return self._refuse(who, changes, Err.OUT_OF_RANGE, f"gain design refused: {exc}")
+        request = digest = ""
         if self.store is not None:
+            digest = calibration_digest(new)
+            if self.audit is not None:
+                try:
+                    request = self.audit.begin(who, changes, digest)
+                except OSError as exc:
+                    reason = f"cannot write the audit log {self.audit.path}: {exc.strerror or exc}"
+                    return self._refuse(who, changes, Err.GENERIC, reason)
             try:
                 self.store.save(new)
             except StoreError as exc:
-                return self._refuse(who, changes, Err.GENERIC, str(exc))
+                return self._refuse(who, changes, Err.GENERIC, str(exc), request)
         with self._lock:
             self._working = new
             self._sequence += 1
             sequence = self._sequence
         if self._ecu_page == WORKING_PAGE:
             self.mailbox.post(CalibrationChange(new, controller, sequence))
-        self._record(who, changes, "accepted")
+        self._record(who, changes, ACCEPTED, request=request, sha256=digest)
         return ChangeOutcome(True)
 
     def _select_page(self, page: int, who: str) -> ChangeOutcome:
@@ -277,19 +295,19 @@ class CalibrationService:
         return table
 
     def _refuse(
-        self, who: str, changes: Mapping[str, tuple[Any, Any]], error: Err, reason: str
+        self, who: str, changes: Mapping[str, tuple[Any, Any]], error: Err, reason: str, request: str = ""
     ) -> ChangeOutcome:
         log.warning("calibration change by %s refused: %s", who, reason)
-        self._record(who, changes, "refused", reason)
+        self._record(who, changes, REFUSED, reason=reason, request=request)
         return ChangeOutcome(False, error, reason)
 
-    def _record(
-        self, who: str, changes: Mapping[str, tuple[Any, Any]], outcome: str, reason: str = ""
-    ) -> None:
+    def _record(self, who: str, changes: Mapping[str, tuple[Any, Any]], outcome: str, **fields: str) -> None:
+        """An outcome line (``fields`` as `AuditLog.record` takes them); one that cannot be written
+        is logged, and its pending line stays open."""
         if self.audit is None:
             return
         try:
-            self.audit.record(who, changes, outcome, reason)
+            self.audit.record(who, changes, outcome, **fields)
         except OSError:
             log.exception("cannot write the calibration audit log %s", self.audit.path)
 

@@ -13,9 +13,14 @@ bit rot), that is not valid TOML, or that the calibration model refuses is refus
 saying why, and the next candidate is used; the caller falls back to the shipped calibration when
 both are refused.
 
-The audit log is JSON lines, one per calibration change request, accepted or refused: when, who
-(the XCP session and transport), what (path, old and new value) and the outcome; a line cut short
-by a power cut stays a line of its own, which the reader skips and reports.
+The audit log is JSON lines: when, who (the XCP session and transport), what (path, old and new
+value) and the outcome of each calibration change request. A request that replaces the file writes
+two: ``pending`` (with a request id and the SHA-256 the new file's integrity line will carry)
+before the file is touched, and its outcome after. A power cut between the two leaves a trailing
+pending line, which the next start resolves against the file it loaded: ``accepted`` if that is
+the pending file, ``lost`` if not (both marked ``resolved_at_start``). So the trail never misses a
+calibration the ECU runs, nor calls one accepted that never took effect. A line cut short by a
+power cut stays a line of its own, which the reader skips and reports.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import json
 import logging
 import os
 import tomllib
+import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +44,9 @@ log = logging.getLogger(__name__)
 
 HEADER_PREFIX = "# ecu-runtime calibration sha256="
 
+PENDING, ACCEPTED, REFUSED, LOST = "pending", "accepted", "refused", "lost"
+"""The outcomes of audit entries (see the module doc)."""
+
 
 class StoreError(RuntimeError):
     """A calibration could not be written (disk full, permissions)."""
@@ -46,11 +55,12 @@ class StoreError(RuntimeError):
 @dataclass(frozen=True)
 class LoadResult:
     """What :meth:`CalibrationStore.load` found: the calibration (None if no candidate was usable),
-    the file it came from, and one line per refused candidate."""
+    the file it came from, one line per refused candidate, and the SHA-256 of its integrity line."""
 
     calibration: Calibration | None
     source: Path | None
     refused: tuple[str, ...] = field(default=())
+    sha256: str | None = None
 
 
 def toml_text(cal: Calibration) -> str:
@@ -87,6 +97,11 @@ def _toml_value(value: Any) -> str:
 def serialise(cal: Calibration) -> bytes:
     body = toml_text(cal).encode()
     return f"{HEADER_PREFIX}{hashlib.sha256(body).hexdigest()}\n".encode() + body
+
+
+def calibration_digest(cal: Calibration) -> str:
+    """The SHA-256 in the integrity line of ``cal``'s file: how the audit log names that file."""
+    return hashlib.sha256(toml_text(cal).encode()).hexdigest()
 
 
 def verified_body(data: bytes) -> bytes:
@@ -144,7 +159,8 @@ class CalibrationStore:
             if not candidate.exists():
                 continue
             try:
-                cal = deserialise(candidate.read_bytes())
+                data = candidate.read_bytes()
+                cal = deserialise(data)
                 problems = list(check(cal))
                 if problems:
                     raise CalibrationError(problems)
@@ -152,7 +168,8 @@ class CalibrationStore:
                 reason = "; ".join(exc.problems) if isinstance(exc, CalibrationError) else str(exc)
                 refused.append(f"{candidate}: refused: {reason}")
                 continue
-            return LoadResult(cal, candidate, tuple(refused))
+            digest = hashlib.sha256(data.partition(b"\n")[2]).hexdigest()  # verified: the header's
+            return LoadResult(cal, candidate, tuple(refused), digest)
         return LoadResult(None, None, tuple(refused))
 
     @staticmethod
@@ -204,7 +221,7 @@ class AuditRecords:
 
 
 class AuditLog:
-    """Append-only JSON lines: one object per calibration change request.
+    """Append-only JSON lines: the pending line and the outcome of each calibration change request.
 
     A power cut during an append can leave the beginning of a line without its newline. The next
     append then starts on a new line (and logs a warning), so the fragment stays a line of its
@@ -223,29 +240,57 @@ class AuditLog:
         changes: Mapping[str, tuple[Any, Any]],
         outcome: str,
         reason: str = "",
+        request: str = "",
+        sha256: str = "",
     ) -> None:
-        entry = {
-            "time": self._clock().isoformat(timespec="milliseconds"),
+        """One entry; ``request`` and ``sha256`` tie an outcome to its pending line and file."""
+        entry: dict[str, Any] = {
+            "time": self._now(),
             "who": who,
             "changes": [
                 {"path": p, "old": _plain(old), "new": _plain(new)} for p, (old, new) in changes.items()
             ],
             "outcome": outcome,
         }
-        if reason:
-            entry["reason"] = reason
-        line = (json.dumps(entry, ensure_ascii=False) + "\n").encode()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a+b") as file:
-            if _ends_unterminated(file):
-                log.warning("%s: its last line was cut short (a power cut during an append?)", self.path)
-                line = b"\n" + line
-            file.write(line)
-            file.flush()
-            os.fsync(file.fileno())
+        for key, value in (("request", request), ("sha256", sha256), ("reason", reason)):
+            if value:
+                entry[key] = value
+        self._append(entry)
+
+    def begin(self, who: str, changes: Mapping[str, tuple[Any, Any]], sha256: str) -> str:
+        """The pending line of a request about to replace the file holding ``sha256``; its request id.
+
+        Written (and fsynced) before the file is touched: an OSError here must stop the write.
+        """
+        request = uuid.uuid4().hex[:16]
+        self.record(who, changes, PENDING, request=request, sha256=sha256)
+        return request
+
+    def resolve_interrupted(self, loaded: LoadResult) -> dict[str, Any] | None:
+        """At start: the outcome of a request the ECU stopped in (the last entry is its pending line).
+
+        It is ``accepted`` if the file the start ``loaded`` is the one the request wrote, else
+        ``lost``; the entry appended is returned (None if no request was interrupted).
+        """
+        entries = self.read().entries
+        if not entries or entries[-1].get("outcome") != PENDING:
+            return None
+        pending = entries[-1]
+        running = str(loaded.source) if loaded.source is not None else "the shipped calibration"
+        in_force = loaded.sha256 is not None and loaded.sha256 == pending.get("sha256")
+        found = f"in force ({running})" if in_force else f"not in force (running {running})"
+        entry = {
+            **pending,
+            "time": self._now(),
+            "outcome": ACCEPTED if in_force else LOST,
+            "resolved_at_start": True,
+            "reason": f"the ECU stopped during the request; at start its file was {found}",
+        }
+        self._append(entry)
+        return entry
 
     def read(self) -> AuditRecords:
-        """The entries, and ``<file>:<line>: ...`` for each line that is not one (see the class)."""
+        """Every entry, and ``<file>:<line>: ...`` for each line that is not one (see the class)."""
         if not self.path.exists():
             return AuditRecords([], [])
         entries: list[dict[str, Any]] = []
@@ -265,7 +310,22 @@ class AuditLog:
         return AuditRecords(entries, skipped)
 
     def entries(self) -> list[dict[str, Any]]:
-        return self.read().entries
+        """The outcome of every request, in order: the entries but the pending lines."""
+        return [entry for entry in self.read().entries if entry.get("outcome") != PENDING]
+
+    def _now(self) -> str:
+        return self._clock().isoformat(timespec="milliseconds")
+
+    def _append(self, entry: Mapping[str, Any]) -> None:
+        line = (json.dumps(entry, ensure_ascii=False) + "\n").encode()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a+b") as file:
+            if _ends_unterminated(file):
+                log.warning("%s: its last line was cut short (a power cut during an append?)", self.path)
+                line = b"\n" + line
+            file.write(line)
+            file.flush()
+            os.fsync(file.fileno())
 
 
 def _ends_unterminated(file: BinaryIO) -> bool:

@@ -9,7 +9,8 @@ commands are answered as they arrive) or has a bus of its own (polled once per r
 
 ``load_working_calibration`` is the start-up rule: the persisted working calibration if its
 integrity check, the calibration model and the layout accept it, else the previous one, else the
-shipped calibration; every refusal is returned as a message for the operator.
+shipped calibration; every refusal is returned as a message for the operator. ``XcpState.open``
+then resolves a request the ECU stopped in (its pending audit line) against the file it loaded.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -37,7 +39,7 @@ from ecu_runtime.xcp.can_transport import DEFAULT_IDS, XcpCanIds, XcpCanTranspor
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.mailbox import CalibrationMailbox, apply_change
 from ecu_runtime.xcp.measurements import MeasurementRegistry, measurement_registry
-from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore
+from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore, LoadResult
 from ecu_runtime.xcp.protocol import EVENT_KNOCK, EVENT_STEP, XcpSlave
 from ecu_runtime.xcp.security import SeedKeyGuard
 
@@ -97,7 +99,13 @@ def load_working_calibration(
     reference: Calibration, store: CalibrationStore, layout: CalibrationLayout
 ) -> tuple[Calibration, list[str]]:
     """The calibration to start with and one message per refused persisted file (see module doc)."""
-    result = store.load(check=layout.shape_problems)
+    return start_calibration(reference, store, store.load(check=layout.shape_problems))
+
+
+def start_calibration(
+    reference: Calibration, store: CalibrationStore, result: LoadResult
+) -> tuple[Calibration, list[str]]:
+    """What ``load_working_calibration`` returns, from what ``store`` loaded."""
     messages = list(result.refused)
     if result.calibration is None:
         if messages:
@@ -134,7 +142,8 @@ class XcpState:
 
     Files, by default next to the calibration file: ``<stem>.working.toml`` (the accepted
     calibration, integrity-checked, with ``.prev``) and ``<stem>.calibration-log.jsonl`` (the audit
-    log). ``messages`` says which persisted files were refused at start and what is used instead.
+    log). ``messages`` says which persisted files were refused at start and what is used instead;
+    ``recovered`` is the audit entry resolving a request the ECU stopped in, if there was one.
     """
 
     reference: Calibration
@@ -143,6 +152,7 @@ class XcpState:
     store: CalibrationStore
     audit: AuditLog
     messages: list[str]
+    recovered: dict[str, Any] | None = None
 
     @classmethod
     def open(cls, reference: Calibration, calibration_file: Path, state_dir: Path | None = None) -> XcpState:
@@ -150,10 +160,15 @@ class XcpState:
         stem = calibration_file.stem
         layout = CalibrationLayout.from_calibration(reference)
         store = CalibrationStore(directory / f"{stem}.working.toml")
-        working, messages = load_working_calibration(reference, store, layout)
-        return cls(
-            reference, working, layout, store, AuditLog(directory / f"{stem}.calibration-log.jsonl"), messages
-        )
+        audit = AuditLog(directory / f"{stem}.calibration-log.jsonl")
+        loaded = store.load(check=layout.shape_problems)
+        working, messages = start_calibration(reference, store, loaded)
+        try:
+            recovered = audit.resolve_interrupted(loaded)
+        except OSError as exc:  # an unreadable audit log must not keep the engine from running
+            log.error("cannot resolve an interrupted calibration write in %s: %s", audit.path, exc)
+            recovered = None
+        return cls(reference, working, layout, store, audit, messages, recovered)
 
     def attach(
         self,

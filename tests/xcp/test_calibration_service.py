@@ -1,5 +1,6 @@
 """Calibration changes: validated by the model, redesigned when the design changes, refused when the
-design is not stabilising, persisted and logged, posted for the next step; refusals change nothing."""
+design is not stabilising, logged as pending before they are persisted and with their outcome after,
+posted for the next step; refusals change nothing."""
 
 from __future__ import annotations
 
@@ -9,7 +10,12 @@ from ecu_runtime.calibration import with_updates
 from ecu_runtime.control.design import DesignError
 from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
-from ecu_runtime.xcp.calibration_service import CalibrationService, ProcessDesigner, design_checked_table
+from ecu_runtime.xcp.calibration_service import (
+    CalibrationService,
+    ChangeOutcome,
+    ProcessDesigner,
+    design_checked_table,
+)
 from ecu_runtime.xcp.constants import Err
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.mailbox import CalibrationMailbox
@@ -47,6 +53,51 @@ def test_accepted_change_is_persisted_posted_and_logged(service, shipped_table):
     assert entry["who"] == "tester"
     assert entry["changes"] == [{"path": "references.open_loop_lambda", "old": 1.3, "new": 1.25}]
     assert entry["outcome"] == "accepted"
+    assert entry["sha256"] == service.store.load().sha256
+
+
+def test_the_pending_line_is_on_disk_before_the_file_is_replaced(service, monkeypatch):
+    """What a power cut between the two must find: the request, with the digest of the new file."""
+    seen_at_save = []
+    save = service.store.save
+
+    def observed_save(cal):
+        seen_at_save.append(service.audit.read().entries)
+        save(cal)
+
+    monkeypatch.setattr(service.store, "save", observed_save)
+    assert service.submit_updates({"references.open_loop_lambda": 1.25}, "tester").result().accepted
+    ((pending,),) = seen_at_save
+    assert (pending["outcome"], pending["who"]) == ("pending", "tester")
+    assert pending["changes"] == [{"path": "references.open_loop_lambda", "old": 1.3, "new": 1.25}]
+    assert pending["sha256"] == service.store.load().sha256
+    assert service.audit.read().entries[1]["request"] == pending["request"]
+
+
+def write_once(
+    calibration, table: GainTable, store: CalibrationStore, audit: AuditLog
+) -> tuple[ChangeOutcome, CalibrationService]:
+    """One write of ``references.open_loop_lambda`` by a service on ``store`` and ``audit``."""
+    layout = CalibrationLayout.from_calibration(calibration)
+    service = CalibrationService(calibration, calibration, layout, CalibrationMailbox(), store, audit)
+    service.remember_table(calibration, table)
+    try:
+        return service.submit_updates({"references.open_loop_lambda": 1.25}, "tester").result(), service
+    finally:
+        service.close()
+
+
+def test_a_change_whose_pending_line_cannot_be_written_is_refused(calibration, tmp_path, shipped_table):
+    """No change may take effect that its audit trail could miss after a power cut."""
+    store = CalibrationStore(tmp_path / "working.toml")
+    (tmp_path / "audit.jsonl").mkdir()  # the log cannot be appended to
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    outcome, service = write_once(calibration, shipped_table, store, audit)
+    assert outcome.error is Err.GENERIC
+    assert outcome.reason.startswith(f"cannot write the audit log {audit.path}: ")
+    assert service.working == calibration
+    assert service.mailbox.take_pending() is None
+    assert not store.path.exists()
 
 
 @pytest.mark.parametrize(
@@ -126,18 +177,14 @@ def test_the_runtime_can_be_switched_to_the_reference_page(service, calibration)
 def test_a_failed_write_to_disk_refuses_the_change(calibration, tmp_path, shipped_table):
     blocker = tmp_path / "file"
     blocker.write_text("")
-    layout = CalibrationLayout.from_calibration(calibration)
-    service = CalibrationService(
-        calibration, calibration, layout, CalibrationMailbox(), CalibrationStore(blocker / "w.toml")
-    )
-    service.remember_table(calibration, shipped_table)
-    try:
-        outcome = service.submit_updates({"references.open_loop_lambda": 1.25}, "tester").result()
-    finally:
-        service.close()
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    outcome, service = write_once(calibration, shipped_table, CalibrationStore(blocker / "w.toml"), audit)
     assert outcome.error is Err.GENERIC
     assert "cannot write" in outcome.reason
     assert service.working == calibration
+    pending, refused = audit.read().entries  # the pending request is closed by its refusal
+    assert (pending["outcome"], refused["outcome"]) == ("pending", "refused")
+    assert refused["request"] == pending["request"]
 
 
 def test_the_process_designer_gives_the_same_table_and_the_same_refusals(calibration, shipped_table):

@@ -1,5 +1,6 @@
 """Persisted calibrations: exact round trip, atomic replacement with the previous one kept, corrupt
-files refused with a reason, and the audit log."""
+files refused with a reason, and the audit log, with requests a power cut interrupted resolved at
+start."""
 
 from __future__ import annotations
 
@@ -18,10 +19,14 @@ from ecu_runtime.xcp.persistence import (
     HEADER_PREFIX,
     AuditLog,
     CalibrationStore,
+    LoadResult,
     StoreError,
+    calibration_digest,
     serialise,
     toml_text,
 )
+
+LAMBDA = "references.open_loop_lambda"
 
 
 def test_toml_text_parses_back_to_the_same_calibration(calibration):
@@ -183,3 +188,87 @@ def test_a_save_removes_the_temporaries_of_writers_that_died_mid_save(calibratio
         f".working.toml.prev.{alive}.tmp",
         "working.toml",
     ]
+
+
+def test_a_loaded_file_is_named_by_the_digest_of_its_integrity_line(calibration, tmp_path):
+    store = CalibrationStore(tmp_path / "working.toml")
+    tuned = with_updates(calibration, {LAMBDA: 1.25})
+    store.save(tuned)
+    header = store.path.read_text().splitlines()[0]
+    assert store.load().sha256 == calibration_digest(tuned) == header.removeprefix(HEADER_PREFIX)
+
+
+def test_a_pending_line_is_read_but_is_no_outcome(tmp_path):
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    request = audit.begin("xcp session 1", {LAMBDA: (1.3, 1.25)}, "ab" * 32)
+    (pending,) = audit.read().entries
+    assert pending["outcome"] == "pending"
+    assert (pending["request"], pending["sha256"]) == (request, "ab" * 32)
+    assert pending["changes"] == [{"path": LAMBDA, "old": 1.3, "new": 1.25}]
+    assert audit.entries() == []
+    audit.record("xcp session 1", {LAMBDA: (1.3, 1.25)}, "accepted", request=request, sha256="ab" * 32)
+    assert [entry["outcome"] for entry in audit.entries()] == ["accepted"]
+    assert audit.entries()[0]["request"] == request
+
+
+def _interrupted(calibration, tmp_path, renamed: bool) -> tuple[CalibrationStore, AuditLog, str]:
+    """A store and audit log as a power cut leaves them after a request's pending line: with the new
+    file renamed into place (the outcome line not written yet) or not."""
+    store, audit = CalibrationStore(tmp_path / "working.toml"), AuditLog(tmp_path / "audit.jsonl")
+    store.save(calibration)
+    new = with_updates(calibration, {LAMBDA: 1.25})
+    request = audit.begin("xcp session 1", {LAMBDA: (1.3, 1.25)}, calibration_digest(new))
+    if renamed:
+        store.save(new)
+    return store, audit, request
+
+
+def test_a_start_finds_the_interrupted_request_in_force_and_logs_it_accepted(calibration, tmp_path):
+    store, audit, request = _interrupted(calibration, tmp_path, renamed=True)
+    recovered = audit.resolve_interrupted(store.load())
+    assert audit.read().entries[-1] == recovered
+    assert recovered["outcome"] == "accepted"
+    assert recovered["resolved_at_start"] is True
+    assert (recovered["request"], recovered["who"]) == (request, "xcp session 1")
+    assert recovered["changes"] == [{"path": LAMBDA, "old": 1.3, "new": 1.25}]
+    assert recovered["reason"] == (
+        f"the ECU stopped during the request; at start its file was in force ({store.path})"
+    )
+    assert audit.resolve_interrupted(store.load()) is None  # resolved once
+    assert len(audit.read().entries) == 2
+
+
+def test_a_start_that_does_not_run_the_interrupted_request_logs_it_lost(calibration, tmp_path):
+    store, audit, request = _interrupted(calibration, tmp_path, renamed=False)
+    recovered = audit.resolve_interrupted(store.load())
+    assert (recovered["outcome"], recovered["request"]) == ("lost", request)
+    assert recovered["reason"].endswith(f"at start its file was not in force (running {store.path})")
+    assert [entry["outcome"] for entry in audit.entries()] == ["lost"]
+
+
+def test_the_shipped_calibration_never_counts_as_the_interrupted_file(calibration, tmp_path):
+    """Both files refused: even a request that wrote the shipped values did not take effect."""
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    audit.begin("xcp session 1", {LAMBDA: (1.25, 1.3)}, calibration_digest(calibration))
+    recovered = audit.resolve_interrupted(LoadResult(None, None))
+    assert recovered["outcome"] == "lost"
+    assert recovered["reason"].endswith("(running the shipped calibration)")
+
+
+def test_a_fragment_after_the_pending_line_does_not_hide_it(calibration, tmp_path):
+    """A cut during the outcome line's append leaves its start after the pending line."""
+    store, audit, _ = _interrupted(calibration, tmp_path, renamed=True)
+    with open(audit.path, "ab") as file:
+        file.write(b'{"time": "2026-01-01T00:00:00.000+00:00", "who": "xcp se')
+    assert audit.resolve_interrupted(store.load())["outcome"] == "accepted"
+    records = audit.read()
+    assert [entry["outcome"] for entry in records.entries] == ["pending", "accepted"]
+    assert len(records.skipped) == 1
+
+
+def test_a_pending_line_followed_by_other_requests_is_not_resolved_at_start(calibration, tmp_path):
+    """Only the last request can have been cut by the stop; an earlier one without its outcome
+    line (an append that failed while the ECU ran on) is not judged against a later file."""
+    store, audit, _ = _interrupted(calibration, tmp_path, renamed=True)
+    audit.record("xcp session 1", {LAMBDA: (1.25, 7.0)}, "refused", "references.open_loop_lambda = 7.0")
+    assert audit.resolve_interrupted(store.load()) is None

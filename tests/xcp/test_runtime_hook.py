@@ -30,7 +30,7 @@ from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.xcp.calibration_service import design_checked_table
 from ecu_runtime.xcp.layout import CalibrationLayout
-from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore
+from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore, calibration_digest
 from ecu_runtime.xcp.protocol import EVENT_KNOCK, EVENT_STEP
 from ecu_runtime.xcp.runtime_hook import XcpAttachment, XcpState, attach_xcp, load_working_calibration
 
@@ -213,6 +213,35 @@ def test_run_state_keeps_its_files_next_to_the_calibration(calibration, tmp_path
     finally:
         attachment.close()
         bus.shutdown()
+
+
+@pytest.mark.parametrize(("renamed", "outcome"), [(True, "accepted"), (False, "lost")])
+def test_a_start_resolves_the_write_the_last_run_stopped_in(calibration, tmp_path, renamed, outcome):
+    """A power cut after the pending line: the start runs the new file if it was renamed into place,
+    and the audit log then says the write was accepted (or lost, if it runs the old one)."""
+    calibration_file = tmp_path / "engine.toml"
+    state = XcpState.open(calibration, calibration_file)
+    old = with_updates(calibration, {"references.regen_lambda": 0.98})
+    new = with_updates(old, {"references.regen_lambda": 0.97})
+    state.store.save(old)
+    state.audit.begin("vcan0 session 1", {"references.regen_lambda": (0.98, 0.97)}, calibration_digest(new))
+    if renamed:
+        state.store.save(new)
+    reopened = XcpState.open(calibration, calibration_file)
+    assert reopened.working == (new if renamed else old)
+    assert reopened.recovered is not None
+    assert reopened.recovered == state.audit.read().entries[-1]
+    assert [e["outcome"] for e in state.audit.entries()] == [outcome]
+    assert reopened.recovered["who"] == "vcan0 session 1"
+    assert XcpState.open(calibration, calibration_file).recovered is None  # resolved once
+
+
+def test_an_unreadable_audit_log_does_not_stop_the_start(calibration, tmp_path, caplog):
+    calibration_file = tmp_path / "engine.toml"
+    (tmp_path / "engine.calibration-log.jsonl").mkdir()
+    state = XcpState.open(calibration, calibration_file)
+    assert (state.working, state.recovered) == (calibration, None)
+    assert "cannot resolve an interrupted calibration write" in caplog.text
 
 
 def test_knock_results_are_measured_and_fire_the_knock_event(calibration):
