@@ -6,7 +6,9 @@ A writer process starts as `ecu-runtime run` does (the persisted working calibra
 until it is killed; the next writer is the restart. Beyond what a SIGKILL does, a power cut's
 effects are injected at random: an audit line cut short (`--torn`), a damaged working file, now
 and then both files (`--damage`). After every restart the calibration must be the old or the new
-value, never corrupt, never silently the shipped one, and the audit log must parse.
+value, never corrupt, never silently the shipped one; the audit log must parse, every write in
+force must have its accepted line (at the time, or resolved at start when the kill fell between
+its pending and outcome lines) and none that never took effect may have one.
 
 With `--ecu-run` the victims are real `ecu-runtime run` processes on `--interface`/`--channel`
 (SocketCAN: the VM suite's vcan0, or a vcan box), each taking XCP writes from a master on the bus
@@ -53,6 +55,7 @@ def summary(report: PowerLossReport, victim: str) -> dict[str, object]:
         },
         "audit_lines_parsed": report.audit_lines,
         "audit_lines_skipped": report.audit_skipped,
+        "audit_outcomes": dict(report.audit_outcomes.most_common()),
         "temporaries_left": report.leftover_temporaries,
         "violations": dict(report.violations),
         "examples": report.violations.examples,
@@ -77,6 +80,7 @@ def print_summary(s: dict) -> None:
         f"  audit log: {s['audit_lines_parsed']} lines parsed, {s['audit_lines_skipped']} skipped and "
         f"reported (the fragments injected); temporaries left {s['temporaries_left']}"
     )
+    print("  audit outcomes: " + ", ".join(f"{k} {n}" for k, n in s["audit_outcomes"].items()))
     print(f"  violations: {sum(s['violations'].values())} (required 0)")
     for kind, examples in s["examples"].items():
         print(f"    {kind}: {s['violations'][kind]}, e.g. {examples[0]}")

@@ -13,15 +13,19 @@ and restart cost milliseconds, not an interpreter start.
 A SIGKILL loses no data the kernel has taken, so the campaign also does what a power cut does
 beyond it, at random (``torn``, ``damage``): it leaves the start of an audit line without its
 newline, as an append cut short, and it damages the working file or both files (a flipped byte),
-as a failing medium would. Judged after each restart (`judge_restart`, `judge_audit`):
+as a failing medium would. Judged after each restart (`judge_restart`; `judge_audit` reads the
+log the restart left once the writer after it is killed, so that no append is under way):
 
 * the calibration it runs is the old one (the last acknowledged write's) or the new one (the
   write in flight), both parameters from the same write: never a mix, never anything else;
 * the shipped calibration only with a message saying why, and a file refused only if the
   campaign damaged exactly that file (never one the store made bad by copying a damaged one);
 * the audit log parses, but for the fragments the campaign left (each reported, none glued onto
-  the next entry); every acknowledged write has its accepted line, and no line names a value
-  that was never written.
+  the next entry), and no line names a value that was never written;
+* every write in force, acknowledged or run by a restart, has an accepted line (at the time or
+  resolved at start); none has one whose file was never in place, a restart resolves as accepted
+  only the write it runs and as lost only one it does not, and no request stays pending (but the
+  one the last kill interrupted) or gets two outcomes.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.xcp.calibration_service import CalibrationService
 from ecu_runtime.xcp.mailbox import CalibrationMailbox
-from ecu_runtime.xcp.persistence import AuditLog
+from ecu_runtime.xcp.persistence import ACCEPTED, PENDING, AuditLog
 from ecu_runtime.xcp.runtime_hook import XcpState
 
 PATHS = ("references.open_loop_lambda", "references.regen_lambda")
@@ -55,6 +59,8 @@ WINDOW_WRITES = 3.0
 """... or within this many median write times, if that is longer: the kills fall into the first
 few writes of each writer, at any point of them."""
 START_TIMEOUT_S = 60.0
+FILE_IN_PLACE = ("file renamed, outcome line not written", "outcome line written, not answered")
+"""The kill points at which the write in flight had its new file in place."""
 
 Values = tuple[float, ...]
 
@@ -107,6 +113,10 @@ class History:
     in_flight: Values | None = None
     acknowledged: list[Values] = field(default_factory=list)
     written: set[Values] = field(default_factory=set)
+    run_at_restart: set[Values] = field(default_factory=set)
+    """Writes a restart ran (so in force: each must have an accepted line)."""
+    in_place: set[Values] = field(default_factory=set)
+    """Writes in flight at a kill whose new file was in place (damage may have undone it since)."""
     damaged: dict[Path, str] = field(default_factory=dict)
     """Files the campaign damaged, with the SHA-256 of the damaged content."""
     fragments: int = 0
@@ -126,6 +136,8 @@ class PowerLossReport:
     write_times_s: list[float] = field(default_factory=list)
     audit_lines: int = 0
     audit_skipped: int = 0
+    audit_outcomes: Counter[str] = field(default_factory=Counter)
+    """The outcome lines of the last log judged: ``accepted``, ``accepted at start``, ``lost``, ..."""
     leftover_temporaries: int = 0
     violations: Violations = field(default_factory=Violations)
     seconds: float = 0.0
@@ -170,23 +182,59 @@ def judge_restart(
             )
     if messages and not any(m.startswith("using ") for m in messages):
         report.violations.add("silent", f"refusals without saying what is used instead: {messages}")
+    if loaded in history.written:
+        history.run_at_restart.add(loaded)
     history.current, history.in_flight = loaded, None
 
 
 def judge_audit(audit: AuditLog, history: History, report: PowerLossReport) -> None:
-    """The audit log a restart finds: parseable but for the campaign's fragments, complete, true."""
+    """The audit log after a restart: parseable but for the campaign's fragments, complete, true."""
     records = audit.read()
     report.audit_lines, report.audit_skipped = len(records.entries), len(records.skipped)
     if len(records.skipped) != history.fragments:
         report.violations.add(
             "audit log", f"{len(records.skipped)} unreadable lines, {history.fragments} left by the campaign"
         )
-    audited = audited_values(audit)
-    if not set(audited) <= history.written:
+    entries = records.entries
+    report.audit_outcomes = Counter(outcome_kind(e) for e in entries if e["outcome"] != PENDING)
+    accepted = {values_in(e) for e in entries if e["outcome"] == ACCEPTED}
+    if not accepted <= history.written:
         report.violations.add("audit log", "an accepted line names values that were never written")
-    missing = [v for v in history.acknowledged if v not in set(audited)]
+    in_force = [*history.acknowledged, *sorted(history.run_at_restart)]
+    missing = [v for v in in_force if v not in accepted]
     if missing:
-        report.violations.add("audit log", f"acknowledged writes without their line: {missing[:3]}")
+        report.violations.add("audit log", f"writes in force without an accepted line: {missing[:3]}")
+    never_in_place = accepted - set(history.acknowledged) - history.run_at_restart - history.in_place
+    if never_in_place:
+        report.violations.add("audit log", f"accepted, never in place: {sorted(never_in_place)[:3]}")
+    judge_resolutions(entries, history, report)
+
+
+def judge_resolutions(entries: list[dict], history: History, report: PowerLossReport) -> None:
+    """Each pending request closed by one outcome; those resolved at start true to what it ran."""
+    at_start = [(e["outcome"], values_in(e)) for e in entries if e.get("resolved_at_start")]
+    wrong = [
+        (outcome, v) for outcome, v in at_start if (v in history.run_at_restart) != (outcome == ACCEPTED)
+    ]
+    if wrong:
+        report.violations.add("audit log", f"resolved at start against what it runs: {wrong[:3]}")
+    closed = Counter(e.get("request") for e in entries if e["outcome"] != PENDING)
+    still_open = [e for e in entries if e["outcome"] == PENDING and not closed[e["request"]]]
+    if still_open and still_open[-1] is entries[-1] and values_in(entries[-1]) == history.in_flight:
+        still_open.pop()  # the request the last kill interrupted: the next restart resolves it
+    if still_open:
+        report.violations.add("audit log", f"requests left pending: {[values_in(e) for e in still_open[:3]]}")
+    twice = [request for request, n in closed.items() if request is not None and n > 1]
+    if twice:
+        report.violations.add("audit log", f"requests with more than one outcome: {twice[:3]}")
+
+
+def values_in(entry: dict) -> Values:
+    return tuple(c["new"] for c in entry["changes"])
+
+
+def outcome_kind(entry: dict) -> str:
+    return f"{entry['outcome']} at start" if entry.get("resolved_at_start") else entry["outcome"]
 
 
 def sha256_of(path: Path) -> str | None:
@@ -202,24 +250,29 @@ def read_events(events: Path) -> list[dict]:
     return [json.loads(line) for line in text.split("\n")[:-1]]
 
 
-def kill_point(state: XcpState, history: History) -> str:
-    """Where the kill landed, told from the files it left."""
+def kill_point(state: XcpState, history: History, pid: int) -> str:
+    """Where the kill of writer ``pid`` landed, told from the files it left."""
     if history.in_flight is None:
         return "between writes"
     stored = state.store.load().calibration
     on_disk = None if stored is None else (stored.references.open_loop_lambda, stored.references.regen_lambda)
+    entries = state.audit.read().entries
     if on_disk != history.in_flight:
-        temporaries = list(state.store.path.parent.glob(f".{state.store.path.name}.*.tmp"))
-        return "temporary file written, not renamed" if temporaries else "before the temporary file"
-    if history.in_flight in audited_values(state.audit):
-        return "audit line written, not answered"
-    return "file renamed, audit line not written"
+        if not any(e["outcome"] == PENDING and values_in(e) == history.in_flight for e in entries):
+            return "before the pending line"
+        temporary = state.store.path.with_name(f".{state.store.path.name}.{pid}.tmp")
+        return "temporary file written, not renamed" if temporary.exists() else "pending line written"
+    if any(e["outcome"] == ACCEPTED and values_in(e) == history.in_flight for e in entries):
+        return FILE_IN_PLACE[1]
+    return FILE_IN_PLACE[0]
 
 
-def audited_values(audit: AuditLog) -> list[Values]:
-    """The values of every accepted change in the audit log, in order."""
-    entries = audit.read().entries
-    return [tuple(c["new"] for c in e["changes"]) for e in entries if e["outcome"] == "accepted"]
+def note_kill(state: XcpState, history: History, pid: int) -> str:
+    """The kill point, and the write in flight remembered as in place if its file was."""
+    point = kill_point(state, history, pid)
+    if point in FILE_IN_PLACE and history.in_flight is not None:
+        history.in_place.add(history.in_flight)
+    return point
 
 
 @dataclass
@@ -299,12 +352,12 @@ def power_loss_campaign(
             with contextlib.suppress(ProcessLookupError, ChildProcessError):  # unless it died by itself
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
-        if number == kills:
-            break
-        report.kills += 1
         next_k = max(next_k, follow(read_events(events), history, report) + 1)
-        report.kill_points[kill_point(state, history)] += 1
-        injection.apply(rng, state, history, report)
+        point = note_kill(state, history, pid)
+        if number < kills:  # the last writer is killed only to end the campaign once its start is judged
+            report.kills += 1
+            report.kill_points[point] += 1
+            injection.apply(rng, state, history, report)
         judge_audit(state.audit, history, report)
     report.leftover_temporaries = len(list(state_dir.glob(".*.tmp")))
     report.seconds = time.monotonic() - started

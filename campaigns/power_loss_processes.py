@@ -5,7 +5,8 @@ SocketCAN bus (the VM suite's vcan0, or any vcan box), with a key file and a sta
 and the writes come over XCP from a master on the bus (`CanMaster`: CONNECT, seed & key, one
 DOWNLOAD block of `references.open_loop_lambda` and `regen_lambda` together). What a restart
 runs is read back over XCP from its working page before any write; what it said is the
-`calibration_refused` lines of its log.
+`calibration_refused` lines of its log, and its `calibration_recovered` lines must be the audit
+entries by which its start resolved a write the kill interrupted.
 
 A Python start costs 15-35 s in the emulated guest, so the victims are forked from this process
 once it has imported everything (it must have no other threads): each runs
@@ -38,7 +39,7 @@ from campaigns.power_loss import (
     PowerLossReport,
     judge_audit,
     judge_restart,
-    kill_point,
+    note_kill,
     sha256_of,
     values_of,
 )
@@ -63,7 +64,7 @@ ACKNOWLEDGED_WRITES = (0, 1, 2)
 AIMED = 0.7
 """Share of the kills drawn between the latest delay that landed before the persistence and the
 earliest that landed after it."""
-BEFORE, AFTER = "before the temporary file", "audit line written, not answered"
+BEFORE, AFTER = "before the pending line", "outcome line written, not answered"
 
 
 @dataclass(frozen=True)
@@ -173,11 +174,13 @@ class ProcessCampaign:
         started, report, state = time.monotonic(), self.report, self.state
         for number in range(kills + 1):
             found = {path: sha256_of(path) for path in (state.store.path, state.store.previous)}
+            lines_before = len(state.audit.read().entries)
             victim = start_victim(
                 self.args, self.directory / f"ecu-{number}.log", self.interface, self.channel
             )
             try:
                 self.judge_start(victim, found, restart=number > 0)
+                self.judge_recovery_logged(victim, lines_before)
                 if number == kills:
                     break
                 delay = self.write_until_killed(victim)
@@ -185,11 +188,12 @@ class ProcessCampaign:
                 answered = victim.kill()
             report.kills += 1
             self.killed_in_flight(answered)
-            self.landed.append((delay, kill_point(state, self.history)))
+            self.landed.append((delay, note_kill(state, self.history, victim.pid)))
             report.kill_points[self.landed[-1][1]] += 1
             injection.apply(self.rng, state, self.history, report)
             judge_audit(state.audit, self.history, report)
             print(f"kill {report.kills}: {dict(report.outcomes)}", file=sys.stderr, flush=True)
+        judge_audit(state.audit, self.history, report)  # the last restart's
         report.leftover_temporaries = len(list(state.store.path.parent.glob(".*.tmp")))
         report.seconds = time.monotonic() - started
         return report
@@ -203,6 +207,14 @@ class ProcessCampaign:
         if restart:
             messages = [e["msg"] for e in victim.lines("calibration_refused")]
             judge_restart(struct.unpack("<dd", data), messages, found, self.history, self.report)
+
+    def judge_recovery_logged(self, victim: Victim, lines_before: int) -> None:
+        """The start logs every audit entry by which it resolved an interrupted write."""
+        started = self.state.audit.read().entries[lines_before:]
+        resolved = [(e["request"], e["outcome"]) for e in started if e.get("resolved_at_start")]
+        logged = [(e.get("request"), e.get("outcome")) for e in victim.lines("calibration_recovered")]
+        if resolved != logged:
+            self.report.violations.add("start log", f"resolved {resolved}, logged {logged}")
 
     def write_until_killed(self, victim: Victim) -> float:
         """Unlock, a few answered writes, one more sent; the delay after which it is killed (slept)."""

@@ -1,6 +1,6 @@
 """Power loss during calibration writes, short and seeded: the campaign command (40 SIGKILLs of a
-writer, power-cut effects injected often), its judge on crafted histories, and what `ecu-runtime
-run` says and uses when both persisted files are refused."""
+writer, power-cut effects injected often), its judge on crafted histories and audit logs, and what
+`ecu-runtime run` says and uses when both persisted files are refused or a write was interrupted."""
 
 from __future__ import annotations
 
@@ -12,10 +12,18 @@ from pathlib import Path
 
 import pytest
 
-from campaigns.power_loss import History, PowerLossReport, classify, judge_audit, judge_restart, values_of
+from campaigns.power_loss import (
+    PATHS,
+    History,
+    PowerLossReport,
+    classify,
+    judge_audit,
+    judge_restart,
+    values_of,
+)
 from ecu_runtime.calibration import load_calibration, with_updates
 from ecu_runtime.cli.main import main
-from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore
+from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore, LoadResult, calibration_digest
 from tests.conftest import ROOT, SHIPPED
 
 SHIPPED_VALUES = (1.3, 1.0)
@@ -38,6 +46,8 @@ def test_the_campaign_command_holds_every_invariant():
     assert outcomes["refused-with-message"] > 0 and figures["injected"]["damaged working.toml"] > 0
     assert figures["audit_lines_skipped"] == figures["injected"]["audit line cut short"] > 0
     assert len(figures["kill_points"]) >= 3
+    resolved = figures["audit_outcomes"]  # kills between a pending line and its outcome, resolved
+    assert resolved.get("accepted at start", 0) + resolved.get("lost at start", 0) > 0
 
 
 def history(**kwargs: object) -> History:
@@ -77,9 +87,12 @@ def test_a_refused_file_the_campaign_did_not_damage_is_a_violation(tmp_path):
     assert set(report.violations) == {"refused"}
 
 
+def changes(old: tuple[float, ...], new: tuple[float, ...]) -> dict[str, tuple[float, float]]:
+    return dict(zip(PATHS, zip(old, new, strict=True), strict=True))
+
+
 def record(audit: AuditLog, old: tuple[float, ...], new: tuple[float, ...]) -> None:
-    paths = ("references.open_loop_lambda", "references.regen_lambda")
-    audit.record("w", dict(zip(paths, zip(old, new, strict=True), strict=True)), "accepted")
+    audit.record("w", changes(old, new), "accepted")
 
 
 def test_an_entry_glued_onto_a_fragment_is_a_violation(tmp_path):
@@ -92,13 +105,66 @@ def test_an_entry_glued_onto_a_fragment_is_a_violation(tmp_path):
     report = PowerLossReport()
     judge_audit(audit, history(fragments=1, acknowledged=[values_of(1), values_of(2)]), report)
     assert report.violations["audit log"] == 1
-    assert "acknowledged writes without their line" in report.violations.examples["audit log"][0]
+    assert "writes in force without an accepted line" in report.violations.examples["audit log"][0]
 
 
 def test_an_acknowledged_write_without_its_audit_line_is_a_violation(tmp_path):
     report = PowerLossReport()
     judge_audit(AuditLog(tmp_path / "audit.jsonl"), history(acknowledged=[values_of(1)]), report)
-    assert "acknowledged writes without their line" in report.violations.examples["audit log"][0]
+    assert "writes in force without an accepted line" in report.violations.examples["audit log"][0]
+
+
+def interrupted(audit: AuditLog, new: tuple[float, ...], resolved_as: str | None) -> None:
+    """The pending line of a write of ``new`` and, if a start resolved it, that start's outcome line."""
+    audit.begin("w", changes(values_of(1), new), "00" * 32)
+    if resolved_as is not None:
+        in_force = "00" * 32 if resolved_as == "accepted" else None
+        assert audit.resolve_interrupted(LoadResult(None, None, sha256=in_force))["outcome"] == resolved_as
+
+
+def judged(audit: AuditLog, h: History) -> list[str]:
+    report = PowerLossReport()
+    judge_audit(audit, h, report)
+    return report.violations.examples.get("audit log", [])
+
+
+def test_a_write_a_restart_runs_needs_an_accepted_line(tmp_path):
+    """The gap closed: the new file renamed into place, the power cut before its audit line."""
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    record(audit, SHIPPED_VALUES, values_of(1))
+    interrupted(audit, values_of(2), None)
+    ran_it = history(acknowledged=[values_of(1)], run_at_restart={values_of(2)}, in_flight=None)
+    assert judged(audit, ran_it)[0] == f"writes in force without an accepted line: {[values_of(2)]}"
+    assert "requests left pending" in judged(audit, ran_it)[1]
+
+
+@pytest.mark.parametrize(
+    ("run_at_restart", "outcome", "violation"),
+    [
+        ({values_of(2)}, "accepted", None),
+        (set(), "lost", None),
+        (set(), "accepted", "accepted, never in place"),  # and resolved against what it runs
+        ({values_of(2)}, "lost", "writes in force without an accepted line"),
+    ],
+)
+def test_a_resolution_at_start_must_say_what_the_restart_runs(tmp_path, run_at_restart, outcome, violation):
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    record(audit, SHIPPED_VALUES, values_of(1))
+    interrupted(audit, values_of(2), outcome)
+    h = history(acknowledged=[values_of(1)], run_at_restart=run_at_restart, in_flight=None)
+    found = judged(audit, h)
+    if violation is None:
+        assert found == []
+    else:
+        assert found[0].startswith(violation)
+        assert found[-1].startswith("resolved at start against what it runs")
+
+
+def test_only_the_write_the_last_kill_interrupted_may_stay_pending(tmp_path):
+    audit = AuditLog(tmp_path / "audit.jsonl")
+    interrupted(audit, values_of(2), None)
+    assert judged(audit, history(in_flight=values_of(2))) == []
+    assert judged(audit, history(in_flight=values_of(3)))[0].startswith("requests left pending")
 
 
 def test_both_files_refused_the_run_command_says_so_and_runs_the_shipped_calibration(tmp_path, capsys):
@@ -123,3 +189,29 @@ def test_both_files_refused_the_run_command_says_so_and_runs_the_shipped_calibra
     assert refused[2]["msg"] == f"using the shipped calibration instead of {store.path}"
     (start,) = [e for e in events if e["event"] == "start"]
     assert start["calibration"] == str(Path(calibration).resolve())
+
+
+def test_a_restart_of_the_run_command_logs_and_audits_the_write_it_found_in_force(tmp_path, capsys):
+    """The power cut fell after the rename, before the outcome line: the write is accepted at start."""
+    calibration = tmp_path / "engine.toml"
+    calibration.write_text(SHIPPED.read_text())
+    shipped = load_calibration(calibration)
+    store = CalibrationStore(tmp_path / "state" / "engine.working.toml")
+    audit = AuditLog(tmp_path / "state" / "engine.calibration-log.jsonl")
+    new = with_updates(shipped, {"references.open_loop_lambda": 1.25})
+    request = audit.begin(
+        "vcan0 session 1", {"references.open_loop_lambda": (1.3, 1.25)}, calibration_digest(new)
+    )
+    store.save(new)
+    channel = f"power-loss-{uuid.uuid4().hex}"
+    args = ["run", "--interface", "virtual", "--channel", channel, "--calibration", str(calibration),
+            "--xcp-state-dir", str(tmp_path / "state"), "--duration", "0.2"]  # fmt: skip
+    assert main(args) == 0
+    events = [json.loads(line) for line in capsys.readouterr().err.splitlines() if line.startswith("{")]
+    (recovered,) = [e for e in events if e["event"] == "calibration_recovered"]
+    assert (recovered["level"], recovered["outcome"]) == ("warning", "accepted")
+    assert (recovered["request"], recovered["who"]) == (request, "vcan0 session 1")
+    assert recovered["msg"].endswith(f"at start its file was in force ({store.path})")
+    assert recovered["changes"] == [{"path": "references.open_loop_lambda", "old": 1.3, "new": 1.25}]
+    (entry,) = audit.entries()
+    assert (entry["outcome"], entry["request"], entry["resolved_at_start"]) == ("accepted", request, True)
