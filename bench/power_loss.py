@@ -55,6 +55,7 @@ def summary(report: PowerLossReport, victim: str) -> dict[str, object]:
         },
         "audit_lines_parsed": report.audit_lines,
         "audit_lines_skipped": report.audit_skipped,
+        "audit_lines_cut_by_kills": report.audit_cut_by_kills,
         "audit_outcomes": dict(report.audit_outcomes.most_common()),
         "temporaries_left": report.leftover_temporaries,
         "violations": dict(report.violations),
@@ -78,7 +79,8 @@ def print_summary(s: dict) -> None:
     )
     print(
         f"  audit log: {s['audit_lines_parsed']} lines parsed, {s['audit_lines_skipped']} skipped and "
-        f"reported (the fragments injected); temporaries left {s['temporaries_left']}"
+        f"reported (the fragments injected, and {s['audit_lines_cut_by_kills']} appends a kill cut short); "
+        f"temporaries left {s['temporaries_left']}"
     )
     print("  audit outcomes: " + ", ".join(f"{k} {n}" for k, n in s["audit_outcomes"].items()))
     print(f"  violations: {sum(s['violations'].values())} (required 0)")

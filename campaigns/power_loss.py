@@ -20,8 +20,9 @@ log the restart left once the writer after it is killed, so that no append is un
   write in flight), both parameters from the same write: never a mix, never anything else;
 * the shipped calibration only with a message saying why, and a file refused only if the
   campaign damaged exactly that file (never one the store made bad by copying a damaged one);
-* the audit log parses, but for the fragments the campaign left (each reported, none glued onto
-  the next entry), and no line names a value that was never written;
+* the audit log parses, but for the fragments the campaign left and the appends a kill cut short
+  (a SIGKILL can stop a write(2) at a page boundary; each fragment reported, none glued onto the
+  next entry), and no line names a value that was never written;
 * every write in force, acknowledged or run by a restart, has an accepted line (at the time or
   resolved at start); none has one whose file was never in place, a restart resolves as accepted
   only the write it runs and as lost only one it does not, and no request stays pending (but the
@@ -120,7 +121,10 @@ class History:
     damaged: dict[Path, str] = field(default_factory=dict)
     """Files the campaign damaged, with the SHA-256 of the damaged content."""
     fragments: int = 0
-    """Audit-log fragments the campaign left (each stays an unreadable line)."""
+    """Audit-log fragments the campaign left or a kill cut short (each stays an unreadable line)."""
+    audit_size: int = 0
+    """The audit log's size when the campaign last looked at it (a fragment at its end that is
+    older than the last writer is not that writer's)."""
 
     def old_or_new(self) -> tuple[Values, Values | None]:
         return self.current, self.in_flight
@@ -136,6 +140,8 @@ class PowerLossReport:
     write_times_s: list[float] = field(default_factory=list)
     audit_lines: int = 0
     audit_skipped: int = 0
+    audit_cut_by_kills: int = 0
+    """Appends a kill cut short (the rest of the fragments are injected)."""
     audit_outcomes: Counter[str] = field(default_factory=Counter)
     """The outcome lines of the last log judged: ``accepted``, ``accepted at start``, ``lost``, ..."""
     leftover_temporaries: int = 0
@@ -193,7 +199,8 @@ def judge_audit(audit: AuditLog, history: History, report: PowerLossReport) -> N
     report.audit_lines, report.audit_skipped = len(records.entries), len(records.skipped)
     if len(records.skipped) != history.fragments:
         report.violations.add(
-            "audit log", f"{len(records.skipped)} unreadable lines, {history.fragments} left by the campaign"
+            "audit log",
+            f"{len(records.skipped)} unreadable lines, {history.fragments} cut by the campaign or a kill",
         )
     entries = records.entries
     report.audit_outcomes = Counter(outcome_kind(e) for e in entries if e["outcome"] != PENDING)
@@ -267,11 +274,17 @@ def kill_point(state: XcpState, history: History, pid: int) -> str:
     return FILE_IN_PLACE[0]
 
 
-def note_kill(state: XcpState, history: History, pid: int) -> str:
-    """The kill point, and the write in flight remembered as in place if its file was."""
+def note_kill(state: XcpState, history: History, pid: int, report: PowerLossReport) -> str:
+    """The kill point; the write in flight remembered as in place if its file was, and an append
+    the kill cut short counted as a fragment."""
     point = kill_point(state, history, pid)
     if point in FILE_IN_PLACE and history.in_flight is not None:
         history.in_place.add(history.in_flight)
+    content = state.audit.path.read_bytes() if state.audit.path.exists() else b""
+    if len(content) > history.audit_size and not content.endswith(b"\n"):
+        history.fragments += 1
+        report.audit_cut_by_kills += 1
+    history.audit_size = len(content)
     return point
 
 
@@ -288,6 +301,7 @@ class Injection:
         if rng.random() < self.torn and state.audit.path.exists() and state.audit.path.stat().st_size:
             cut_an_audit_line(rng, state.audit.path)
             history.fragments += 1
+            history.audit_size = state.audit.path.stat().st_size
             report.injected["audit line cut short"] += 1
         if rng.random() < self.damage:
             targets = [state.store.path, state.store.previous] if rng.random() < 0.2 else [state.store.path]
@@ -353,7 +367,7 @@ def power_loss_campaign(
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
         next_k = max(next_k, follow(read_events(events), history, report) + 1)
-        point = note_kill(state, history, pid)
+        point = note_kill(state, history, pid, report)
         if number < kills:  # the last writer is killed only to end the campaign once its start is judged
             report.kills += 1
             report.kill_points[point] += 1

@@ -57,6 +57,10 @@ START_TIMEOUT_S = 240.0
 """Until a victim answers CONNECT (seconds in the emulated guest)."""
 ANSWER_TIMEOUT_S = 30.0
 """Until a write is answered."""
+QUIET_AFTER_START_S = 0.3
+"""After the first answered CONNECT, until no late answer comes: the CONNECTs sent while the ECU was
+starting wait in its socket and are all answered once its loop runs; one taken as the answer to a
+later request made the first UPLOAD of a slow start fail."""
 FIRST_WINDOW_S = 0.5
 """The kill window before a write was timed."""
 ACKNOWLEDGED_WRITES = (0, 1, 2)
@@ -124,6 +128,8 @@ def wait_until_answering(victim: Victim) -> None:
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         if victim.master.ok(packet(Cmd.CONNECT, 0)):
+            while victim.master.answer(QUIET_AFTER_START_S) is not None:
+                pass
             return
         if os.waitpid(victim.pid, os.WNOHANG) != (0, 0):
             raise RuntimeError(f"ecu-runtime run exited before it answered XCP: {tail(victim.log)}")
@@ -188,7 +194,7 @@ class ProcessCampaign:
                 answered = victim.kill()
             report.kills += 1
             self.killed_in_flight(answered)
-            self.landed.append((delay, note_kill(state, self.history, victim.pid)))
+            self.landed.append((delay, note_kill(state, self.history, victim.pid, report)))
             report.kill_points[self.landed[-1][1]] += 1
             injection.apply(self.rng, state, self.history, report)
             judge_audit(state.audit, self.history, report)

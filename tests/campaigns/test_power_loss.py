@@ -5,6 +5,7 @@ writer, power-cut effects injected often), its judge on crafted histories and au
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import uuid
@@ -19,11 +20,13 @@ from campaigns.power_loss import (
     classify,
     judge_audit,
     judge_restart,
+    note_kill,
     values_of,
 )
 from ecu_runtime.calibration import load_calibration, with_updates
 from ecu_runtime.cli.main import main
 from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore, LoadResult, calibration_digest
+from ecu_runtime.xcp.runtime_hook import XcpState
 from tests.conftest import ROOT, SHIPPED
 
 SHIPPED_VALUES = (1.3, 1.0)
@@ -44,7 +47,8 @@ def test_the_campaign_command_holds_every_invariant():
     assert sum(outcomes.values()) == 40
     assert outcomes["old"] > 0 and outcomes["new"] > 0  # kills before and after the rename
     assert outcomes["refused-with-message"] > 0 and figures["injected"]["damaged working.toml"] > 0
-    assert figures["audit_lines_skipped"] == figures["injected"]["audit line cut short"] > 0
+    injected = figures["injected"]["audit line cut short"]
+    assert figures["audit_lines_skipped"] == injected + figures["audit_lines_cut_by_kills"] and injected > 0
     assert len(figures["kill_points"]) >= 3
     resolved = figures["audit_outcomes"]  # kills between a pending line and its outcome, resolved
     assert resolved.get("accepted at start", 0) + resolved.get("lost at start", 0) > 0
@@ -112,6 +116,24 @@ def test_an_acknowledged_write_without_its_audit_line_is_a_violation(tmp_path):
     report = PowerLossReport()
     judge_audit(AuditLog(tmp_path / "audit.jsonl"), history(acknowledged=[values_of(1)]), report)
     assert "writes in force without an accepted line" in report.violations.examples["audit log"][0]
+
+
+def test_an_append_a_kill_cut_short_is_a_fragment_of_its_own(calibration, tmp_path):
+    """A SIGKILL can stop a write(2) at a page boundary: the log then ends inside a line."""
+    state = XcpState.open(calibration, tmp_path / "engine.toml")
+    record(state.audit, SHIPPED_VALUES, values_of(1))
+    with open(state.audit.path, "ab") as file:
+        file.write(b'{"time": "2026-12-24T00:00:00.000+00:00", "who": "w", "chan')
+    h, report = history(acknowledged=[values_of(1)], in_flight=None), PowerLossReport()
+    assert note_kill(state, h, os.getpid(), report) == "between writes"
+    assert (h.fragments, report.audit_cut_by_kills) == (1, 1)
+    note_kill(state, h, os.getpid(), report)  # the next writer appended nothing: not its fragment
+    assert (h.fragments, report.audit_cut_by_kills) == (1, 1)
+    record(state.audit, values_of(1), values_of(2))
+    h.acknowledged.append(values_of(2))
+    judge_audit(state.audit, h, report)
+    assert report.violations == {}
+    assert report.audit_skipped == 1
 
 
 def interrupted(audit: AuditLog, new: tuple[float, ...], resolved_as: str | None) -> None:

@@ -5,9 +5,11 @@ a master on vcan0 connects, unlocks and writes `references.open_loop_lambda` and
 as one DOWNLOAD block, a few times answered and once more killed at a random moment of it (the
 service's process group: the whole ECU loses power); the next service on the same directory is
 the restart. Its calibration, read back over XCP, must be the old or the new pair (never a mix,
-never silently the shipped one: a refusal is a `calibration_refused` line), and the audit log
-must parse; a fifth of the kills also cut an audit line short or damage the working file (a
-power cut's effects beyond a SIGKILL). The victims are forked from the command's process once it
+never silently the shipped one: a refusal is a `calibration_refused` line); the audit log must
+parse and have an accepted line for every write in force (a write the kill interrupted after its
+pending line is resolved at start, and logged as `calibration_recovered`), none for one that
+never took effect; a fifth of the kills also cut an audit line short or damage the working file
+(a power cut's effects beyond a SIGKILL). The victims are forked from the command's process once it
 has imported everything, so a restart costs about a second in the emulated guest instead of the
 19 s of an interpreter start measured there.
 """
@@ -43,7 +45,9 @@ def test_killed_services_restart_with_the_old_or_the_new_calibration(tmp_path: P
         f"power loss: {figures['kills']} SIGKILLs of `ecu-runtime run` during XCP writes in {elapsed:.0f} s "
         f"(the command's own start included); outcomes {outcomes}; kill points {figures['kill_points']}; "
         f"writes answered median {writes['median']} ms, max {writes['max']} ms (n={writes['n']}); "
-        f"audit lines {figures['audit_lines_parsed']} parsed, {figures['audit_lines_skipped']} skipped"
+        f"audit lines {figures['audit_lines_parsed']} parsed, {figures['audit_lines_skipped']} skipped "
+        f"({figures['audit_lines_cut_by_kills']} cut short by a kill, the others injected), "
+        f"outcomes {figures['audit_outcomes']}"
     )
     assert figures["violations"] == {}, figures["examples"]
     assert figures["kills"] == KILLS
