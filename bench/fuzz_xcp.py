@@ -1,18 +1,18 @@
 """XCP fuzzing campaign: hostile command packets against the slave, what they cost the 25 ms loop,
 and how fast seed & key can be guessed.
 
-Part 1 (campaigns/xcp_fuzz.py): `--ctos` random and malformed packets against the slave in process,
+Part 1 (campaigns/xcp/fuzz.py): `--ctos` random and malformed packets against the slave in process,
 over a real calibration service (validation, design, fsync'd persistence, audit log): every
 command code with random lengths and fields, edge values, commands out of sequence, DOWNLOAD_NEXT
 without a start, the MTA at and past every end, DAQ lists set up wrongly, floods while a write is
 validated. Every answer and every change of the calibration is judged; the first violating input
 is saved (minimised) to `--trace`.
 
-Part 2 (campaigns/xcp_lateness.py): the runtime in real time with XCP on its bus, quiet phases and
+Part 2 (campaigns/xcp/lateness.py): the runtime in real time with XCP on its bus, quiet phases and
 phases with a flood of the same packets at a saturated bus's rate, alternating in one run: release
 lateness with and without the flood.
 
-Part 3 (campaigns/xcp_brute_force.py): reconnect, seed, wrong key, as fast as the slave allows, on
+Part 3 (campaigns/xcp/brute_force.py): reconnect, seed, wrong key, as fast as the slave allows, on
 a simulated 500 kbit/s bus for `--brute-minutes` (with the back-off, and for a minute without it
 for comparison), then for `--brute-seconds` on the wall clock over python-can's virtual bus.
 
@@ -33,10 +33,10 @@ import time
 import warnings
 from pathlib import Path
 
-from campaigns.xcp_brute_force import BruteForceReport, real_time_brute_force, simulated_brute_force
-from campaigns.xcp_fuzz import run_campaign
-from campaigns.xcp_judge import FuzzReport
-from campaigns.xcp_lateness import SATURATED_BUS_CTOS_PER_S, LatenessReport, lateness_campaign
+from campaigns.xcp.brute_force import BruteForceReport, real_time_brute_force, simulated_brute_force
+from campaigns.xcp.fuzz import run_campaign
+from campaigns.xcp.judge import FuzzReport
+from campaigns.xcp.lateness import SATURATED_BUS_CTOS_PER_S, LatenessReport, lateness_campaign
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.runtime.timing import TimingSummary
 

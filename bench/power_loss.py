@@ -1,5 +1,5 @@
 """Power loss during calibration writes: SIGKILLs at random points of persisted writes, each
-restart judged (campaigns/power_loss.py).
+restart judged (campaigns/power_loss/writes.py).
 
 A writer process starts as `ecu-runtime run` does (the persisted working calibration, else
 `.prev`, else the shipped one) and writes one validated, persisted, audited change after another
@@ -12,7 +12,7 @@ its pending and outcome lines) and none that never took effect may have one.
 
 With `--ecu-run` the victims are real `ecu-runtime run` processes on `--interface`/`--channel`
 (SocketCAN: the VM suite's vcan0, or a vcan box), each taking XCP writes from a master on the bus
-and killed with its process group during one (campaigns/power_loss_processes.py).
+and killed with its process group during one (campaigns/power_loss/ecu_processes.py).
 
 Run: python bench/power_loss.py [--kills 200] [--seed 1] [--torn 0.1] [--damage 0.05] [--json]
      python bench/power_loss.py --ecu-run [--kills 20] [--interface socketcan] [--channel vcan0]
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from campaigns.power_loss import Injection, PowerLossReport, power_loss_campaign
-from campaigns.power_loss_processes import process_campaign
+from campaigns.power_loss.ecu_processes import process_campaign
+from campaigns.power_loss.writes import Injection, PowerLossReport, power_loss_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTCOMES = ("old", "new", "refused-with-message", "corrupt", "default")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from campaigns.power_loss import (
+from campaigns.power_loss.writes import (
     PATHS,
     History,
     PowerLossReport,

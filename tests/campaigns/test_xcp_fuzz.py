@@ -10,11 +10,11 @@ from unittest import mock
 
 import pytest
 
-from campaigns.xcp_actions import Complete, Event, Send, Unlock, Wait, from_json, load_trace, to_json
-from campaigns.xcp_brute_force import real_time_brute_force, simulated_brute_force
-from campaigns.xcp_episodes import EPISODES
-from campaigns.xcp_fuzz import minimise, replay, run_campaign
-from campaigns.xcp_lateness import lateness_campaign
+from campaigns.xcp.actions import Complete, Event, Send, Unlock, Wait, from_json, load_trace, to_json
+from campaigns.xcp.brute_force import real_time_brute_force, simulated_brute_force
+from campaigns.xcp.episodes import EPISODES
+from campaigns.xcp.fuzz import minimise, replay, run_campaign
+from campaigns.xcp.lateness import lateness_campaign
 from ecu_runtime.xcp import daq, persistence, protocol
 from ecu_runtime.xcp.constants import Resource
 

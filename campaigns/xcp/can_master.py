@@ -12,7 +12,7 @@ import time
 
 import can
 
-from campaigns.xcp_packets import download_frames, is_positive, packet
+from campaigns.xcp.packets import download_frames, is_positive, packet
 from ecu_runtime.xcp.can_transport import DEFAULT_IDS, XcpCanIds
 from ecu_runtime.xcp.constants import UPLOAD_BYTES_PER_FRAME, Cmd
 

@@ -15,8 +15,8 @@ import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from campaigns.xcp_actions import Action, Complete, Event, Send, Unlock, Wait
-from campaigns.xcp_packets import DATA_FOLLOWS, LAYOUTS, download_frames, field_sizes, packet
+from campaigns.xcp.actions import Action, Complete, Event, Send, Unlock, Wait
+from campaigns.xcp.packets import DATA_FOLLOWS, LAYOUTS, download_frames, field_sizes, packet
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.xcp.constants import MAX_CTO, Cmd, Resource
 from ecu_runtime.xcp.layout import FLOAT64, CalibrationLayout, Parameter

@@ -1,6 +1,6 @@
 """Power loss of real `ecu-runtime run` processes taking XCP writes: SIGKILL mid-write, restart, judge.
 
-The same judge as `campaigns.power_loss`, but the victim is the deployable service itself on a
+The same judge as `campaigns.power_loss.writes`, but the victim is the deployable service itself on a
 SocketCAN bus (the VM suite's vcan0, or any vcan box), with a key file and a state directory,
 and the writes come over XCP from a master on the bus (`CanMaster`: CONNECT, seed & key, one
 DOWNLOAD block of `references.open_loop_lambda` and `regen_lambda` together). What a restart
@@ -32,7 +32,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from campaigns.power_loss import (
+from campaigns.power_loss.writes import (
     PATHS,
     History,
     Injection,
@@ -43,8 +43,8 @@ from campaigns.power_loss import (
     sha256_of,
     values_of,
 )
-from campaigns.xcp_can_master import CanMaster
-from campaigns.xcp_packets import is_positive, packet, unlock
+from campaigns.xcp.can_master import CanMaster
+from campaigns.xcp.packets import is_positive, packet, unlock
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.cli.main import main as ecu_runtime

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import can
 
-from campaigns.xcp_episodes import edge_packet, random_packet
-from campaigns.xcp_fuzz import SECRET
-from campaigns.xcp_packets import answer_kind, packet
+from campaigns.xcp.episodes import edge_packet, random_packet
+from campaigns.xcp.fuzz import SECRET
+from campaigns.xcp.packets import answer_kind, packet
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.runtime.app import build_runtime

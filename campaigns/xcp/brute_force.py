@@ -21,9 +21,9 @@ from pathlib import Path
 
 import can
 
-from campaigns.xcp_can_master import CanMaster
-from campaigns.xcp_fuzz import FuzzTarget, SimulatedTime
-from campaigns.xcp_packets import Request, error_code, packet, request_seed, send_key
+from campaigns.xcp.can_master import CanMaster
+from campaigns.xcp.fuzz import FuzzTarget, SimulatedTime
+from campaigns.xcp.packets import Request, error_code, packet, request_seed, send_key
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.xcp.can_transport import XcpCanTransport
 from ecu_runtime.xcp.constants import KEY_LENGTH, Cmd, Err, Resource

@@ -3,7 +3,7 @@
 It keeps what a master knows from the answers it got (connected, which resources it unlocked, the
 write it is assembling, the command whose answer is outstanding, whether it started DAQ) and
 holds the slave to XCP and to the calibration rules with that knowledge only (see
-`campaigns.xcp_fuzz` for the list). Every breach is counted by kind, with the first few
+`campaigns.xcp.fuzz` for the list). Every breach is counted by kind, with the first few
 described; the campaign needs none.
 """
 
@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from campaigns.violations import Violations
-from campaigns.xcp_actions import Action, Complete, Event, Send, Unlock, Wait
-from campaigns.xcp_packets import (
+from campaigns.xcp.actions import Action, Complete, Event, Send, Unlock, Wait
+from campaigns.xcp.packets import (
     LAYOUTS,
     answer_kind,
     error_code,
@@ -43,7 +43,7 @@ from ecu_runtime.xcp.memory import WORKING_PAGE
 from ecu_runtime.xcp.protocol import CAL_PAG_COMMANDS, DAQ_COMMANDS, PAGE_MODE_ECU
 
 if TYPE_CHECKING:
-    from campaigns.xcp_fuzz import FuzzTarget
+    from campaigns.xcp.fuzz import FuzzTarget
 
 ANSWER_TIMEOUT_S = 60.0
 """Longest a deferred answer may take (a gain redesign takes ~0.1 s)."""

@@ -3,8 +3,8 @@
 The slave (`ecu_runtime.xcp.protocol.XcpSlave`) runs over a real calibration service (validation,
 gain design, persistence with fsync, the audit log) in a directory of its own; its seed/key
 back-off runs on a simulated clock that only the master's waits move, so a run is the same for
-the same seed. The episodes of `campaigns.xcp_episodes` are its traffic. After every action the
-judge (`campaigns.xcp_judge`) checks, as a master on the bus would see it:
+the same seed. The episodes of `campaigns.xcp.episodes` are its traffic. After every action the
+judge (`campaigns.xcp.judge`) checks, as a master on the bus would see it:
 
 * no exception escapes ``handle``, ``completions`` or ``on_event``;
 * every packet is answered as XCP prescribes: silence only where the standard wants it (nothing
@@ -17,8 +17,8 @@ judge (`campaigns.xcp_judge`) checks, as a master on the bus would see it:
   calibration was unlocked, exactly as that command said, and only if it was not refused;
 * DTOs are at most 8 bytes with a valid PID, and only come from lists the master started.
 
-``run_campaign`` returns a :class:`campaigns.xcp_judge.FuzzReport`; the first violating input is
-saved as a trace (`campaigns.xcp_actions`), shortened by `minimise`, and `replay` runs a saved
+``run_campaign`` returns a :class:`campaigns.xcp.judge.FuzzReport`; the first violating input is
+saved as a trace (`campaigns.xcp.actions`), shortened by `minimise`, and `replay` runs a saved
 trace on a fresh slave (a regression test is ``assert not replay(load_trace(path)).violations``).
 """
 
@@ -31,9 +31,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from campaigns.xcp_actions import Action, Complete, save_trace
-from campaigns.xcp_episodes import AddressBook, draw_episode
-from campaigns.xcp_judge import FuzzReport, Judge
+from campaigns.xcp.actions import Action, Complete, save_trace
+from campaigns.xcp.episodes import AddressBook, draw_episode
+from campaigns.xcp.judge import FuzzReport, Judge
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.xcp.calibration_service import CalibrationService
