@@ -23,6 +23,15 @@ HOST_SIDE = frozenset({"test_vcan_harness.py"})
 FIGURES = pytest.StashKey[list[str]]()
 
 
+def is_frame_of(msg: can.Message | None, frame_id: int) -> bool:
+    """Whether `msg` is a data frame of `frame_id`. A socket's kernel filter alone does not say so:
+    python-can binds the socket before it installs the filter, so a frame that arrives in between
+    (the ECU sends 50 a second) is received whatever its id, and error frames pass every filter
+    (python-can asks for them). Once such a frame ended the wait for the engine's first frame at
+    once, and the whole timeline of the two-process run was judged from a start 22 s early."""
+    return msg is not None and not msg.is_error_frame and msg.arbitration_id == frame_id
+
+
 def has_vcan0() -> bool:
     return Path("/sys/class/net", CHANNEL).exists()
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.vcan.conftest import CHANNEL
+from tests.vcan.conftest import CHANNEL, is_frame_of
 from tests.vcan.test_hil_two_processes import DBC, SHIPPED_CALIBRATION, start, wait_or_explain
 
 INJECTOR_CMD = DBC.get_message_by_name("INJECTOR_CMD").frame_id
@@ -67,7 +67,7 @@ class Observer:
                 msg = self.bus.recv(timeout=0.05)
             except can.CanError:  # the interface went away under it
                 return
-            if msg is not None:
+            if is_frame_of(msg, INJECTOR_CMD):
                 self.stamps.append(msg.timestamp)
 
     def close(self) -> None:

@@ -35,7 +35,7 @@ import pytest
 from crccheck.crc import Crc8SaeJ1850
 
 from ecu_runtime.cli.main import main as replay_tool  # the user's replay command, not internals
-from tests.vcan.conftest import CHANNEL
+from tests.vcan.conftest import CHANNEL, is_frame_of
 from tests.vcan.test_vcan_can_utils import CandumpLog
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -120,13 +120,15 @@ def start(args: list[str], log: Path) -> subprocess.Popen:
 
 
 def wait_for(frame_id: int, timeout_s: float = START_TIMEOUT_S) -> float:
-    """Wall time at which the next frame of `frame_id` arrives (a kernel-filtered socket)."""
+    """Wall time at which the next frame of `frame_id` arrives (a kernel-filtered socket, each
+    frame checked: `is_frame_of`)."""
     flt = [{"can_id": frame_id, "can_mask": 0x7FF, "extended": False}]
+    deadline = time.monotonic() + timeout_s
     with can.Bus(interface="socketcan", channel=CHANNEL, can_filters=flt) as bus:
-        msg = bus.recv(timeout=timeout_s)
-    if msg is None:
-        raise AssertionError(f"no frame 0x{frame_id:03X} within {timeout_s} s")
-    return time.time()
+        while (left := deadline - time.monotonic()) > 0:
+            if is_frame_of(bus.recv(timeout=left), frame_id):
+                return time.time()
+    raise AssertionError(f"no frame 0x{frame_id:03X} within {timeout_s} s")
 
 
 def wait_or_explain(frame_id: int, *logs: Path) -> float:

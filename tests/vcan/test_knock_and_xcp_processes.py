@@ -34,7 +34,7 @@ from pyxcp.types import XcpResponseError
 
 from ecu_runtime.cli.main import main as ecu_runtime_cli  # the user's a2l command
 from ecu_runtime.xcp.client import pyxcp_config
-from tests.vcan.conftest import CHANNEL
+from tests.vcan.conftest import CHANNEL, is_frame_of
 from tests.vcan.test_hil_two_processes import START_TIMEOUT_S, parse_candump, start, wait_for, wait_or_explain
 from tests.vcan.test_vcan_can_utils import CandumpLog
 
@@ -183,7 +183,10 @@ def wait_for_open_loop(timeout_s: float) -> float:
     with can.Bus(interface="socketcan", channel=CHANNEL, can_filters=flt) as bus:
         while (left := deadline - time.monotonic()) > 0:
             msg = bus.recv(timeout=left)
-            if msg is not None and message.decode(msg.data, decode_choices=False)["Mode"] == OPEN_LOOP:
+            if (
+                is_frame_of(msg, message.frame_id)
+                and message.decode(msg.data, decode_choices=False)["Mode"] == OPEN_LOOP
+            ):
                 return time.time()
     raise AssertionError(f"the restarted ECU did not reach OPEN_LOOP within {timeout_s} s")
 
