@@ -92,7 +92,8 @@ def open_bus(config: BusConfig) -> can.BusABC:
     """Open a python-can bus; on socketcan and lockstep it receives only `config.receive_ids`.
 
     On socketcan python-can installs the filters in the kernel (setsockopt CAN_RAW_FILTER), so
-    frames of other ids never wake the process; the in-process `lockstep` bus applies them the same
+    frames of other ids never wake the process (but for those that arrive between its bind and
+    its setsockopt, on a busy bus: the dispatcher counts them as unknown ids); the in-process `lockstep` bus applies them the same
     way, before `recv` sees a frame. Other interfaces get no filters: python-can would
     filter them in software, and its `recv(timeout=0)` then returns None at the first rejected
     frame even with wanted frames queued behind it (hardbyte/python-can PR #1686), which would
