@@ -91,14 +91,14 @@ def error_classes(msg: can.Message) -> list[str]:
 def open_bus(config: BusConfig) -> can.BusABC:
     """Open a python-can bus; on socketcan and lockstep it receives only `config.receive_ids`.
 
-    On socketcan python-can installs the filters in the kernel (setsockopt CAN_RAW_FILTER), so
-    frames of other ids never wake the process (but for those that arrive between its bind and
-    its setsockopt, on a busy bus: the dispatcher counts them as unknown ids); the in-process `lockstep` bus applies them the same
-    way, before `recv` sees a frame. Other interfaces get no filters: python-can would
-    filter them in software, and its `recv(timeout=0)` then returns None at the first rejected
-    frame even with wanted frames queued behind it (hardbyte/python-can PR #1686), which would
-    break `drain`. There the dispatcher ignores (and counts) the ids it has no monitor for.
-    `virtual` keeps the sender's timestamps, which lockstep simulation relies on.
+    On socketcan python-can installs the filters in the kernel (setsockopt CAN_RAW_FILTER), so frames of
+    other ids never wake the process (but for those that arrive between its bind and its setsockopt, on a
+    busy bus: the dispatcher counts them as unknown ids); the in-process `lockstep` bus applies them the
+    same way, before `recv` sees a frame. Other interfaces get no filters: python-can would filter them in
+    software, and its `recv(timeout=0)` then returns None at the first rejected frame even with wanted
+    frames queued behind it (hardbyte/python-can PR #1686), which would break `drain`. There the
+    dispatcher ignores (and counts) the ids it has no monitor for. `virtual` keeps the sender's
+    timestamps, which lockstep simulation relies on.
 
     A SocketCAN interface that is down is refused too (binding to it succeeds, but nothing would
     pass). Each refusal is a `BusOpenError` with the cause and what to do about it.
