@@ -97,6 +97,11 @@ class ReplayResult:
     """The `sim` metrics against HIL_TRUTH; None without it."""
     runtime_metrics: dict[str, Any]
     comparison: LiveComparison | None
+    live_commands: Columns | None
+    """The logged live ECU's INJECTOR_CMD signals on the replay's time base (at their releases
+    for a latched one), None without them."""
+    live_status: Columns | None
+    """Its ECU_STATUS signals on the replay's time base."""
     live_safe_command: bool
     """The log ends with `ecu-runtime run`'s safe last command, left out of schedule and comparison."""
     loop_wall_s: float
@@ -317,6 +322,7 @@ def _replay(
             metrics = compute_metrics(
                 _select(trace, measured), cal.adaptation.inhibit_after_transition_s, timing.overruns, None
             )
+    live_output = _compare(frames, sent, db, origin, period, schedule.live_commands)
     return ReplayResult(
         origin_s=origin,
         duration_s=duration,
@@ -334,7 +340,9 @@ def _replay(
         truth_dropped=truth.dropped,
         metrics=metrics,
         runtime_metrics=runtime_side_metrics(trace),
-        comparison=_compare(frames, sent, db, origin, period, schedule.live_commands),
+        comparison=None if live_output is None else live_output.comparison,
+        live_commands=None if live_output is None else live_output.commands,
+        live_status=None if live_output is None else live_output.status,
         live_safe_command=safe_command_dropped,
         loop_wall_s=loop_wall,
         live_inputs=live.value if len(frames.ecu["INJECTOR_CMD"]) else "none",
@@ -443,6 +451,13 @@ def _drop_safe_last_command(frames: SortedFrames, db: cantools.database.Database
     return False
 
 
+@dataclass(frozen=True)
+class LiveOutput:
+    comparison: LiveComparison
+    commands: Columns
+    status: Columns
+
+
 def _compare(
     frames: SortedFrames,
     sent: FrameTable,
@@ -450,7 +465,7 @@ def _compare(
     origin: float,
     period: float,
     latched_commands: dict[int, int] | None,
-) -> LiveComparison | None:
+) -> LiveOutput | None:
     """Live and replayed frames decoded alike; a latched live ECU's commands are dated at their
     releases (`latched_commands`: release → row, as `following` read them), which is where the
     replayed ones are, so a command sent late is compared with the replayed one of its own release."""
@@ -468,11 +483,13 @@ def _compare(
     def replay_columns(message: cantools.database.can.Message) -> Columns:
         return decode_columns(message, sent.take(sent.arbitration_id == message.frame_id), origin)
 
-    return compare_live(
+    live_status = decode_columns(status, frames.ecu["ECU_STATUS"], origin)
+    comparison = compare_live(
         live_cmd,
         replay_columns(cmd),
-        decode_columns(status, frames.ecu["ECU_STATUS"], origin),
+        live_status,
         replay_columns(status),
         period,
         status.cycle_time / 1000.0,  # GenMsgCycleTime, ms
     )
+    return LiveOutput(comparison, live_cmd, live_status)
