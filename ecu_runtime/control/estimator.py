@@ -1,7 +1,7 @@
 """Steady-state Kalman estimator of the 3-state exhaust/sensor model, predict/update form.
 
 Eq (3.18) as printed, x̂(k+1) = A x̂(k) + B u(k) + Kf[y(k+1) − C x̂(k)], mixes the prediction with
-the old estimate; the Kf of (3.19) belongs to the standard "current estimator" (NOTES.md):
+the old estimate; the Kf of (3.19) belongs to the standard "current estimator" (docs/paper-notes.md, T1):
 
     predict  x̄(k) = A x̂(k−1) + B u(k−1)
     update   x̂(k) = x̄(k) + Kf (y(k) − C x̄(k))

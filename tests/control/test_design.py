@@ -50,7 +50,7 @@ def test_paper_gains_to_four_decimals():
     tracker = lq_integral_gain(plant, PAPER_Q, 100.0)
     np.testing.assert_array_equal(np.round(tracker.Kx, 4), [0.3426, 0.2944, 1.1345])
     assert round(tracker.Ke, 4) == 0.1526
-    # (3.57) prints 0.6467 for the last entry: a digit swap (NOTES.md).
+    # (3.57) prints 0.6467 for the last entry: a digit swap (docs/paper-notes.md, T2).
     np.testing.assert_array_equal(np.round(kalman.Kf, 4), [4.0543, 3.2287, 0.6476])
 
 
