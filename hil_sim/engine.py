@@ -23,19 +23,19 @@ from typing import NamedTuple
 import can
 
 from hil_sim.codec import SignalReader, SimFrame, TxMessage, load_dbc
-from hil_sim.combustion import (
+from hil_sim.e2e import checksum
+from hil_sim.faults import FaultTimeline
+from hil_sim.knock_frames import DieselCylinder
+from hil_sim.model.combustion import (
     REFERENCE_SPEED_RPM,
     air_mass_flow_g_per_s,
     combustion_efficiency,
     lean_limit_lambda,
 )
-from hil_sim.e2e import checksum
-from hil_sim.faults import FaultTimeline
-from hil_sim.fuel import FuelSchedule, fuel_gain, stoich_afr
-from hil_sim.knock_frames import DieselCylinder
-from hil_sim.lnt import LeanNoxTrap
-from hil_sim.noise import noise_streams
-from hil_sim.profile import OperatingProfile
+from hil_sim.model.fuel import FuelSchedule, fuel_gain, stoich_afr
+from hil_sim.model.lnt import LeanNoxTrap
+from hil_sim.model.noise import noise_streams
+from hil_sim.model.profile import OperatingProfile
 from hil_sim.scenario import Scenario
 
 __all__ = ["TICK_S", "EngineStats", "Truth", "VirtualEngine"]

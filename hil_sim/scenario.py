@@ -19,7 +19,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
 from pydantic_core import ErrorDetails, PydanticCustomError
 
-from hil_sim.fuel import two_phase_fit
+from hil_sim.model.transitions import two_phase_fit
 
 __all__ = [
     "Ageing",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil_sim.combustion import air_mass_flow_g_per_s, combustion_efficiency, lean_limit_lambda
+from hil_sim.model.combustion import air_mass_flow_g_per_s, combustion_efficiency, lean_limit_lambda
 from tests.hil_sim.conftest import Rig, pulse_for_lambda, steady
 
 

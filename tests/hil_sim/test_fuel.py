@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hil_sim import load_scenario
-from hil_sim.fuel import FuelSchedule, fuel_gain, stoich_afr
+from hil_sim.model.fuel import FuelSchedule, fuel_gain, stoich_afr
 from hil_sim.scenario import SlowFastSlowSegment, StepSegment, TwoPhaseSegment
 from tests.hil_sim.conftest import Rig
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil_sim.lnt import LeanNoxTrap
+from hil_sim.model.lnt import LeanNoxTrap
 from hil_sim.scenario import LntSection
 from tests.hil_sim.conftest import DB, Rig, steady
 

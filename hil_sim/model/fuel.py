@@ -21,12 +21,10 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
-from scipy.special import gammaincinv
-
-if TYPE_CHECKING:
-    from hil_sim.scenario import FuelSegment, SlowFastSlowSegment, TwoPhaseSegment
+from hil_sim.model.transitions import complete_at, gamma_cdf, two_phase_fit
+from hil_sim.scenario import FuelSegment, SlowFastSlowSegment, TwoPhaseSegment
 
 __all__ = [
     "E85_ETHANOL_PERCENT",
@@ -34,16 +32,13 @@ __all__ = [
     "STOICH_AFR_GASOLINE",
     "FuelSchedule",
     "fuel_gain",
-    "gamma_cdf",
     "stoich_afr",
     "transition_curve",
-    "two_phase_fit",
 ]
 
 STOICH_AFR_GASOLINE = 14.6  # σ_DS, Table 3-1
 STOICH_AFR_E85 = 9.7  # σ_BD, Table 3-1
 E85_ETHANOL_PERCENT = 85.0
-COMPLETE = 0.99  # a transition's duration is the time to 99 % of its change
 _FAST_STAGES = 2
 
 
@@ -59,42 +54,6 @@ def fuel_gain(ethanol_percent: float) -> float:
     return stoich_afr(ethanol_percent) / STOICH_AFR_GASOLINE
 
 
-def gamma_cdf(stages: int, x: float) -> float:
-    """Step response of ``stages`` equal first-order volumes in series at normalised time x."""
-    if x <= 0.0:
-        return 0.0
-    term = total = 1.0
-    for k in range(1, stages):
-        term *= x / k
-        total += term
-    return 1.0 - math.exp(-x) * total
-
-
-def _complete_at(stages: int) -> float:
-    """Normalised time at which ``stages`` volumes have passed COMPLETE of a step."""
-    return float(gammaincinv(stages, COMPLETE))
-
-
-def two_phase_fit(fast_fraction: float, fast_duration_s: float, duration_s: float) -> tuple[float, float]:
-    """Share of the fast path and the washout time constant (s) that meet the segment's timings.
-
-    Solves  p·F₂(T_f) + (1-p)(1 - e^(-T_f/τ)) = fast_fraction  and  (1-p)·e^(-D/τ) = 1 - COMPLETE
-    by fixed-point iteration on τ; raises ValueError when no share in (0, 1) fits.
-    """
-    tau = duration_s / math.log((1.0 - fast_fraction) / (1.0 - COMPLETE))
-    share = 0.0
-    for _ in range(100):
-        slow_at_fast = 1.0 - math.exp(-fast_duration_s / tau)
-        share = (fast_fraction - slow_at_fast) / (COMPLETE - slow_at_fast)  # fast path: COMPLETE at T_f
-        if not 0.0 < share < COMPLETE:
-            raise ValueError(
-                f"a slow washout reaching 99 % at {duration_s} s already passes {slow_at_fast:.3f} of the "
-                f"change at {fast_duration_s} s; the fast fraction must lie above that"
-            )
-        tau = duration_s / math.log((1.0 - share) / (1.0 - COMPLETE))
-    return share, tau
-
-
 class _Curve(Protocol):
     def __call__(self, elapsed_s: float) -> float:
         """Fraction of the segment's change done ``elapsed_s`` after its start."""
@@ -106,13 +65,13 @@ def _step(elapsed_s: float) -> float:
 
 
 def _slow_fast_slow(segment: SlowFastSlowSegment) -> _Curve:
-    stages, scale = segment.stages, segment.duration_s / _complete_at(segment.stages)
+    stages, scale = segment.stages, segment.duration_s / complete_at(segment.stages)
     return lambda elapsed_s: min(gamma_cdf(stages, elapsed_s / scale), 1.0)
 
 
 def _two_phase(segment: TwoPhaseSegment) -> _Curve:
     share, tau = two_phase_fit(segment.fast_fraction, segment.fast_duration_s, segment.duration_s)
-    fast_scale = segment.fast_duration_s / _complete_at(_FAST_STAGES)
+    fast_scale = segment.fast_duration_s / complete_at(_FAST_STAGES)
     return lambda elapsed_s: (
         share * gamma_cdf(_FAST_STAGES, elapsed_s / fast_scale)
         + (1.0 - share) * (1.0 - math.exp(-elapsed_s / tau))
