@@ -10,6 +10,7 @@ import importlib.util
 COMPILED_MODULES = (
     "ecu_runtime.can.codec",
     "ecu_runtime.can.e2e",
+    "ecu_runtime.can.layout",
     "ecu_runtime.can.validity",
     "ecu_runtime.control.adaptation",
     "ecu_runtime.control.afr_controller",

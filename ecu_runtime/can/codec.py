@@ -13,27 +13,12 @@ from typing import Any
 import can
 from cantools.database.can import Message, Signal
 from cantools.database.namedsignalvalue import NamedSignalValue
-from cantools.database.utils import create_encode_decode_formats
 from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import COUNTER_MODULO, e2e_checksum
-
-SNA = "SNA"
-CHECKSUM = "Checksum"
-COUNTER = "Counter"
-E2E_SIGNALS = (CHECKSUM, COUNTER)
-COUNTER_START = 8
-"""The contract's E2E layout: Checksum in byte 0, Counter from bit 8 (4 bits)."""
-
-
-def sna_raw(signal: Signal) -> int | None:
-    """The raw code named SNA in the signal's value table, if it has one."""
-    for raw, name in (signal.choices or {}).items():
-        if str(name) == SNA:
-            return int(raw)
-    return None
+from ecu_runtime.can.layout import COUNTER_START, SNA, MessageLayout, SignalLayout
 
 
 def is_sna(value: object) -> bool:
@@ -45,51 +30,6 @@ def decode(message: Message, data: bytes | bytearray) -> dict[str, Any]:
     decoded = message.decode(bytes(data), decode_choices=True, scaling=True)
     assert isinstance(decoded, dict)  # a frame's payload decodes to a dict (container messages aside)
     return decoded
-
-
-def raw_decoder(
-    message: Message, names: Sequence[str] | None = None
-) -> Callable[[bytes | bytearray], dict[str, int]]:
-    """Raw (unscaled) values of a full-length frame (of ``names`` only, if given), for hot paths.
-
-    Equal to ``message.decode(data, decode_choices=False, scaling=False)`` (the tests compare them
-    over every message) but without its per-signal rebuild of the dict: it unpacks with the bit
-    layout cantools compiles from the DBC signals, in one call, because every signal of the
-    contract is Intel (cantools unpacks those from the reversed payload). The caller checks the
-    length first.
-    """
-    if message.is_multiplexed():
-        raise ContractError(f"{message.name}: the receive path does not take multiplexed messages")
-    signals = message.signals if names is None else [message.get_signal_by_name(n) for n in names]
-    if any(signal.byte_order != "little_endian" for signal in signals):
-        raise ContractError(f"{message.name}: the receive path expects Intel (little-endian) signals only")
-    unpack = create_encode_decode_formats(signals, message.length).little_endian.unpack
-
-    def decode_raw(data: bytes | bytearray) -> dict[str, int]:
-        return unpack(data[::-1])
-
-    return decode_raw
-
-
-def physical_decoder(
-    message: Message, names: Sequence[str]
-) -> Callable[[bytes | bytearray], dict[str, float]]:
-    """Physical values of ``names`` (raw · scale + offset; NaN for a raw SNA code), via `raw_decoder`."""
-    decode_raw = raw_decoder(message, names)
-    conversions = [
-        (name, sig.scale, sig.offset, sna_raw(sig))
-        for name in names
-        if (sig := message.get_signal_by_name(name))
-    ]
-
-    def decode(data: bytes | bytearray) -> dict[str, float]:
-        raw = decode_raw(data)
-        return {
-            name: math.nan if raw[name] == sna else raw[name] * scale + offset
-            for name, scale, offset, sna in conversions
-        }
-
-    return decode
 
 
 def int16_block(message: Message, names: Sequence[str]) -> tuple[int, int]:
@@ -107,17 +47,6 @@ def int16_block(message: Message, names: Sequence[str]) -> tuple[int, int]:
     return first // 8, len(signals)
 
 
-def require_e2e_layout(message: Message) -> None:
-    """The contract's E2E layout: Checksum at bit 0 (8 bits), Counter at bit 8 (4 bits)."""
-    for name, start, length in ((CHECKSUM, 0, 8), (COUNTER, COUNTER_START, 4)):
-        try:
-            sig = message.get_signal_by_name(name)
-        except KeyError:
-            raise ContractError(f"{message.name}: no {name} signal") from None
-        if (sig.start, sig.length, sig.byte_order) != (start, length, "little_endian"):
-            raise ContractError(f"{message.name}.{name}: expected start bit {start}, length {length}, Intel")
-
-
 def _require_raw_codes_fit(message: str, signal: Signal, lo: float, hi: float) -> None:
     """The raw codes of the DBC range's ends and of the value table lie in the signal's field."""
     if signal.is_signed:
@@ -132,20 +61,21 @@ def _require_raw_codes_fit(message: str, signal: Signal, lo: float, hi: float) -
 
 @mypyc_attr(serializable=True)
 class _TxField:
-    """What encoding one signal needs, as typed attributes (read unboxed on the compiled path)."""
+    """What encoding one signal needs, from its layout, as typed attributes of its own (read
+    unboxed on the compiled path, one lookup each)."""
 
     __slots__ = ("choice_to_number", "hi", "lo", "mask", "name", "offset", "scale", "sna", "start")
 
-    def __init__(self, signal: Signal, lo: float, hi: float) -> None:
-        self.name: str = signal.name
-        self.lo = lo
-        self.hi = hi
-        self.sna = sna_raw(signal)
-        self.offset = float(signal.offset)
-        self.scale = float(signal.scale)
-        self.choice_to_number: Callable[[str], int] = signal.conversion.choice_to_number
-        self.start: int = signal.start
-        self.mask = (1 << signal.length) - 1
+    def __init__(self, field: SignalLayout, choice_to_number: Callable[[str], int]) -> None:
+        self.name = field.name
+        self.lo = field.minimum
+        self.hi = field.maximum
+        self.sna = field.sna
+        self.offset = field.offset
+        self.scale = field.scale
+        self.choice_to_number = choice_to_number
+        self.start = field.start
+        self.mask = field.mask
 
 
 @mypyc_attr(serializable=True)
@@ -163,28 +93,21 @@ class TxMessage:
     """
 
     def __init__(self, message: Message) -> None:
-        require_e2e_layout(message)
-        if message.is_multiplexed() or any(s.byte_order != "little_endian" for s in message.signals):
-            raise ContractError(f"{message.name}: the send path takes plain Intel messages only")
-        if any(s.is_float for s in message.signals):
-            raise ContractError(f"{message.name}: the send path takes integer signals only")
+        if message.is_multiplexed():
+            raise ContractError(f"{message.name}: the send path takes plain (not multiplexed) messages only")
+        layout = MessageLayout(message)
         self.message = message
         self.frame_id: int = message.frame_id
         self.is_fd: bool = message.is_fd
         self.counter = 0
-        self._length = message.length
-        self._limits: dict[str, tuple[float, float]] = {
-            s.name: (
-                float(s.minimum) if s.minimum is not None else -math.inf,
-                float(s.maximum) if s.maximum is not None else math.inf,
-            )
-            for s in message.signals
-            if s.name not in E2E_SIGNALS
-        }
-        fields = [s for s in message.signals if s.name not in E2E_SIGNALS]
-        for s in fields:
+        self._length = layout.length
+        self._limits: dict[str, tuple[float, float]] = {f.name: (f.minimum, f.maximum) for f in layout.fields}
+        signals = [message.get_signal_by_name(f.name) for f in layout.fields]
+        for s in signals:
             _require_raw_codes_fit(message.name, s, *self._limits[s.name])
-        self._fields = [_TxField(s, *self._limits[s.name]) for s in fields]
+        self._fields = [
+            _TxField(f, s.conversion.choice_to_number) for f, s in zip(layout.fields, signals, strict=True)
+        ]
 
     def encode(self, values: Mapping[str, float | str]) -> bytes:
         """Payload with Checksum and Counter; every non-E2E signal must be given (KeyError otherwise).

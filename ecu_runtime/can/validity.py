@@ -15,33 +15,17 @@ that falls silent but for a stray bad frame must not keep the last good value al
 from __future__ import annotations
 
 import dataclasses
-import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Final
 
 import can
-from cantools.database.can import Message, Signal
+from cantools.database.can import Message
 from mypy_extensions import mypyc_attr
 
-from ecu_runtime.can.codec import E2E_SIGNALS, require_e2e_layout, sna_raw
 from ecu_runtime.can.contract import ContractError, cycle_time_s
-from ecu_runtime.can.e2e import CounterCheck, CounterResult, e2e_checksum
-
-_FROM_BYTES: Final = int.from_bytes
-"""Bound once: compiled code would look the method up on `int` for every frame."""
-
-
-class Reason(enum.Enum):
-    OK = "ok"
-    NEVER_RECEIVED = "never received"
-    TIMEOUT = "timeout"
-    CHECKSUM = "checksum"
-    STALE_COUNTER = "stale counter"
-    MALFORMED = "malformed"
-    OUT_OF_RANGE = "out of range"
-    SNA = "signal not available"
-    SENSOR_STATE = "sensor state"
+from ecu_runtime.can.e2e import CounterCheck
+from ecu_runtime.can.layout import MessageLayout, Reason, SignalLayout
 
 
 @mypyc_attr(serializable=True)
@@ -90,31 +74,21 @@ class _Track:
 
     __slots__ = (
         "bad_streak",
+        "field",
         "good_streak",
         "hi",
         "last_bad",
         "last_good_s",
         "lo",
-        "mask",
-        "name",
-        "offset",
         "reason",
-        "scale",
-        "sna_raw",
-        "start",
         "valid",
         "value",
     )
 
-    def __init__(self, signal: Signal, bounds: tuple[float, float], sna: int | None) -> None:
-        self.name = signal.name
-        self.start = signal.start
-        """The raw code is (payload as a little-endian integer >> start) & mask: Intel unsigned."""
-        self.mask = (1 << signal.length) - 1
-        self.scale = float(signal.scale)
-        self.offset = float(signal.offset)
+    def __init__(self, field: SignalLayout, bounds: tuple[float, float]) -> None:
+        self.field = field
+        """Where the signal's raw code lies in the payload, its scale, offset and SNA code."""
         self.lo, self.hi = bounds
-        self.sna_raw = sna
         self.value: float | None = None
         self.valid = False
         self.reason = Reason.NEVER_RECEIVED
@@ -167,23 +141,24 @@ class RxMessageMonitor:
         state_signal: str | None = None,
         state_ok: str = "OK",
     ) -> None:
-        require_e2e_layout(message)
         self.message = message
+        self.layout = MessageLayout(message)
         self.config = config
         self.frame_id: int = message.frame_id
         self.cycle_s = cycle_time_s(message)
         self.timeout_s = config.timeout_cycles * self.cycle_s
         plausible = dict(plausible or {})
         self._tracks: dict[str, _Track] = {}
-        for sig in message.signals:
-            if sig.name in E2E_SIGNALS:
-                continue
-            lo, hi = plausible.pop(sig.name, (sig.minimum, sig.maximum))
-            if lo is None or hi is None:
-                raise ValueError(f"{message.name}.{sig.name}: no plausible range (DBC min/max or given)")
-            if sig.byte_order != "little_endian" or sig.is_signed or sig.is_float:
-                raise ContractError(f"{message.name}.{sig.name}: RX takes unsigned Intel signals only")
-            self._tracks[sig.name] = _Track(sig, (lo, hi), sna_raw(sig))
+        for field in self.layout.fields:
+            if field.name in plausible:
+                lo, hi = plausible.pop(field.name)
+            elif math.isfinite(field.minimum) and math.isfinite(field.maximum):
+                lo, hi = field.minimum, field.maximum
+            else:
+                raise ValueError(f"{message.name}.{field.name}: no plausible range (DBC min/max or given)")
+            if field.is_signed:
+                raise ContractError(f"{message.name}.{field.name}: RX takes unsigned Intel signals only")
+            self._tracks[field.name] = _Track(field, (lo, hi))
         if plausible:
             raise ValueError(f"{message.name}: plausible ranges for unknown signals {sorted(plausible)}")
         self._state: _Track | None = None
@@ -198,7 +173,6 @@ class RxMessageMonitor:
                 raise ValueError(f"{message.name}.{state_signal}: no value {state_ok!r} in its value table")
             self._state_ok_raw = int(ok[0])
         self._track_list = tuple(self._tracks.values())
-        self._length = message.length
         self._counter = CounterCheck()
         self._counters = RxCounters()
         self._last_accepted_s: float | None = None
@@ -231,22 +205,21 @@ class RxMessageMonitor:
         """
         counters = self._counters
         counters.frames += 1
-        if len(data) != self._length:
-            counters.malformed += 1
-            return self._drop(Reason.MALFORMED)
-        if data[0] != e2e_checksum(self.frame_id, data):
-            counters.checksum_errors += 1
-            return self._drop(Reason.CHECKSUM)
-        result = self._counter.update(data[1] & 0x0F)
-        if result is CounterResult.REPEATED:
-            counters.stale += 1
-            return self._drop(Reason.STALE_COUNTER)
+        dropped = self.layout.e2e_check(data, self._counter)
+        if dropped is not None:
+            if dropped is Reason.MALFORMED:
+                counters.malformed += 1
+            elif dropped is Reason.CHECKSUM:
+                counters.checksum_errors += 1
+            else:
+                counters.stale += 1
+            return self._drop(dropped)
         counters.lost += self._counter.lost
         counters.accepted += 1
         self._last_accepted_s = t_s
         self._timed_out = False
         self._drop_reason = None
-        self._take(_FROM_BYTES(data, "little"), t_s)
+        self._take(MessageLayout.payload(data), t_s)
         return True
 
     def poll(self, t_s: float) -> None:
@@ -279,22 +252,23 @@ class RxMessageMonitor:
         return False
 
     def _take(self, payload: int, t_s: float) -> None:
-        """Each signal's raw code from the payload read as one little-endian integer (the layout
-        of every contract RX message, checked at construction)."""
+        """Each signal's raw code from the payload read as one little-endian integer, as its
+        layout places it."""
         counters = self._counters
         good_needed, bad_needed = self._good_needed, self._bad_needed
         state = self._state
-        state_bad = state is not None and (payload >> state.start) & state.mask != self._state_ok_raw
+        state_bad = state is not None and state.field.raw(payload) != self._state_ok_raw
         for track in self._track_list:
             if state_bad and track is not state:
                 track.invalidate(Reason.SENSOR_STATE)
                 continue
-            raw = (payload >> track.start) & track.mask
-            if raw == track.sna_raw:
+            field = track.field
+            raw = field.raw(payload)
+            if raw == field.sna:
                 counters.sna += 1
                 track.bad(Reason.SNA, bad_needed)
                 continue
-            value = raw * track.scale + track.offset
+            value = raw * field.scale + field.offset
             if track.lo <= value <= track.hi:
                 track.good(value, t_s, good_needed)
             else:

@@ -6,16 +6,19 @@ a window is processed the moment its last frame arrives or it is declared lost. 
 an ECU_KNOCK: the result, or KnockValid = 0 for a lost or invalid window and for cycles whose
 CRANK_SYNC never arrived (known from the counter jump; at most ``MAX_SKIPPED_REPORTED`` per jump,
 so a long outage costs bounded work). Samples are read as one int16 view whose layout is checked
-against the DBC at start (`int16_block`); the headers are decoded with cantools' compiled layout.
+against the DBC at start (`int16_block`); the headers are decoded, and every frame checked, by the
+message's layout (`ecu_runtime.can.layout`).
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 import cantools
@@ -23,10 +26,12 @@ import numpy as np
 
 from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.can.bus import Transmit
-from ecu_runtime.can.codec import TxMessage, int16_block, physical_decoder, require_e2e_layout
-from ecu_runtime.can.e2e import CounterCheck, CounterResult, checksum_ok
+from ecu_runtime.can.codec import TxMessage, int16_block
+from ecu_runtime.can.e2e import CounterCheck
+from ecu_runtime.can.layout import MessageLayout, Reason, physical_values
 from ecu_runtime.knock import KnockDetector, KnockResult, KnockWindow, OperatingPoint, WindowAssembler
-from ecu_runtime.runtime.timing import LatencyHistogram
+from ecu_runtime.knock.blend import BlendSmoother
+from ecu_runtime.runtime.timing import HistogramState, LatencyHistogram
 
 SYNC_FIELDS = ("CycleCounter", "WindowStart", "EngineSpeed", "SampleRate", "SampleCount")
 HEADER_FIELDS = ("CycleCounter", "FrameIndex", "SamplesInFrame", "SampleScale")
@@ -49,28 +54,39 @@ class KnockCounters:
 
 
 class _E2eGate:
-    """The contract's checks for one event message: exact length, CRC, counter (repeat = stale)."""
+    """One event message's layout, its E2E check (length, CRC, counter: repeat = stale) on this
+    message's own alive counter, counted."""
 
     def __init__(self, message: cantools.database.can.Message, counters: KnockCounters) -> None:
-        require_e2e_layout(message)
-        self.frame_id = message.frame_id
-        self.length = message.length
+        self.layout = MessageLayout(message)
         self.counter = CounterCheck()
         self.counters = counters
 
     def passes(self, data: bytes) -> bool:
         c = self.counters
-        if len(data) != self.length:
+        dropped = self.layout.e2e_check(data, self.counter)
+        if dropped is None:
+            c.lost_frames += self.counter.lost
+            return True
+        if dropped is Reason.MALFORMED:
             c.malformed += 1
-            return False
-        if not checksum_ok(self.frame_id, data):
+        elif dropped is Reason.CHECKSUM:
             c.checksum_errors += 1
-            return False
-        if self.counter.update(data[1] & 0x0F) is CounterResult.REPEATED:
+        else:
             c.stale += 1
-            return False
-        c.lost_frames += self.counter.lost
-        return True
+        return False
+
+
+KnockRunning = tuple[KnockCounters, _E2eGate, _E2eGate, WindowAssembler, BlendSmoother]
+
+
+class KnockTaskState(NamedTuple):
+    running: KnockRunning
+    """Copies of the counters, both E2E gates, the window assembler and the blend smoothing."""
+    last_cycle: int | None
+    last_result: KnockResult | None
+    processing: HistogramState
+    tx_counter: int
 
 
 class KnockTask:
@@ -90,8 +106,8 @@ class KnockTask:
         self._sync_gate = _E2eGate(sync, self.counters)
         self._samples_gate = _E2eGate(samples, self.counters)
         self.frame_ids: tuple[int, ...] = (sync.frame_id, samples.frame_id)
-        self._decode_sync = physical_decoder(sync, SYNC_FIELDS)
-        self._decode_header = physical_decoder(samples, HEADER_FIELDS)
+        self._sync_fields = self._sync_gate.layout.select(SYNC_FIELDS)
+        self._header_fields = self._samples_gate.layout.select(HEADER_FIELDS)
         names = [
             s.name for s in sorted(samples.signals, key=lambda s: s.start) if SAMPLE_SIGNAL.fullmatch(s.name)
         ]
@@ -112,6 +128,28 @@ class KnockTask:
         """Wall time from a window's last frame to its ECU_KNOCK being sent."""
         self.last_result: KnockResult | None = None
 
+    def state(self) -> KnockTaskState:
+        """Its running state, copied, for `restore`: a replay's checkpoint (`replay.following`).
+        The detector's filter and maps are settings; of it only the blend smoothing runs on."""
+        return KnockTaskState(
+            copy.deepcopy(self._running()),
+            self._last_cycle,
+            self.last_result,
+            self.processing.state(),
+            self._tx.counter,
+        )
+
+    def restore(self, state: KnockTaskState) -> None:
+        running = copy.deepcopy(state.running)
+        self.counters, self._sync_gate, self._samples_gate, self.assembler, self.detector.smoother = running
+        self._last_cycle, self.last_result = state.last_cycle, state.last_result
+        self.processing.restore(state.processing)
+        self._tx.counter = state.tx_counter
+
+    def _running(self) -> KnockRunning:
+        """Copied together, so that the gates still count into the counters."""
+        return self.counters, self._sync_gate, self._samples_gate, self.assembler, self.detector.smoother
+
     def on_frame(self, msg: can.Message, now_s: float) -> None:
         data = bytes(msg.data)
         if msg.arbitration_id == self.frame_ids[0]:
@@ -124,7 +162,7 @@ class KnockTask:
         if not self._sync_gate.passes(data):
             return
         started = self._stopwatch()
-        h = self._decode_sync(data)
+        h = physical_values(self._sync_fields, data)
         cycle = int(h["CycleCounter"])
         self._report_skipped(cycle, now_s)
         ended = self.assembler.on_sync(
@@ -138,7 +176,7 @@ class KnockTask:
         if not self._samples_gate.passes(data):
             return
         started = self._stopwatch()
-        h = self._decode_header(data)
+        h = physical_values(self._header_fields, data)
         count = int(h["SamplesInFrame"])
         # More samples than a frame holds (a value beyond the DBC's range): none, a bad frame.
         raw = (

@@ -8,7 +8,7 @@ import random
 import cantools
 import pytest
 
-from ecu_runtime.can.codec import TxMessage, decode, is_sna, raw_decoder
+from ecu_runtime.can.codec import TxMessage, decode, is_sna
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import checksum_ok, counter_of
 
@@ -95,20 +95,6 @@ def test_message_without_e2e_is_a_contract_error() -> None:
     )
     with pytest.raises(ContractError, match="no Checksum"):
         TxMessage(bare)
-
-
-def test_raw_decoder_equals_cantools_raw_decode_on_every_message(db: cantools.database.Database) -> None:
-    rng = random.Random(7)
-    for message in (m for m in db.messages if not m.is_multiplexed()):
-        decode_raw = raw_decoder(message)
-        for _ in range(100):
-            data = bytearray(rng.randbytes(message.length))
-            assert decode_raw(data) == message.decode(bytes(data), decode_choices=False, scaling=False)
-
-
-def test_raw_decoder_refuses_a_multiplexed_message(db: cantools.database.Database) -> None:
-    with pytest.raises(ContractError, match="multiplexed"):
-        raw_decoder(db.get_message_by_name("HIL_TRUTH"))
 
 
 def test_encode_equals_cantools_encode_on_every_message_it_can_send(db: cantools.database.Database) -> None:

@@ -8,10 +8,11 @@ from collections.abc import Mapping
 import cantools
 import pytest
 
-from ecu_runtime.can.codec import TxMessage, sna_raw
+from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import protect
-from ecu_runtime.can.validity import Reason, RxMessageMonitor, ValidityConfig
+from ecu_runtime.can.layout import Reason, sna_raw
+from ecu_runtime.can.validity import RxMessageMonitor, ValidityConfig
 
 CYCLE_S = 0.010
 LAMBDA_OK = {"SensorState": "OK", "Lambda": 1.0}

@@ -11,9 +11,10 @@ import cantools
 import pytest
 from cantools.database.can import Message, Signal
 
-from ecu_runtime.can.codec import TxMessage, decode, is_sna, sna_raw
+from ecu_runtime.can.codec import TxMessage, decode, is_sna
 from ecu_runtime.can.contract import DEFAULT_DBC, ContractError, load_contract
 from ecu_runtime.can.e2e import checksum_ok, counter_of
+from ecu_runtime.can.layout import sna_raw
 
 CONTRACT_IDS = {
     "ENGINE_SPEED": 0x0C0,
