@@ -10,10 +10,10 @@ and left out. A frame on one of the ECU's ids that fails E2E (length, checksum, 
 continues neither the frame before it nor the one after) is not the live ECU's: another node sent
 it, or it was damaged, so it is counted and never taken as a live command.
 
-`decode_columns` turns many frames of one message into numpy columns with the DBC's signal
-layout (Intel unsigned signals of an 8-byte frame, which is what those messages use; of a
-multiplexed message one page at a time); frames that fail length or checksum are dropped, SNA
-codes become NaN.
+`decode_columns` turns many frames of one message into numpy columns with the message's layout
+(`ecu_runtime.can.layout`, the one the receive path decodes with; 8-byte messages, which is what
+those messages are; of a multiplexed message one page at a time); frames that fail length or
+checksum are dropped, SNA codes become NaN.
 """
 
 from __future__ import annotations
@@ -23,11 +23,12 @@ from dataclasses import dataclass, field
 
 import cantools
 import numpy as np
-from cantools.database.can import Message, Signal
+from cantools.database.can import Message
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.codec import E2E_SIGNALS, sna_raw
-from ecu_runtime.can.e2e import COUNTER_MODULO, CRC_INIT, CRC_TABLE, CRC_XOROUT
+from ecu_runtime.can.columns import checksums_ok, counters, physical_column, raw_column, words
+from ecu_runtime.can.e2e import COUNTER_MODULO
+from ecu_runtime.can.layout import MessageLayout
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.runtime.app import receive_ids
 
@@ -95,18 +96,19 @@ def e2e_intact(message: Message, frames: FrameTable) -> np.ndarray:
     checksum by chance (1 in 256 for a random payload) is so still refused 15 times in 16, and a
     lone gap in the sender's frames (a send that failed) costs no frame."""
     intact = np.zeros(len(frames), dtype=bool)
-    rows, payload = frames.payloads_of_length(message.length)
-    rows = rows[checksums_ok(message.frame_id, payload)]
-    counters = frames.head[rows, 1].astype(np.int64) & (COUNTER_MODULO - 1)
+    layout = MessageLayout(message)
+    rows, payload = frames.payloads_of_length(layout.length)
+    good = checksums_ok(layout, payload)
+    rows, counter = rows[good], counters(payload[good])
     if len(rows) >= 3:
-        bridged = (counters[2:] - counters[:-2]) % COUNTER_MODULO == 1
-        continues = (counters[1:-1] - counters[:-2]) % COUNTER_MODULO == 1
+        bridged = (counter[2:] - counter[:-2]) % COUNTER_MODULO == 1
+        continues = (counter[1:-1] - counter[:-2]) % COUNTER_MODULO == 1
         inserted = np.concatenate(([False], bridged & ~continues, [False]))
-        rows, counters = rows[~inserted], counters[~inserted]
+        rows, counter = rows[~inserted], counter[~inserted]
     if len(rows) <= 1:
         intact[rows] = True
         return intact
-    follows = (np.diff(counters) % COUNTER_MODULO) == 1
+    follows = (np.diff(counter) % COUNTER_MODULO) == 1
     intact[rows] = np.concatenate(([False], follows)) | np.concatenate((follows, [False]))
     return intact
 
@@ -126,47 +128,20 @@ def decode_columns(
 
     Of a multiplexed message only the frames of multiplexer value `page` and its signals.
     """
-    if message.length != 8:
-        raise ValueError(f"{message.name}: column decoding needs an 8-byte message, not {message.length}")
+    layout = MessageLayout(message)
+    if layout.length != 8:
+        raise ValueError(f"{message.name}: column decoding needs an 8-byte message, not {layout.length}")
     rows, payload = frames.payloads_of_length(8)
-    good = checksums_ok(message.frame_id, payload)
+    good = checksums_ok(layout, payload)
     t = frames.timestamp[rows][good] - time_offset_s
-    words = np.ascontiguousarray(payload[good]).view("<u8").ravel()
-    signals = [s for s in message.signals if s.name not in E2E_SIGNALS]
-    for signal in signals:
-        if signal.byte_order != "little_endian" or signal.is_signed or signal.is_float:
-            raise ValueError(f"{message.name}.{signal.name}: only Intel unsigned signals are decoded here")
-    multiplexers = [s for s in signals if s.is_multiplexer]
-    if multiplexers:
-        on_page = _raw(words, multiplexers[0]) == page
-        t, words = t[on_page], words[on_page]
-        signals = [s for s in signals if s.multiplexer_ids is None or page in s.multiplexer_ids]
-    values = {}
-    for signal in signals:
-        raw = _raw(words, signal)
-        value = raw.astype(float) * signal.scale + signal.offset
-        sna = sna_raw(signal)
-        if sna is not None:
-            value[raw == sna] = np.nan
-        values[signal.name] = value
+    word = words(payload[good])
+    fields = layout.fields
+    if layout.multiplexer is not None:
+        on_page = raw_column(layout.multiplexer, word) == page
+        t, word = t[on_page], word[on_page]
+        fields = tuple(f for f in fields if f.multiplexer_ids is None or page in f.multiplexer_ids)
+    values = {field.name: physical_column(field, word) for field in fields}
     return Columns(t, values, len(frames) - int(good.sum()))
-
-
-def _raw(words: np.ndarray, signal: Signal) -> np.ndarray:
-    return (words >> np.uint64(signal.start)) & np.uint64((1 << signal.length) - 1)
-
-
-_CRC_TABLE = np.frombuffer(CRC_TABLE, dtype=np.uint8)
-
-
-def checksums_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
-    """Per row of an (n, length) uint8 array: whether byte 0 is the E2E checksum of the rest
-    (`e2e.checksum_ok`: CRC-8 SAE J1850, init and xorout 0xFF, over bytes 1.. and the id's low
-    byte), computed for all rows at once with the CRC's byte table."""
-    crc = np.full(len(payloads), CRC_INIT, dtype=np.uint8)
-    for column in (*payloads[:, 1:].T, np.full(len(payloads), frame_id & 0xFF, dtype=np.uint8)):
-        crc = _CRC_TABLE[crc ^ column]
-    return (crc ^ CRC_XOROUT) == payloads[:, 0]
 
 
 def sample_at(columns: Columns, name: str, t: np.ndarray) -> np.ndarray:

@@ -8,9 +8,9 @@ import pytest
 
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
-from ecu_runtime.can.e2e import checksum_ok, protect
+from ecu_runtime.can.e2e import protect
 from ecu_runtime.replay.frame_table import FrameTable
-from ecu_runtime.replay.frames import checksums_ok, decode_columns, ecu_messages, sample_at, sort_frames
+from ecu_runtime.replay.frames import decode_columns, ecu_messages, sample_at, sort_frames
 
 DB = load_contract()
 
@@ -178,15 +178,3 @@ def test_sample_at_holds_the_latest_value_and_is_nan_before_the_first():
     columns = decode_columns(message, FrameTable.from_messages(frames))
     held = sample_at(columns, "Mode", np.array([-0.01, 0.0, 0.05, 0.1, 0.2]))
     np.testing.assert_array_equal(held, [np.nan, 1.0, 1.0, 2.0, 2.0])
-
-
-def test_checksums_of_many_frames_at_once_equal_the_per_frame_check():
-    rng = np.random.default_rng(7)
-    payloads = rng.integers(0, 256, (4000, 8)).astype(np.uint8)
-    for row in payloads[::2]:
-        data = bytearray(row.tobytes())
-        protect(0xC1, data, int(row[1]) & 0x0F)
-        row[:] = np.frombuffer(bytes(data), dtype=np.uint8)
-    expected = [checksum_ok(0xC1, row.tobytes()) for row in payloads]
-    assert checksums_ok(0xC1, payloads).tolist() == expected
-    assert sum(expected) >= 2000
