@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import cantools
 
+from ecu_runtime.can.layout import MessageLayout
 from ecu_runtime.runtime.afr_task import AfrStatus, AfrTask
 from ecu_runtime.runtime.knock_task import KnockTask
 from ecu_runtime.runtime.modes import Mode
@@ -109,8 +110,9 @@ class MeasurementRegistry:
 
 
 def _signal_range(db: cantools.database.Database, message: str, signal: str) -> tuple[float, float]:
-    s = db.get_message_by_name(message).get_signal_by_name(signal)
-    return float(s.minimum), float(s.maximum)
+    """The DBC range of the signal as its message's layout holds it (the receive path's)."""
+    field = MessageLayout(db.get_message_by_name(message)).signal(signal)
+    return field.minimum, field.maximum
 
 
 def add_afr_measurements(
