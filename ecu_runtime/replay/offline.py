@@ -21,7 +21,6 @@ replay is also compared with it (`comparison`).
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 import time
 from collections.abc import Callable
@@ -41,6 +40,7 @@ from ecu_runtime.replay.following import ReplayWorld, follow_latched
 from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S, FeedInputStage, FrameFeed, ReleaseFeed
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.replay.frames import Columns, SortedFrames, decode_columns, sample_at, sort_frames
+from ecu_runtime.replay.live_inputs import LiveInputs
 from ecu_runtime.replay.live_phase import OnPhase, live_phase
 from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.log_reader import LogContents
@@ -57,20 +57,6 @@ from ecu_runtime.simulation.recorder import FIELDS, Recorder, Trace, no_truth
 EARLY_MARGIN_S = 0.001
 """How much earlier than the later commands the first one may come and still be on time."""
 EARLY_PERCENTILE = 5.0
-
-
-class LiveInputs(enum.Enum):
-    """How the live ECU of a log took its inputs, which the replay's releases follow."""
-
-    LATCHED = "latched"
-    """At each release on the grid of the log's clock, the frames stamped up to it."""
-    ARRIVAL = "arrival"
-    """What had arrived when it drained: taken as the frames logged before its command."""
-    IGNORED = "ignored"
-    """Not followed: releases on the commands' phase, each taking frames up to its own time."""
-    AUTO = "auto"
-    """Whichever of LATCHED and ARRIVAL the log's start replays closest to (`auto_inputs`);
-    resolved before a replay, which takes one of the others."""
 
 
 @dataclass(frozen=True)
