@@ -1,7 +1,8 @@
 """Package build. With ECU_RUNTIME_COMPILE=1 the per-step path (`COMPILED_MODULES` of
-ecu_runtime/compiled.py) is compiled with mypyc, about three times as fast in the replay
-(bench/compiled_speedup.py); otherwise, and by default, the package is pure Python. The compiled
-modules are the same source, type-checked by mypy as they build (tools/test-compiled.sh)."""
+ecu_runtime/compiled.py) is compiled with mypyc: the replay loop 7.98 times as fast, the whole
+`ecu-runtime replay` with its read 3.85 times (bench/compiled_speedup.py, docs/performance.md);
+otherwise, and by default, the package is pure Python. The compiled modules are the same source,
+type-checked by mypy as they build (tools/test-compiled.sh)."""
 
 import os
 import runpy

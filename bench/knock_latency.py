@@ -139,7 +139,7 @@ def main() -> None:
                     f" max {ms.max():.2f} ms, within 2 ms {np.mean(ms <= 2.0):.1%} ({answers} answers)"
                 )
             print(line)
-    print("budget: answer within 2 ms of the window's last frame (issue 4)")
+    print("budget: answer within 2 ms of the window's last frame")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """The per-step path that `ECU_RUNTIME_COMPILE=1 pip install .` compiles with mypyc (setup.py),
-and which of it runs compiled here. Compiled, the replay loop runs about three times as fast
-(bench/compiled_speedup.py); the source is the same, type-checked by mypy as it builds."""
+and which of it runs compiled here. Compiled, the replay loop runs 7.98 times as fast, all of
+`replay_offline` 5.93 times and `ecu-runtime replay` with the read of its log 3.85 times
+(`python bench/compiled_speedup.py --pairs 5`, docs/performance.md): the read is numpy and
+python-can code that is not compiled. The source is the same, type-checked by mypy as it builds."""
 
 from __future__ import annotations
 
