@@ -1,44 +1,40 @@
-"""Robust stability of the adaptive LQG AFR loop, Section 3.4 (3.32)–(3.56); docs/robust-stability.md."""
+"""Robust stability of the adaptive LQG AFR loop, Section 3.4 (3.32)–(3.56); docs/robust-stability.md.
 
-from ecu_runtime.analysis.closed_loop import FORMS, ClosedLoop, ClosedLoopForm, closed_loop, delta_range
-from ecu_runtime.analysis.lmi import (
-    LmiResult,
-    RateBoundSearch,
-    balancing_transform,
-    check,
-    lmi_blocks,
-    max_rate_bound,
-    verified_margin,
-)
-from ecu_runtime.analysis.rate_polytope import RatePolytope, rate_polytope
-from ecu_runtime.analysis.robust import (
-    EstimatorPoleForm,
-    PlacedGains,
-    fuel_gain_polytope,
-    pole_placement_gains,
-    spectral_radii,
-    speed_fuel_polytope,
-)
+The names below are loaded on first use (PEP 562): `closed_loop` is light, `lmi` imports cvxpy
+(0.4 s), which `ecu-runtime analyze --help`, listing the closed-loop forms, should not pay for.
+"""
 
-__all__ = [
-    "FORMS",
-    "ClosedLoop",
-    "ClosedLoopForm",
-    "EstimatorPoleForm",
-    "LmiResult",
-    "PlacedGains",
-    "RateBoundSearch",
-    "RatePolytope",
-    "balancing_transform",
-    "check",
-    "closed_loop",
-    "delta_range",
-    "fuel_gain_polytope",
-    "lmi_blocks",
-    "max_rate_bound",
-    "pole_placement_gains",
-    "rate_polytope",
-    "spectral_radii",
-    "speed_fuel_polytope",
-    "verified_margin",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_MODULE_OF = {
+    "ClosedLoop": "closed_loop",
+    "ClosedLoopForm": "closed_loop",
+    "FORMS": "closed_loop",
+    "closed_loop": "closed_loop",
+    "delta_range": "closed_loop",
+    "LmiResult": "lmi",
+    "RateBoundSearch": "lmi",
+    "balancing_transform": "lmi",
+    "check": "lmi",
+    "lmi_blocks": "lmi",
+    "max_rate_bound": "lmi",
+    "verified_margin": "lmi",
+    "RatePolytope": "rate_polytope",
+    "rate_polytope": "rate_polytope",
+    "EstimatorPoleForm": "robust",
+    "PlacedGains": "robust",
+    "fuel_gain_polytope": "robust",
+    "pole_placement_gains": "robust",
+    "spectral_radii": "robust",
+    "speed_fuel_polytope": "robust",
+}
+__all__ = list(_MODULE_OF)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _MODULE_OF:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_MODULE_OF[name]}"), name)

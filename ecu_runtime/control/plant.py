@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from mypy_extensions import mypyc_attr
-from scipy.signal import cont2discrete
 
 N_STATES = 3
 
@@ -62,6 +61,10 @@ def continuous_model(taus: TimeConstants) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def discretise(taus: TimeConstants, sample_time_s: float) -> DiscretePlant:
     """Zero-order-hold discretisation at `sample_time_s` (the paper's T = 0.025 s), eq (3.10)."""
+    # scipy.signal takes 0.5 s to import: only a design pays for it, not every importer of the
+    # control types (the command line's parsers, the per-step modules).
+    from scipy.signal import cont2discrete  # noqa: PLC0415
+
     Ac, Bc, Cc = continuous_model(taus)
     A, B, C, _, _ = cont2discrete((Ac, Bc, Cc, np.zeros((1, 1))), sample_time_s, method="zoh")
     return DiscretePlant(A=A, B=B, C=C, sample_time_s=sample_time_s)
