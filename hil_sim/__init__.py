@@ -7,7 +7,8 @@ asks for regeneration. It shares nothing with ``ecu_runtime`` but the DBC file.
 """
 
 from hil_sim.codec import default_dbc_path
-from hil_sim.engine import EngineStats, Truth, VirtualEngine
+from hil_sim.model.engine import Truth
+from hil_sim.node import EngineStats, VirtualEngine
 from hil_sim.scenario import Scenario, ScenarioError, list_scenarios, load_scenario, parse_scenario
 
 __all__ = [

@@ -18,7 +18,7 @@ from types import FrameType
 
 import can
 
-from hil_sim.engine import VirtualEngine
+from hil_sim.node import VirtualEngine
 from hil_sim.scenario import ScenarioError, load_scenario
 
 __all__ = ["main"]

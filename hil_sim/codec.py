@@ -26,6 +26,7 @@ __all__ = [
     "TxMessage",
     "default_dbc_path",
     "load_dbc",
+    "multiplexer_pages",
 ]
 
 FRAME_LENGTH = 8
@@ -46,6 +47,11 @@ def _load(path: str) -> Database:
 def load_dbc(path: str | os.PathLike[str] | None = None) -> Database:
     """The engine contract, parsed once per path."""
     return _load(os.fspath(Path(path).resolve() if path is not None else default_dbc_path()))
+
+
+def multiplexer_pages(message: Message) -> tuple[int, ...]:
+    """The multiplexer values a message's signals are defined for, ascending (none: not multiplexed)."""
+    return tuple(sorted({page for signal in message.signals for page in signal.multiplexer_ids or ()}))
 
 
 class SimFrame(can.Message):
@@ -94,7 +100,7 @@ class SignalPacker:
     one ``page``: its multiplexer set to the page, the signals of that page and the common ones.
     """
 
-    __slots__ = ("_constant", "_fields")
+    __slots__ = ("_constant", "_fields", "names")
 
     def __init__(
         self, message: Message, page: int | None = None, names: Collection[str] | None = None
@@ -121,6 +127,8 @@ class SignalPacker:
                 (signal.name, signal.start, signal.scale, signal.offset, (1 << signal.length) - 1, choices)
             )
         self._fields = tuple(fields)
+        self.names = tuple(field[0] for field in fields)
+        """The signals packed (E2E fields excluded)."""
 
     def pack(self, values: dict[str, float | int | str]) -> int:
         """The payload as a little-endian integer (byte 0 = 0)."""
@@ -164,6 +172,7 @@ class TxMessage:
         "next_tick",
         "period_ticks",
         "sent",
+        "signals",
         "values",
     )
 
@@ -189,8 +198,12 @@ class TxMessage:
             for signal in message.signals
             if signal.name not in E2E_FIELDS and not signal.is_multiplexer
         }
-        self._pages = {page: SignalPacker(message, page).pack for page in pages}
-        self._pack = self._pages[pages[0]] if pages else SignalPacker(message).pack
+        packers = {page: SignalPacker(message, page) for page in pages}
+        cyclic = packers[pages[0]] if pages else SignalPacker(message)
+        self.signals = cyclic.names
+        """The signals of the frames sent on the cycle (the first page's)."""
+        self._pages = {page: packer.pack for page, packer in packers.items()}
+        self._pack = cyclic.pack
         self._id_byte = (message.frame_id & 0xFF) << 56  # follows data bytes 1..7 in the CRC input
         self._is_fd = is_fd
 

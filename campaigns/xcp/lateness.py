@@ -33,7 +33,7 @@ from ecu_runtime.xcp.can_transport import DEFAULT_IDS
 from ecu_runtime.xcp.constants import Cmd
 from ecu_runtime.xcp.persistence import AuditLog, CalibrationStore
 from ecu_runtime.xcp.runtime_hook import attach_xcp
-from hil_sim.engine import VirtualEngine
+from hil_sim.node import VirtualEngine
 from hil_sim.scenario import load_scenario
 
 SATURATED_BUS_CTOS_PER_S = 2000

@@ -63,7 +63,7 @@ def _unwrap(counters: Sequence[int]) -> list[int]:
 
 def join(results: Sequence[KnockResult], truths: Sequence) -> KnockTrace:
     """`truths`: the engine's per-cycle truth (cycle, t_s, speed_rpm, biodiesel_fraction, ...,
-    true_mfb75_deg), as ``hil_sim.knock_frames.CycleTruth``."""
+    true_mfb75_deg), as ``hil_sim.model.diesel_cylinder.CycleTruth``."""
     by_cycle = dict(zip(_unwrap([r.cycle for r in results]), results, strict=True))
     numbers = _unwrap([t.cycle for t in truths])
     nan = math.nan

@@ -7,6 +7,7 @@ import pytest
 from crccheck.crc import Crc8SaeJ1850
 
 from hil_sim import load_scenario
+from hil_sim.model.ticks import NEVER
 from tests.hil_sim.conftest import DB, Rig, scenario_with
 
 SYNC = DB.get_message_by_name("CRANK_SYNC")
@@ -29,7 +30,7 @@ def rig(make_rig) -> Rig:
 def test_one_window_per_cycle_with_all_its_samples_and_valid_e2e(rig: Rig) -> None:
     syncs = [SYNC.decode(f.data) for f in rig.of("CRANK_SYNC")]
     assert [s["CycleCounter"] for s in syncs] == list(range(len(syncs)))
-    assert len(syncs) == len(rig.engine.diesel.truths) - (1 if rig.engine.diesel.next_send_tick else 0)
+    assert len(syncs) == len(rig.engine.diesel.truths) - (rig.engine.diesel.window_end_tick != NEVER)
     sample_frames = rig.of("KNOCK_SAMPLES")
     assert all(f.is_fd and len(f.data) == 64 and crc_ok(f) for f in sample_frames)
     assert all(crc_ok(f) for f in rig.of("CRANK_SYNC"))
