@@ -21,9 +21,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
-from mypy_extensions import mypyc_attr
-
 from ecu_runtime.control.plant import Matrix3, Vector3, step_lags
+
+AdapterState = tuple[float, Vector3, float, int]
 
 
 class Scheme(StrEnum):
@@ -35,7 +35,6 @@ class Scheme(StrEnum):
     SCHEDULED = "scheduled"  # gain from |λ error| by Table 3-3
 
 
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class AdaptationGains:
     """The Γ values of every scheme; `gain_for` picks the one that applies."""
@@ -63,7 +62,6 @@ def scheduled_gain(breakpoints: Sequence[float], gains: Sequence[float], lambda_
     return gains[bisect_right(breakpoints, abs(lambda_error))]
 
 
-@mypyc_attr(serializable=True)
 class FuelGainAdapter:
     """α̂ and the regressor filter state, advanced once per 25 ms step."""
 
@@ -117,6 +115,13 @@ class FuelGainAdapter:
         self._regressor = (r0 * scale, r1 * scale, r2 * scale)
         self.z = old.z * scale
         self._inhibit_left = min(old._inhibit_left, self.inhibit_steps)
+
+    def state(self) -> AdapterState:
+        """α̂, the regressor and the inhibit window, for `restore` (a replay's checkpoint)."""
+        return self.alpha_hat, self._regressor, self.z, self._inhibit_left
+
+    def restore(self, state: AdapterState) -> None:
+        self.alpha_hat, self._regressor, self.z, self._inhibit_left = state
 
     def notify_transition(self) -> None:
         """An open/closed-loop transition: adaptation pauses for the inhibit window."""

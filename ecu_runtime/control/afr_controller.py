@@ -11,17 +11,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mypy_extensions import mypyc_attr
-
-from ecu_runtime.control.adaptation import AdaptationGains, FuelGainAdapter
+from ecu_runtime.control.adaptation import AdaptationGains, AdapterState, FuelGainAdapter
 from ecu_runtime.control.estimator import StateEstimator
 from ecu_runtime.control.fueling import FuelCommand, InjectorModel, ethanol_content_percent, fuel_command
 from ecu_runtime.control.gain_table import GainTable, ScheduledGains
 from ecu_runtime.control.plant import Vector3
 from ecu_runtime.control.tracker import LqIntegralTracker
 
+ControllerState = tuple[Vector3, tuple[float, bool, bool], AdapterState, float, float, bool]
 
-@mypyc_attr(serializable=True)
+
 @dataclass(init=False)
 class AfrStepResult:
     """What a step decided; all values are those applied to the engine."""
@@ -56,7 +55,6 @@ class AfrStepResult:
         self.adaptation_inhibited = adaptation_inhibited
 
 
-@mypyc_attr(serializable=True)
 class AfrController:
     """The per-step objects wired together; owns no I/O and no clock."""
 
@@ -137,6 +135,24 @@ class AfrController:
         self._u_prev = old._u_prev
         self._fuel_air_prev = old._fuel_air_prev
         self._started = old._started
+
+    def state(self) -> ControllerState:
+        """The running state (what `adopt_state` takes over), for `restore`: a replay's
+        checkpoint (`replay.following`). The gains and the table are settings, not state."""
+        return (
+            self.estimator.x_hat,
+            self.tracker.state(),
+            self.adapter.state(),
+            self._u_prev,
+            self._fuel_air_prev,
+            self._started,
+        )
+
+    def restore(self, state: ControllerState) -> None:
+        x_hat, tracker, adapter, self._u_prev, self._fuel_air_prev, self._started = state
+        self.estimator.x_hat = x_hat
+        self.tracker.restore(tracker)
+        self.adapter.restore(adapter)
 
     def ethanol_percent(self, alpha_hat: float) -> float:
         return ethanol_content_percent(alpha_hat, self.alpha_blend, self.blend_ethanol_percent)

@@ -11,12 +11,9 @@ With no valid measurement the update is skipped and the estimate coasts on the m
 
 from __future__ import annotations
 
-from mypy_extensions import mypyc_attr
-
 from ecu_runtime.control.plant import Matrix3, Vector3, step_lags
 
 
-@mypyc_attr(serializable=True)
 class StateEstimator:
     """Holds x̂ between 25 ms steps; A, B and Kf are passed in per step (speed scheduled)."""
 

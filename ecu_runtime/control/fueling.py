@@ -12,10 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mypy_extensions import mypyc_attr
 
-
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class InjectorModel:
     static_flow_g_per_s: float
@@ -25,7 +22,6 @@ class InjectorModel:
     cylinders: int
 
 
-@mypyc_attr(serializable=True)
 @dataclass(init=False)
 class FuelCommand:
     """What one 25 ms step sends: the applied values after the injector's pulse limits."""

@@ -7,6 +7,10 @@ breakpoints: the entries vary smoothly with speed, so with the default 100 rpm s
 interpolated entry is within 1 % (0.6 % measured, worst at 650 rpm where τ1, τ2 change fastest)
 of an exact design at the cell midpoints (tested), and unlike a nearest-breakpoint lookup, u does
 not jump when the speed crosses a cell boundary. Speeds outside the table are clamped to its ends.
+
+A calibration write designs its table in a child process (`xcp.calibration_service`), which
+pickles the parameters there and the table back: compiled, these classes are mypyc-serializable
+for that (`mypyc_attr(serializable=True)`).
 """
 
 from __future__ import annotations
@@ -159,10 +163,6 @@ class GainTable:
             ScheduledGains.of_row((high - low).tolist()),
         )
         return pair
-
-    def __deepcopy__(self, memo: dict[int, object]) -> GainTable:
-        """A designed table never changes (a new design is a new table): copies share it."""
-        return self
 
     def lookup(self, speed_rpm: float) -> ScheduledGains:
         """Gains at `speed_rpm`, interpolated linearly in its cell (clamped to the table's ends)."""

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from mypy_extensions import mypyc_attr
 
 N_STATES = 3
 
@@ -19,7 +18,6 @@ Vector3 = tuple[float, float, float]
 Matrix3 = tuple[Vector3, Vector3, Vector3]
 
 
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class TimeConstants:
     """τ1, τ2, τ3 in seconds at one engine speed."""
@@ -29,7 +27,6 @@ class TimeConstants:
     tau3_s: float
 
 
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class DiscretePlant:
     """x(k+1) = A x(k) + B u(k), y(k) = C x(k), sampled with a zero-order hold, eq (3.10)."""

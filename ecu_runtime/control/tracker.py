@@ -11,8 +11,6 @@ integration anti-windup).
 
 from __future__ import annotations
 
-from mypy_extensions import mypyc_attr
-
 from ecu_runtime.control.plant import Vector3
 
 
@@ -20,7 +18,6 @@ def _dot3(a: Vector3, b: Vector3) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@mypyc_attr(serializable=True)
 class LqIntegralTracker:
     """Integral state e and the saturation bookkeeping between steps."""
 
@@ -45,6 +42,13 @@ class LqIntegralTracker:
         self.e = old.e
         self.engaged = old.engaged
         self.saturated = old.saturated
+
+    def state(self) -> tuple[float, bool, bool]:
+        """The integral state and the saturation bookkeeping, for `restore` (a replay's checkpoint)."""
+        return self.e, self.engaged, self.saturated
+
+    def restore(self, state: tuple[float, bool, bool]) -> None:
+        self.e, self.engaged, self.saturated = state
 
     def disengage(self) -> None:
         """Back to open loop: the integrator is cleared and not integrated until the next engage."""

@@ -9,29 +9,47 @@ skipped releases a command dated k has more than one reading: they were skipped 
 before them overran, or the ECU woke a period late) and the command is release k's; or one of
 them ran, stalled past release k before it sent its command, and the rest up to k were skipped.
 The log cannot tell them apart, but the command can: `follow_latched` replays each reading from
-a checkpoint of the whole replay and keeps the first whose command equals the live one (the
-first reading, if none does).
+a checkpoint of the replay and keeps the first whose command equals the live one (the first
+reading, if none does). A checkpoint is the state of the few objects that change as a replay runs
+(`ReplayWorld.save`), not a copy of them: the replay goes back to one by restoring it, so that a
+class of the per-step path need not be copyable. What was sent and recorded only grows, so going
+back drops what came since; a reading that is not kept is run again from its checkpoint.
 """
 
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from ecu_runtime.can.validity import RxDispatcher
 from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.sent_frames import SentFrames
-from ecu_runtime.runtime.app import Runtime
+from ecu_runtime.runtime.app import Runtime, RuntimeState
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.simulation.recorder import Recorder
 
 
+class WorldState(NamedTuple):
+    """A replay's checkpoint: where each of its stateful objects stood."""
+
+    clock: float
+    feed: tuple[int, int]
+    sent: int
+    runtime: RuntimeState
+    rx: RxDispatcher
+    """A copy of the RX monitors and their dispatcher's counts."""
+    recorder: int
+    skips: tuple[np.ndarray, frozenset[int]] | None
+
+
 @dataclass
 class ReplayWorld:
-    """Everything one replay changes as it runs, so that it can be checkpointed as one."""
+    """Everything one replay changes as it runs, so that it can go back to a checkpoint."""
 
     clock: SimulatedClock
     feed: FrameFeed
@@ -41,10 +59,31 @@ class ReplayWorld:
     skips: LiveSkips | None
     """The live ECU's skips, when the replay follows one."""
 
-    def checkpoint(self, shared: Mapping[int, object]) -> ReplayWorld:
-        """A copy to go on from independently; `shared` (id → object) is what stays shared
-        because no replay changes it (the contract, the calibration)."""
-        return copy.deepcopy(self, dict(shared))
+    def save(self) -> WorldState:
+        """A checkpoint to `restore`. The runtime's extra tasks (`replay_offline`'s `on_runtime`)
+        keep their own state: a task with state of its own sees the releases run again."""
+        skips = self.skips
+        return WorldState(
+            self.clock.state(),
+            self.feed.state(),
+            len(self.sent),
+            self.runtime.state(),
+            _rx_copy(self.runtime.dispatcher),
+            len(self.recorder),
+            None if skips is None else skips.state(),
+        )
+
+    def restore(self, state: WorldState) -> None:
+        """Back to a checkpoint this world has run on from (not one of a reading it has since gone
+        back from): what was sent and recorded since is dropped. One can be restored again."""
+        self.clock.restore(state.clock)
+        self.feed.restore(state.feed)
+        self.sent.restore(state.sent)
+        self.runtime.restore(state.runtime)
+        _restore_rx(self.runtime.dispatcher, state.rx)
+        self.recorder.restore(state.recorder)
+        if self.skips is not None and state.skips is not None:
+            self.skips.restore(state.skips)
 
     def run_before(self, release: int) -> None:
         """Run the releases before `release` (none if the executive is already there)."""
@@ -65,6 +104,25 @@ class ReplayWorld:
         return None
 
 
+def _rx_copy(dispatcher: RxDispatcher) -> RxDispatcher:
+    """The RX monitors with the dispatcher's counts, copied alone (the contract's messages shared)."""
+    return copy.deepcopy(dispatcher, {id(m.message): m.message for m in dispatcher.monitors.values()})
+
+
+def _restore_rx(dispatcher: RxDispatcher, saved: RxDispatcher) -> None:
+    """Each monitor of `dispatcher` takes the state of a fresh copy of its saved twin, in place:
+    the AFR task's sensor reader and the frame router keep the monitors they hold."""
+    twin = _rx_copy(saved)
+    dispatcher.counters = twin.counters
+    for frame_id, monitor in dispatcher.monitors.items():
+        source = twin.monitors[frame_id]
+        set_state = getattr(monitor, "__setstate__", None)
+        if set_state is not None:  # compiled: mypyc's state of a serializable class
+            set_state(source.__getstate__())
+        else:
+            vars(monitor).update(vars(source))
+
+
 def same_command(replayed: bytes | None, live: bytes) -> bool:
     """Equal in every signal but the E2E ones (checksum byte 0, counter the low nibble of byte 1),
     which count frames, not what was commanded."""
@@ -78,20 +136,19 @@ def follow_latched(
     live: dict[int, int],
     payloads: Sequence[bytes],
     frame_id: int,
-    shared: Mapping[int, object],
-) -> ReplayWorld:
+) -> None:
     """Run `world` to its end, reading each ambiguous stall as its command says; `live` maps each
     release the live ECU ran to its command (`frame_id`), an index into `payloads`, and is updated
-    where a command is read as an earlier release's. Returns the world that ran the kept readings."""
-    j = _next_gap(_skips(world), 0)
+    where a command is read as an earlier release's. The world ends having run the kept readings."""
+    skips = _skips(world)
+    j = _next_gap(skips, 0)
     while j is not None:
         world.run_before(j)
-        following = _skips(world).next_ran(j)
+        following = skips.next_ran(j)
         if following is None:
             break
-        world, j = _read_gap(world, j, following, live, payloads, frame_id, shared)
-    world.run_before(len(_skips(world).ran))
-    return world
+        j = _read_gap(world, j, following, live, payloads, frame_id)
+    world.run_before(len(skips.ran))
 
 
 def _skips(world: ReplayWorld) -> LiveSkips:
@@ -114,29 +171,37 @@ def _read_gap(
     live: dict[int, int],
     payloads: Sequence[bytes],
     frame_id: int,
-    shared: Mapping[int, object],
-) -> tuple[ReplayWorld, int | None]:
+) -> int | None:
     """`world` stands before release j, the last the live ECU ran before a gap; m is the next it
-    ran. Returns the world of the kept reading and the next gap's start: the world stands before
-    it if it is the last release that world has run up to, else anywhere before it."""
+    ran. Leaves the world on the kept reading and returns the next gap's start: the world stands
+    before it if it is the last release that world has run up to, else anywhere before it."""
     command = payloads[live[m]]
     skips = _skips(world)
-    saved = world.checkpoint(shared)
+    saved = world.save()
     world.run_before(j + 1)  # as logged: j's step ends past m - 1, so the executive skips to m
     gap_after_m = m + 1 < len(skips.ran) and not skips.ran[m + 1]
-    before_m = world.checkpoint(shared) if gap_after_m else None
+    before_m = world.save() if gap_after_m else None
     world.run_before(m + 1)
-    kept, next_gap = (before_m, m) if before_m is not None else (world, _next_gap(skips, m + 1))
     if not same_command(world.command_of(m, frame_id), command):
         candidates = [r for r in range(m - 1, j, -1) if r not in skips.stalled_past]
-        for n, stalled in enumerate(candidates):
-            trial = saved.checkpoint(shared) if n + 1 < len(candidates) else saved
-            _skips(trial).take_for(stalled, m)  # read as `stalled`'s, which stalled past m
-            trial.run_before(j + 1)
-            before_stall = trial.checkpoint(shared)
-            trial.run_before(stalled + 1)
-            if same_command(trial.command_of(stalled, frame_id), command):
-                kept, next_gap = before_stall, stalled
+        for stalled in candidates:
+            world.restore(saved)
+            skips.take_for(stalled, m)  # read as `stalled`'s, which stalled past m
+            world.run_before(j + 1)
+            before_stall = world.save()
+            world.run_before(stalled + 1)
+            if same_command(world.command_of(stalled, frame_id), command):
+                world.restore(before_stall)
                 live[stalled] = live.pop(m)
-                break
-    return kept, next_gap
+                return stalled
+        if candidates:  # none reads alike: the first reading is kept, run again
+            world.restore(saved)
+            world.run_before(j + 1)
+            before_m = None
+            if not gap_after_m:
+                world.run_before(m + 1)
+    if gap_after_m:
+        if before_m is not None:
+            world.restore(before_m)
+        return m
+    return _next_gap(skips, m + 1)

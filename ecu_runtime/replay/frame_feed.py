@@ -17,12 +17,10 @@ are counted and not fed. A release's horizon is given per release: its own time,
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Sequence
 
 import can
 import numpy as np
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.runtime.app import FrameRouter
 
@@ -32,7 +30,6 @@ TIME_TOLERANCE_S = 0.5e-6
 the next is not, whatever the float arithmetic of the times did to either."""
 
 
-@mypyc_attr(serializable=True)
 class FrameFeed:
     def __init__(
         self,
@@ -63,11 +60,13 @@ class FrameFeed:
         start = float(horizons[0]) if len(horizons) else 0.0
         self._end = int(np.searchsorted(times, start - TIME_TOLERANCE_S, side="right"))  # strictly before
 
-    def __deepcopy__(self, memo: dict[int, object]) -> FrameFeed:
-        """A checkpoint's feed (`following`): the log's frames and times are shared, never changed."""
-        twin = copy.copy(self)
-        memo[id(self)] = twin
-        return twin
+    def state(self) -> tuple[int, int]:
+        """Where the feed stands (the next frame, the end of the released ones), for `restore`: a
+        replay's checkpoint (`following`). The log's frames and times never change."""
+        return self._next, self._end
+
+    def restore(self, state: tuple[int, int]) -> None:
+        self._next, self._end = state
 
     @property
     def remaining(self) -> int:
@@ -94,7 +93,6 @@ class FrameFeed:
         return i - first
 
 
-@mypyc_attr(serializable=True)
 class FeedInputStage:
     """The replay's input stage: the feed's released frames to the router, then validity aged
     (what `CanInputStage` does after a drain)."""
@@ -108,11 +106,9 @@ class FeedInputStage:
         self.router.dispatcher.poll(now_s)
 
 
-@mypyc_attr(serializable=True)
 class ReleaseFeed:
     """The simulated clock's on_advance: release the feed's frames up to t, and report progress
-    every `PROGRESS_EVERY_STEPS` releases (an object, not a closure, so that a checkpoint of the
-    replay copies it with its feed)."""
+    every `PROGRESS_EVERY_STEPS` releases."""
 
     def __init__(self, feed: FrameFeed, duration_s: float, progress: Callable[[float], None] | None) -> None:
         self.feed, self.duration_s, self.progress = feed, duration_s, progress

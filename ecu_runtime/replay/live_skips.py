@@ -8,7 +8,6 @@ before its next release; the executive's own overrun rule then skips the same on
 from __future__ import annotations
 
 import numpy as np
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.runtime.clock import SimulatedClock
 
@@ -16,7 +15,6 @@ SKIP_MARGIN = 1e-3
 """Fraction of a period past the last skipped release where a replayed step ends (float-safe)."""
 
 
-@mypyc_attr(serializable=True)
 class LiveSkips:
     """The last task of each replayed release: the live ECU's skips (see the module docstring).
     A command lost on its way to the log (a send error) looks the same, and its release is
@@ -43,6 +41,16 @@ class LiveSkips:
         every release up to k (all skipped)."""
         self.ran[stalled], self.ran[k] = True, False
         self.stalled_past.update(range(stalled + 1, k + 1))
+        self._next_ran = _next_true(self.ran)
+
+    def state(self) -> tuple[np.ndarray, frozenset[int]]:
+        """The releases read as run and as stalled past, copied, for `restore` (`following`)."""
+        return self.ran.copy(), frozenset(self.stalled_past)
+
+    def restore(self, state: tuple[np.ndarray, frozenset[int]]) -> None:
+        ran, stalled_past = state
+        self.ran = ran.copy()
+        self.stalled_past = set(stalled_past)
         self._next_ran = _next_true(self.ran)
 
     def on_step(self, now_s: float) -> None:

@@ -242,7 +242,8 @@ def replay_offline(
 
     `progress(fraction)` is called every few hundred releases; `on_runtime(runtime)` once the
     runtime is built, before the run (extra tasks, instrumentation; following a latched live ECU
-    through its stalls goes on in checkpoint copies of it, tasks included); `live`: how the live ECU of
+    through its stalls goes back to checkpoints of the runtime's state, not of an extra task's own,
+    see `following`); `live`: how the live ECU of
     the log took its inputs, if its commands are logged, and `input_guard_s` how long after its
     grid points a latched one ran its releases (`ecu-runtime run --input-guard-ms`).
     """
@@ -283,10 +284,9 @@ def _replay(
     world = _replay_world(cal, db, frames, schedule, period, on_runtime, progress)
     started = time.perf_counter()
     if schedule.live_commands is not None:
-        shared = {id(o): o for o in (db, cal, progress, *db.messages)}
         cmd_id = db.get_message_by_name("INJECTOR_CMD").frame_id
         commands = frames.ecu["INJECTOR_CMD"].data.tolist()
-        world = follow_latched(world, schedule.live_commands, commands, cmd_id, shared)
+        follow_latched(world, schedule.live_commands, commands, cmd_id)
     else:
         world.runtime.executive.run(duration_s=duration)
     loop_wall = time.perf_counter() - started

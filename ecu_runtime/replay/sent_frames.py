@@ -5,20 +5,15 @@ Message per frame (more than a microsecond each, where a 1000x replay has 25 µs
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.replay.frame_table import Channel, FrameTable
 from ecu_runtime.runtime.clock import SimulatedClock
 
 
-@mypyc_attr(serializable=True)
 class SentFrames:
     def __init__(self, clock: SimulatedClock) -> None:
-        """`clock` stamps what the runtime sends. The clock, not its bound `now`: a compiled
-        clock's bound method is a builtin, which a checkpoint's deepcopy would not rebind."""
+        """`clock` stamps what the runtime sends."""
         self.clock = clock
         self.times: list[float] = []
         self.ids: list[int] = []
@@ -35,19 +30,10 @@ class SentFrames:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def __deepcopy__(self, memo: dict[int, object]) -> SentFrames:
-        """A checkpoint's record (`following`): what was sent so far, copied as lists of the
-        same (immutable) values, stamped from then on by the checkpoint's clock."""
-        twin = copy.copy(self)
-        memo[id(self)] = twin
-        twin.times, twin.ids, twin.data, twin.fd = (
-            list(self.times),
-            list(self.ids),
-            list(self.data),
-            list(self.fd),
-        )
-        twin.clock = copy.deepcopy(self.clock, memo)
-        return twin
+    def restore(self, sent: int) -> None:
+        """Back to when `sent` frames had been sent (a replay's checkpoint, `following`, keeps
+        `len`): the frames since are dropped. Only back: a later record is not kept."""
+        del self.times[sent:], self.ids[sent:], self.data[sent:], self.fd[sent:]
 
     def table(self, origin_s: float = 0.0, channel: Channel = None) -> FrameTable:
         """Everything sent, as transmitted frames on `channel`, stamped `origin_s` + simulated time."""

@@ -8,16 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mypy_extensions import mypyc_attr
-
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.validity import RxMessageMonitor
-from ecu_runtime.control.afr_controller import AfrController
-from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, SensorInputs
+from ecu_runtime.control.afr_controller import AfrController, ControllerState
+from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, ModeState, SensorInputs
 
 
-@mypyc_attr(serializable=True)
 @dataclass(init=False)
 class AfrStatus:
     """What the last step decided, for ECU_STATUS, the run recorder and XCP measurements.
@@ -74,7 +71,6 @@ class AfrStatus:
         self.adaptation_active = adaptation_active
 
 
-@mypyc_attr(serializable=True)
 class SensorReader:
     """Turns the RX monitors of the four consumed messages into one step's `SensorInputs`."""
 
@@ -98,7 +94,9 @@ class SensorReader:
         )
 
 
-@mypyc_attr(serializable=True)
+AfrTaskState = tuple[AfrStatus | None, ControllerState, ModeState, int]
+
+
 class AfrTask:
     period_steps = 1
 
@@ -116,6 +114,18 @@ class AfrTask:
         self.injector_cmd = injector_cmd
         self.send = send
         self.status: AfrStatus | None = None
+
+    def state(self) -> AfrTaskState:
+        """The last status, the controller's and the mode manager's running state and the
+        command's E2E counter, for `restore`: a replay's checkpoint (`replay.following`). The RX
+        monitors it reads are the runtime's."""
+        return self.status, self.controller.state(), self.modes.state(), self.injector_cmd.counter
+
+    def restore(self, state: AfrTaskState) -> None:
+        status, controller, modes, self.injector_cmd.counter = state
+        self.status = status  # never changed once made
+        self.controller.restore(controller)
+        self.modes.restore(modes)
 
     def on_step(self, now_s: float) -> None:
         inputs = self.sensors.read()

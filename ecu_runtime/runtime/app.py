@@ -9,11 +9,10 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import can
 import cantools
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import BusTransmit, FrameSink, Transmit, drain, receive
@@ -22,11 +21,11 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
 from ecu_runtime.control.from_calibration import build_controller
 from ecu_runtime.control.gain_table import GainTable
-from ecu_runtime.runtime.afr_task import AfrTask, SensorReader
+from ecu_runtime.runtime.afr_task import AfrTask, AfrTaskState, SensorReader
 from ecu_runtime.runtime.clock import Clock, Idle
-from ecu_runtime.runtime.executive import Executive, InputStage, StepTask
+from ecu_runtime.runtime.executive import Executive, ExecutiveState, InputStage, StepTask
 from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
-from ecu_runtime.runtime.knock_task import KnockTask
+from ecu_runtime.runtime.knock_task import KnockTask, KnockTaskState
 from ecu_runtime.runtime.modes import ModeManager, ModeSettings
 from ecu_runtime.runtime.status_task import StatusTask
 from ecu_runtime.runtime.timing import DeadlineMonitor
@@ -47,7 +46,6 @@ class EventTask(Protocol):
     def on_frame(self, msg: can.Message, now_s: float) -> None: ...
 
 
-@mypyc_attr(serializable=True)
 class FrameRouter:
     """Routes drained frames to the event task that owns their id, else to the RX monitors.
 
@@ -65,6 +63,13 @@ class FrameRouter:
         self.event_faults = 0
         for task in event_tasks:
             self.add(task)
+
+    def state(self) -> int:
+        """The event tasks' faults counted, for `restore` (a replay's checkpoint)."""
+        return self.event_faults
+
+    def restore(self, event_faults: int) -> None:
+        self.event_faults = event_faults
 
     def add(self, task: EventTask) -> None:
         """Route the frames of ``task``'s ids to it from now on (an XCP slave attached later)."""
@@ -95,7 +100,6 @@ class FrameRouter:
                 log.exception("event task %s failed", type(task).__name__)
 
 
-@mypyc_attr(serializable=True)
 class CanInputStage:
     """Before every step: drain what arrived up to now (stamped now), then age validity; with
     the router's latch, the sensor frames are those stamped up to the step's release instead.
@@ -126,7 +130,6 @@ class CanInputStage:
             self.router.on_message(msg, self.now())
 
 
-@mypyc_attr(serializable=True)
 @dataclass
 class Runtime:
     executive: Executive
@@ -141,6 +144,36 @@ class Runtime:
     """The sensor inputs' latch, when the releases lie on a bus-clock grid."""
     router: FrameRouter
     """Where received frames go (counts the event tasks' faults)."""
+
+    def state(self) -> RuntimeState:
+        """The running state of what `build_runtime` built but the RX monitors (`can.validity`'s,
+        which stay copyable) and an input latch's frames, for `restore`: a replay's checkpoint
+        (`replay.following`). Settings (gains, maps, the contract) are not state."""
+        knock = self.knock
+        return RuntimeState(
+            self.executive.state(),
+            self.afr.state(),
+            self.status.state(),
+            self.router.state(),
+            None if knock is None else knock.state(),
+        )
+
+    def restore(self, state: RuntimeState) -> None:
+        self.executive.restore(state.executive)
+        self.afr.restore(state.afr)
+        self.status.restore(state.status)
+        self.router.restore(state.router)
+        knock, knock_state = self.knock, state.knock
+        if knock is not None and knock_state is not None:
+            knock.restore(knock_state)
+
+
+class RuntimeState(NamedTuple):
+    executive: ExecutiveState
+    afr: AfrTaskState
+    status: int
+    router: int
+    knock: KnockTaskState | None
 
 
 def receive_ids(db: cantools.database.Database, cal: Calibration | None = None) -> tuple[int, ...]:

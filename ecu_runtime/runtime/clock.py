@@ -12,8 +12,7 @@ tasks such as the knock task answer) as they arrive instead of at the next relea
 simulated clock ignores it, because in lockstep nothing arrives between releases that the drain
 at the release does not see.
 
-Compiled (mypyc), both stay copyable (a replay's checkpoints copy the simulated clock) and open to
-subclasses in interpreted code (a test's late-waking clock).
+Compiled (mypyc), both stay open to subclasses in interpreted code (a test's late-waking clock).
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ class Clock(Protocol):
         ...
 
 
-@mypyc_attr(serializable=True, allow_interpreted_subclasses=True)
+@mypyc_attr(allow_interpreted_subclasses=True)
 class RealTimeClock:
     """Monotonic wall time with absolute-deadline waits: sleep, then a short spin."""
 
@@ -57,7 +56,7 @@ class RealTimeClock:
             pass
 
 
-@mypyc_attr(serializable=True, allow_interpreted_subclasses=True)
+@mypyc_attr(allow_interpreted_subclasses=True)
 class SimulatedClock:
     """Simulated time that moves only when waited on; `on_advance(t)` runs the co-simulation to t."""
 
@@ -79,3 +78,11 @@ class SimulatedClock:
         """Let time pass to `t_s` within a step (no co-simulation runs): a step that takes that
         long, as a stalled live ECU's did. Past a release, the executive skips it as an overrun."""
         self._now = max(self._now, t_s)
+
+    def state(self) -> float:
+        """The time now, for `restore` (a replay's checkpoint, `replay.following`)."""
+        return self._now
+
+    def restore(self, now_s: float) -> None:
+        """Back to a time `state` gave; nothing runs (the co-simulation's own state is its own)."""
+        self._now = now_s

@@ -19,10 +19,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from mypy_extensions import mypyc_attr
-
 from ecu_runtime.runtime.clock import Clock, Idle
-from ecu_runtime.runtime.timing import DeadlineMonitor, TimingSummary
+from ecu_runtime.runtime.timing import DeadlineMonitor, DeadlineState, TimingSummary
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +35,6 @@ class InputStage(Protocol):
     def before_step(self, now_s: float) -> None: ...
 
 
-@mypyc_attr(serializable=True)
 @dataclass
 class TaskFaults:
     count: int = 0
@@ -45,7 +42,9 @@ class TaskFaults:
     by_task: dict[str, int] = field(default_factory=dict)
 
 
-@mypyc_attr(serializable=True)
+ExecutiveState = tuple[int, float | None, TaskFaults, DeadlineState]
+
+
 class Executive:
     def __init__(
         self,
@@ -91,6 +90,22 @@ class Executive:
             self.clock.wait_until(release, self.idle)
             self._run_release(release, self.start_s)
         return self.deadlines.summary()
+
+    def state(self) -> ExecutiveState:
+        """Where the schedule stands, its faults and its deadline figures, for `restore`: a
+        replay's checkpoint (`replay.following`); the tasks keep their own."""
+        faults = self.faults
+        return (
+            self.release_index,
+            self.start_s,
+            TaskFaults(faults.count, faults.last, dict(faults.by_task)),
+            self.deadlines.state(),
+        )
+
+    def restore(self, state: ExecutiveState) -> None:
+        self.release_index, self.start_s, faults, deadlines = state
+        self.faults = TaskFaults(faults.count, faults.last, dict(faults.by_task))
+        self.deadlines.restore(deadlines)
 
     def _run_release(self, release_s: float, start_s: float) -> None:
         started = self.clock.now()

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from mypy_extensions import mypyc_attr
+ModeState = tuple[float | None, bool, float | None, float]
 
 
 class Mode(IntEnum):
@@ -35,7 +35,6 @@ class Mode(IntEnum):
     LIMP = 3
 
 
-@mypyc_attr(serializable=True)
 @dataclass(init=False)
 class SensorInputs:
     """The validated inputs of one step; None means the signal is not valid now."""
@@ -61,7 +60,6 @@ class SensorInputs:
         self.target_lambda = target_lambda
 
 
-@mypyc_attr(serializable=True)
 @dataclass(init=False)
 class ModeDecision:
     mode: Mode
@@ -94,7 +92,6 @@ class ModeDecision:
         self.air_estimated = air_estimated
 
 
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class ModeSettings:
     open_loop_lambda: float
@@ -105,7 +102,6 @@ class ModeSettings:
     sample_time_s: float
 
 
-@mypyc_attr(serializable=True)
 class ModeManager:
     """Decides the mode each step and supplies fallback air and speed values."""
 
@@ -122,6 +118,14 @@ class ModeManager:
         time are kept, so the warm-up timeout and the MAF fallback carry on."""
         self.settings = settings
         self._air_ratio_gain = min(1.0, settings.sample_time_s / settings.air_ratio_time_constant_s)
+
+    def state(self) -> ModeState:
+        """What it has learned (start time, λ seen, last speed, air ratio), for `restore`: a
+        replay's checkpoint (`replay.following`)."""
+        return self._started_s, self._lambda_seen, self._last_speed, self._air_per_rpm
+
+    def restore(self, state: ModeState) -> None:
+        self._started_s, self._lambda_seen, self._last_speed, self._air_per_rpm = state
 
     def decide(self, inputs: SensorInputs, now_s: float) -> ModeDecision:
         s = self.settings

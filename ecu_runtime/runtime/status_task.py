@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from mypy_extensions import mypyc_attr
-
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.control.adaptation import Scheme
@@ -19,7 +17,6 @@ SCHEME_CODES = {
 DEADLINE_MISSES_MAX = 255
 
 
-@mypyc_attr(serializable=True)
 class StatusTask:
     period_steps = 4
 
@@ -34,6 +31,13 @@ class StatusTask:
         self.deadlines = deadlines
         self.ecu_status = ecu_status
         self.send = send
+
+    def state(self) -> int:
+        """ECU_STATUS's E2E counter, for `restore` (a replay's checkpoint)."""
+        return self.ecu_status.counter
+
+    def restore(self, counter: int) -> None:
+        self.ecu_status.counter = counter
 
     def on_step(self, now_s: float) -> None:
         s = self.afr.status

@@ -6,17 +6,17 @@ A deployed runtime runs for days, so latencies go into a fixed histogram (10 µs
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
-from mypy_extensions import mypyc_attr
+
+HistogramState = tuple[tuple[int, ...], int, float]
+DeadlineState = tuple[HistogramState, HistogramState, int, int, int]
 
 BIN_S = 10e-6
 N_BINS = 10_000  # up to 100 ms
 
 
-@mypyc_attr(serializable=True)
 class LatencyHistogram:
     """Counts of durations in 10 µs bins; exact max, percentile to one bin."""
 
@@ -25,18 +25,19 @@ class LatencyHistogram:
         self.count = 0
         self.max_s = 0.0
 
-    def __deepcopy__(self, memo: dict[int, object]) -> LatencyHistogram:
-        """A flat copy of the counts (ints): deepcopy's per-element walk would cost a replay's
-        checkpoint (`replay.following`) milliseconds."""
-        twin = copy.copy(self)
-        twin.counts = list(self.counts)
-        return twin
-
     def add(self, duration_s: float) -> None:
         index = int(duration_s / BIN_S) if duration_s > 0.0 else 0
         self.counts[index if index < N_BINS else N_BINS] += 1
         self.count += 1
         self.max_s = max(self.max_s, duration_s)
+
+    def state(self) -> HistogramState:
+        """A copy of the counts, for `restore` (a replay's checkpoint, `replay.following`)."""
+        return tuple(self.counts), self.count, self.max_s
+
+    def restore(self, state: HistogramState) -> None:
+        counts, self.count, self.max_s = state
+        self.counts = list(counts)
 
     def percentile(self, q: float) -> float:
         """Upper edge of the bin holding the q-th percentile (0 when empty, the max past 100 ms)."""
@@ -49,7 +50,6 @@ class LatencyHistogram:
         return min((index + 1) * BIN_S, self.max_s)
 
 
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class TimingSummary:
     steps: int
@@ -65,7 +65,6 @@ class TimingSummary:
     execution_max_us: float
 
 
-@mypyc_attr(serializable=True)
 class DeadlineMonitor:
     """What the executive measures about each release of the 25 ms task."""
 
@@ -87,6 +86,21 @@ class DeadlineMonitor:
     def record_late_wakeup(self, skipped: int) -> None:
         self.late_wakeups += 1
         self.skipped_releases += skipped
+
+    def state(self) -> DeadlineState:
+        """Everything measured so far, for `restore` (a replay's checkpoint)."""
+        return (
+            self.lateness.state(),
+            self.execution.state(),
+            self.overruns,
+            self.skipped_releases,
+            self.late_wakeups,
+        )
+
+    def restore(self, state: DeadlineState) -> None:
+        lateness, execution, self.overruns, self.skipped_releases, self.late_wakeups = state
+        self.lateness.restore(lateness)
+        self.execution.restore(execution)
 
     def summary(self) -> TimingSummary:
         return TimingSummary(

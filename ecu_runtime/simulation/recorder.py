@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import math
 import struct
 from collections.abc import Callable
@@ -10,7 +9,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from mypy_extensions import mypyc_attr
 
 import hil_sim
 from ecu_runtime.runtime.afr_task import AfrTask
@@ -51,7 +49,6 @@ def engine_truth(engine: hil_sim.VirtualEngine) -> Callable[[], TruthSample]:
     return lambda: TruthSample(*step_truth())
 
 
-@mypyc_attr(serializable=True)
 @dataclass
 class Trace:
     period_s: float
@@ -72,7 +69,6 @@ _ROW = struct.Struct(f"<{len(FIELDS)}d")
 """One step's record: the `FIELDS` as little-endian doubles."""
 
 
-@mypyc_attr(serializable=True)
 class Recorder:
     """A step task (after the AFR task) that packs one row of doubles per step into a buffer sized
     for the run at the start; `trace` reads the buffer as an array. A Python tuple of eleven
@@ -90,14 +86,13 @@ class Recorder:
         self._rows = bytearray(steps * _ROW.size)
         self._count = 0
 
-    def __deepcopy__(self, memo: dict[int, object]) -> Recorder:
-        """A replay's checkpoint (`replay.following`) copies the buffer of rows as bytes."""
-        twin = copy.copy(self)
-        memo[id(self)] = twin
-        twin.afr = copy.deepcopy(self.afr, memo)
-        twin.truth = copy.deepcopy(self.truth, memo)
-        twin._rows = bytearray(self._rows)
-        return twin
+    def __len__(self) -> int:
+        return self._count
+
+    def restore(self, rows: int) -> None:
+        """Back to when it held `rows` rows (a replay's checkpoint, `replay.following`, keeps
+        `len`): the rows since are written again as the steps run again."""
+        self._count = rows
 
     def on_step(self, now_s: float) -> None:
         s = self.afr.status

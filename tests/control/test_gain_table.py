@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,13 @@ def test_a_table_designed_on_first_use_gives_the_eager_tables_numbers(table, par
     assert lazy.designed_speeds_rpm == [600.0, 700.0, 1500.0, 1600.0, 5400.0, 5500.0]  # three cells
     assert np.array_equal(lazy.rows, table.rows)
     assert len(lazy.designed_speeds_rpm) == len(table.designed_speeds_rpm) == 50
+
+
+def test_a_table_and_its_parameters_pickle_as_the_designer_process_sends_them(table, params):
+    """A calibration write's table is designed in a child process: the parameters go there and
+    the table comes back pickled, compiled or not, with the same numbers."""
+    redesigned = GainTable(pickle.loads(pickle.dumps(params)))
+    back = pickle.loads(pickle.dumps(redesigned))
+    np.testing.assert_array_equal(back.rows, table.rows)
+    for speed in (600.0, 1234.5, 5500.0):
+        assert back.lookup(speed).row == table.lookup(speed).row

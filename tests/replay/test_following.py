@@ -1,12 +1,26 @@
-"""The pieces of `replay.following`: the live ECU's skips and what counts as the same command."""
+"""The pieces of `replay.following`: the live ECU's skips, what counts as the same command, and a
+replay going back to a checkpoint."""
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+from pathlib import Path
 
-from ecu_runtime.replay.following import same_command
+import numpy as np
+import pytest
+
+import hil_sim
+from ecu_runtime.calibration import Calibration, load_calibration
+from ecu_runtime.can.contract import load_contract
+from ecu_runtime.replay.capture import Capture, capture_scenario
+from ecu_runtime.replay.following import ReplayWorld, same_command
+from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.live_skips import LiveSkips
+from ecu_runtime.replay.log_reader import read_log
+from ecu_runtime.replay.offline import LiveInputs, _replay_world, release_schedule
 from ecu_runtime.runtime.clock import SimulatedClock
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_commands_are_the_same_in_every_signal_but_checksum_and_counter():
@@ -36,3 +50,68 @@ def test_the_skips_let_time_pass_to_just_before_the_next_release_run():
     assert 0.050 < clock.now() < 0.0501  # the executive then skips releases 1 and 2 as overrun
     skips.on_step(0.075)
     assert clock.now() < 0.0501, "no skip after the last release run"
+
+
+def world_of(cal: Calibration, path: Path) -> ReplayWorld:
+    """The world `replay_offline` follows a latched live ECU in, for the log at `path`."""
+    db = load_contract()
+    log = read_log(path)
+    frames = sort_frames(log.table, db, cal)
+    period = cal.plant.sample_time_s
+    schedule = release_schedule(frames, float(log.table.timestamp[-1]), period, LiveInputs.LATCHED)
+    return _replay_world(cal, db, frames, schedule, period, None, None)
+
+
+def observed(world: ReplayWorld) -> dict[str, object]:
+    """Everything a replay reports or goes on from: frames sent, the record, counts, states."""
+    runtime = world.runtime
+    timing = runtime.deadlines.summary()
+    knock = runtime.knock
+    return {
+        "sent": (list(world.sent.times), list(world.sent.ids), list(world.sent.data)),
+        "trace": {
+            name: getattr(world.recorder.trace(), name).tolist() for name in ("t", "mode", "alpha_hat")
+        },
+        "release": runtime.executive.release_index,
+        "timing": (timing.steps, timing.overruns, timing.skipped_releases),
+        "rx": {name: dataclasses.asdict(m.counters) for name, m in runtime.monitors.items()},
+        "dispatch": dataclasses.asdict(runtime.dispatcher.counters),
+        "afr": (runtime.afr.controller.state(), runtime.afr.modes.state(), runtime.afr.status),
+        "knock": None
+        if knock is None
+        else (dataclasses.asdict(knock.counters), knock.detector.smoother.value),
+        "clock": world.clock.now(),
+    }
+
+
+@pytest.fixture(scope="module")
+def diesel_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Calibration, Path]:
+    cal = load_calibration(ROOT / "calibrations" / "diesel_biodiesel.toml")
+    scenario = hil_sim.load_scenario(str(ROOT / "hil_sim" / "scenarios" / "diesel-blend-switch.toml"))
+    path = tmp_path_factory.mktemp("diesel") / "knock.log"
+    capture_scenario(cal, scenario.model_copy(update={"duration_s": 2.0}), path)
+    return cal, path
+
+
+@pytest.mark.parametrize("engine", ["gasoline", "diesel"])
+def test_a_world_back_at_a_checkpoint_runs_on_as_one_that_never_left_it(
+    engine: str, calibration: Calibration, captured: Capture, diesel_log: tuple[Calibration, Path]
+):
+    """Gone back to a checkpoint (twice), a world sends, records and counts what a world run
+    straight on does, to the last bit: every state a step changes is in the checkpoint (the
+    controller's, the modes', the RX monitors', the E2E counters', the knock task's ...)."""
+    cal, path = (calibration, captured.path) if engine == "gasoline" else diesel_log
+    straight, rewound = world_of(cal, path), world_of(cal, path)
+    end = len(straight.skips.ran) if straight.skips is not None else 0
+    middle = end // 3
+    straight.run_before(end)
+    rewound.run_before(middle)
+    saved = rewound.save()
+    at_checkpoint = observed(rewound)
+    for detour in (2 * middle, middle + 7):
+        rewound.run_before(detour)
+        rewound.restore(saved)
+        assert observed(rewound) == at_checkpoint
+    rewound.run_before(end)
+    assert observed(rewound) == observed(straight)
+    assert observed(straight)["trace"] != at_checkpoint["trace"], "the detours ran steps"

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import copy
-
 import can
 import numpy as np
 import pytest
@@ -116,13 +114,31 @@ def test_sent_frames_are_kept_with_the_simulated_time():
     assert (msg.arbitration_id, bytes(msg.data), msg.is_rx) == (0x100, bytes(range(8)), False)
 
 
-def test_a_checkpoints_record_stamps_with_the_checkpoints_clock():
-    """Copied together (a replay's checkpoint), the record follows its own clock, compiled or not,
-    and keeps what was sent before the copy."""
+def test_the_record_goes_back_to_a_checkpoint_and_stamps_with_its_clock_after():
+    """A replay's checkpoint keeps how many frames were sent and the clock's time: going back
+    drops the frames since, and what is sent next is stamped with the restored time."""
     clock = SimulatedClock()
     sent = SentFrames(clock)
     sent(0x100, bytes(8), False)
-    clock_copy, sent_copy = copy.deepcopy((clock, sent))
-    clock_copy.wait_until(0.5)
-    sent_copy(0x100, bytes(8), False)
-    assert sent_copy.times == [0.0, 0.5] and sent.times == [0.0] and clock.now() == 0.0
+    saved = len(sent), clock.state()
+    clock.wait_until(0.5)
+    sent(0x101, b"\x01", True)
+    sent.restore(saved[0])
+    clock.restore(saved[1])
+    clock.wait_until(0.025)
+    sent(0x102, b"\x02", False)
+    assert sent.times == [0.0, 0.025] and sent.ids == [0x100, 0x102] and sent.fd == [False, False]
+    assert sent.data == [bytes(8), b"\x02"] and clock.now() == 0.025
+
+
+def test_the_feed_goes_back_to_a_checkpoint_and_hands_over_the_same_frames_again(owned):
+    feed, clock, router, taken = owned
+    feed.hand_over(router, 0.0)
+    saved = feed.state()
+    clock.wait_until(0.025)
+    assert feed.hand_over(router, 0.025) == 4
+    feed.restore(saved)
+    assert feed.remaining == 6 and feed.hand_over(router, 0.025) == 0, "its release goes back too"
+    feed.release_until(0.025)
+    assert feed.hand_over(router, 0.025) == 4
+    assert taken.times == [-0.01, 0.0, 0.010, 0.025, 0.0250004, 0.0, 0.010, 0.025, 0.0250004]

@@ -1,9 +1,8 @@
-"""The run recorder keeps each step's status and truth as given, up to its length, and its copies
-(a replay's checkpoints) go on independently."""
+"""The run recorder keeps each step's status and truth as given, up to its length, and goes back
+to a replay's checkpoint (its length then) to record the steps run again."""
 
 from __future__ import annotations
 
-import copy
 import math
 import uuid
 
@@ -55,14 +54,15 @@ def test_each_step_is_kept_as_given_and_the_length_bounds_the_record(afr):
     assert trace.speed_rpm.tolist() == [1500.0, 1510.0] and trace.regen_true.tolist() == [1.0, 0.0]
 
 
-def test_a_copy_keeps_the_rows_so_far_and_records_on_its_own(afr):
+def test_going_back_to_a_checkpoint_keeps_the_rows_before_it_and_records_the_steps_again(afr):
     truth = TruthSample(math.nan, math.nan, math.nan, False)
     recorder = Recorder(afr, lambda: truth, steps=10, period_s=0.025)
     step(recorder, afr, 0.0, Mode.OPEN_LOOP, 1.4)
-    twin = copy.deepcopy(recorder, {id(afr.send): afr.send})  # the bus stays shared, as a checkpoint's
+    saved = len(recorder)
     step(recorder, afr, 0.025, Mode.OPEN_LOOP, 1.3)
-    twin.afr.status = status(0.025, Mode.REGEN, 1.0, 0.5)
-    twin.on_step(0.025)
-    assert recorder.trace().lambda_measured.tolist() == [1.4, 1.3]
-    assert twin.trace().lambda_measured.tolist() == [1.4, 1.0]
-    assert twin.trace().mode.tolist() == [int(Mode.OPEN_LOOP), int(Mode.REGEN)]
+    step(recorder, afr, 0.05, Mode.OPEN_LOOP, 1.2)
+    recorder.restore(saved)
+    assert len(recorder) == 1 and recorder.trace().lambda_measured.tolist() == [1.4]
+    step(recorder, afr, 0.025, Mode.REGEN, 1.0)
+    assert recorder.trace().lambda_measured.tolist() == [1.4, 1.0]
+    assert recorder.trace().mode.tolist() == [int(Mode.OPEN_LOOP), int(Mode.REGEN)]
