@@ -89,7 +89,7 @@ class ReplayWorld:
         """Run the releases before `release` (none if the executive is already there)."""
         executive = self.runtime.executive
         if executive.release_index < release:
-            executive.run(duration_s=(release - 0.5 - executive.release_index) * executive.period_s)
+            executive.advance(duration_s=(release - 0.5 - executive.release_index) * executive.period_s)
 
     def command_of(self, release: int, frame_id: int) -> bytes | None:
         """The payload of the frame `frame_id` the replay sent at `release`, if it sent one."""

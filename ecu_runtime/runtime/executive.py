@@ -78,6 +78,12 @@ class Executive:
 
         A later call continues the same aligned schedule from the next pending release.
         """
+        self.advance(duration_s, stop)
+        return self.deadlines.summary()
+
+    def advance(self, duration_s: float | None = None, stop: Callable[[], bool] | None = None) -> None:
+        """`run` without the timing summary after it (its percentiles cost a replay that runs a few
+        releases at a time, `replay.following`, more than the releases do)."""
         if self.start_s is None:
             now = self.clock.now()
             self.start_s = self.first_release(now) if self.first_release is not None else now
@@ -89,7 +95,6 @@ class Executive:
                 break
             self.clock.wait_until(release, self.idle)
             self._run_release(release, self.start_s)
-        return self.deadlines.summary()
 
     def state(self) -> ExecutiveState:
         """Where the schedule stands, its faults and its deadline figures, for `restore`: a
