@@ -17,15 +17,16 @@ from dataclasses import dataclass
 from types import FrameType
 
 import can
+import cantools
 
-from hil_sim.node import VirtualEngine
+from hil_sim.codec import default_dbc_path, load_dbc
+from hil_sim.node import INJECTOR_CMD, VirtualEngine
 from hil_sim.scenario import ScenarioError, load_scenario
 
 __all__ = ["main"]
 
 SLOT_S = 0.001
 SPIN_S = 0.0002  # sleep until this long before a slot, then spin: sleep overshoots by ~0.1 ms
-INJECTOR_CMD_ID = 0x100
 EXIT_USAGE = 2
 
 
@@ -101,13 +102,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"hil-sim: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    try:
+        command_id = load_dbc(args.dbc).get_message_by_name(INJECTOR_CMD).frame_id
+    except (OSError, cantools.database.Error, KeyError) as exc:
+        detail = f"no message {INJECTOR_CMD}" if isinstance(exc, KeyError) else str(exc).splitlines()[0]
+        print(f"hil-sim: DBC {args.dbc or default_dbc_path()}: {detail}", file=sys.stderr)
+        return EXIT_USAGE
     options: dict[str, object] = {"fd": args.fd}
     if args.interface == "virtual":
         options["preserve_timestamps"] = True  # receivers see the simulated send times
     bus = can.Bus(
         interface=args.interface,
         channel=args.channel,
-        can_filters=[{"can_id": INJECTOR_CMD_ID, "can_mask": 0x7FF, "extended": False}],
+        can_filters=[{"can_id": command_id, "can_mask": 0x7FF, "extended": False}],
         **options,
     )
     stop = _StopFlag()

@@ -1,9 +1,10 @@
-"""The single-cylinder DI diesel of Chapter 4 and its knock sensor (issue 4, §2).
+"""The single-cylinder DI diesel of Chapter 4 and its knock sensor.
 
 ``DieselEngineModel(geometry, sensor_config, seed).cycle(speed_rpm, blend, injection)`` returns a
 ``DieselCycle``: the knock samples of the crank window (V, 60 kHz), the pressure trace and the true
 MFB curve measured from it by the paper's (4.2)–(4.4), MFB75 and the other figures of the cycle.
-No CAN here: the lead's frame layer turns a cycle into frames.
+No CAN here: ``hil_sim.model.diesel_cylinder`` puts it behind the engine model's cylinder
+interface and ``hil_sim.knock_frames`` turns a cycle into frames.
 """
 
 from hil_sim.diesel.combustion import CombustionParameters, OperatingConditions

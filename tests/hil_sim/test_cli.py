@@ -83,3 +83,17 @@ def test_sigterm_ends_the_run_cleanly(listener: can.BusABC, capsys: pytest.Captu
 def test_an_unknown_scenario_exits_with_status_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--interface", "virtual", "--channel", "x", "--scenario", "nope"]) == 2
     assert "no scenario named 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("content", [None, "not a dbc", 'VERSION ""\n'])
+def test_an_unusable_dbc_exits_with_status_2_and_one_line(
+    tmp_path, capsys: pytest.CaptureFixture[str], content: str | None
+) -> None:
+    """Missing, unreadable, or without INJECTOR_CMD: one line naming the file, no traceback."""
+    dbc = tmp_path / "engine.dbc"
+    if content is not None:
+        dbc.write_text(content)
+    argv = ["--interface", "virtual", "--channel", "x", "--scenario", "steady-gasoline", "--dbc", str(dbc)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"hil-sim: DBC {dbc}: ") and err.count("\n") == 1
