@@ -107,7 +107,7 @@ class VirtualEngine:
         self._cmd = db.get_message_by_name(INJECTOR_CMD)
         self._read_pulse = SignalReader(self._cmd, "InjectorPulse")
         self.model = EngineModel(scenario, seed)
-        self._senders = []
+        self._senders: list[_Sender] = []
         for name, sources in signal_sources(self.model).items():
             message = db.get_message_by_name(name)
             tx = TxMessage(message, TICK_S, fd, pages=multiplexer_pages(message))
