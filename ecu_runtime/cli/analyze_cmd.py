@@ -3,26 +3,21 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-import numpy as np
+from ecu_runtime.analysis.closed_loop import FORMS
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.console.output import emit, format_vector
 
-from ecu_runtime.analysis.closed_loop import FORMS, delta_range
-from ecu_runtime.analysis.lmi import LmiResult
-from ecu_runtime.analysis.robust import (
-    check,
-    fuel_gain_polytope,
-    max_rate_bound,
-    spectral_radii,
-    speed_fuel_polytope,
-)
-from ecu_runtime.calibration import Calibration, load_calibration
-from ecu_runtime.cli.output import emit, format_vector
-from ecu_runtime.control.design import kalman_gain, lq_integral_gain
-from ecu_runtime.control.from_calibration import plant_at
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ecu_runtime.analysis.lmi import LmiResult
+    from ecu_runtime.calibration import Calibration
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("analyze", help="LMI robust-stability test (3.55)-(3.56) of the design")
+    parser = add_command_parser(sub, "analyze")
     parser.add_argument("--calibration", required=True, help="calibration TOML file")
     bound = parser.add_mutually_exclusive_group(required=True)
     bound.add_argument("--rate-bound", type=float, metavar="B", help="test at rate bound b in [0, 1]")
@@ -43,6 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def vertices_for(cal: Calibration, speed_varying: bool, form: str, air_error: float) -> list[np.ndarray]:
     """The polytope vertices A_CL of (3.41)–(3.42), or of Figure 3-5 with the speed range."""
+    import numpy as np
+
+    from ecu_runtime.analysis.robust import fuel_gain_polytope, speed_fuel_polytope
+    from ecu_runtime.control.design import kalman_gain, lq_integral_gain
+    from ecu_runtime.control.from_calibration import plant_at
+
     p = cal.plant
     plant = plant_at(cal, p.reference_speed_rpm)
     kalman = kalman_gain(plant, cal.lqg.W, cal.lqg.V)
@@ -72,6 +73,11 @@ def vertices_for(cal: Calibration, speed_varying: bool, form: str, air_error: fl
 def run(args: argparse.Namespace) -> int:
     if args.rate_bound is not None and not 0.0 <= args.rate_bound <= 1.0:
         raise ValueError(f"--rate-bound must be in [0, 1], got {args.rate_bound}")
+    from ecu_runtime.analysis.closed_loop import delta_range
+    from ecu_runtime.analysis.lmi import check, max_rate_bound
+    from ecu_runtime.analysis.robust import spectral_radii
+    from ecu_runtime.calibration import load_calibration
+
     cal = load_calibration(args.calibration)
     vertices = vertices_for(cal, args.speed_varying, args.form, args.air_error)
     summary = {

@@ -3,20 +3,26 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from ecu_runtime.calibration import load_calibration
-from ecu_runtime.cli.output import format_matrix, format_vector, print_json
-from ecu_runtime.control.report import DesignReport, design_report, table_rows
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.console.output import format_matrix, format_vector, print_json
+
+if TYPE_CHECKING:
+    from ecu_runtime.control.report import DesignReport
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("design", help="design the Kalman and LQ-integral gains and print them")
+    parser = add_command_parser(sub, "design")
     parser.add_argument("--calibration", required=True, help="calibration TOML file")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ecu_runtime.calibration import load_calibration
+    from ecu_runtime.control.report import design_report, table_rows
+
     cal = load_calibration(args.calibration)
     report = design_report(cal)
     rows = table_rows(report.table)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from ecu_runtime.calibration import Calibration, parse_assignment, with_updates
 from ecu_runtime.control.adaptation import Scheme
+
+if TYPE_CHECKING:
+    from ecu_runtime.calibration import Calibration
 
 
 def add_override_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,6 +25,8 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
 
 def apply_overrides(cal: Calibration, args: argparse.Namespace) -> Calibration:
     """`cal` with the command line's overrides, validated together (CalibrationError if not)."""
+    from ecu_runtime.calibration import parse_assignment, with_updates  # noqa: PLC0415 - as cal is
+
     updates = dict(parse_assignment(text) for text in args.updates)
     if args.scheme:
         updates["adaptation.scheme"] = args.scheme

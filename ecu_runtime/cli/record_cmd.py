@@ -10,16 +10,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ecu_runtime.can.bus import BusConfig, open_bus
-from ecu_runtime.cli.output import emit
-from ecu_runtime.cli.outputs import OutputFile
-from ecu_runtime.replay.log_writer import open_log_writer
-from ecu_runtime.replay.recording import record
-from ecu_runtime.service.signals import StopRequest, stop_on_signals
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.console.output import emit
+from ecu_runtime.console.outputs import OutputFile
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("record", help="record a CAN bus to a log (.log, .asc, .blf, ... by extension)")
+    parser = add_command_parser(sub, "record")
     parser.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, ...")
     parser.add_argument("--channel", required=True, help="CAN channel, e.g. can0, vcan0")
     parser.add_argument(
@@ -36,6 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ecu_runtime.can.bus import BusConfig, open_bus
+    from ecu_runtime.replay.log_writer import open_log_writer
+    from ecu_runtime.replay.recording import record
+    from ecu_runtime.service.signals import StopRequest, stop_on_signals
+
     if args.duration is not None and args.duration <= 0:
         raise ValueError("--duration must be > 0")
     output = OutputFile(args.output, args.force)

@@ -15,27 +15,26 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
+import numpy as np
 
-from ecu_runtime.calibration import load_calibration
-from ecu_runtime.can.bus import BusConfig, open_bus
-from ecu_runtime.cli.output import emit, to_jsonable, warn
-from ecu_runtime.cli.outputs import add_output_dir_arguments, output_dir
 from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
-from ecu_runtime.replay.auto_inputs import InputsChoice, choose_live_inputs
-from ecu_runtime.replay.comparison import disagreement
-from ecu_runtime.replay.heap import retain_freed_memory
-from ecu_runtime.replay.log_reader import LogContents, read_with_contract
-from ecu_runtime.replay.log_writer import write_log
-from ecu_runtime.replay.offline import LiveInputs, ReplayResult, replay_offline
-from ecu_runtime.replay.playback import play, playable
-from ecu_runtime.replay.progress import ProgressBar
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.console.output import emit, to_jsonable, warn
+from ecu_runtime.console.outputs import add_output_dir_arguments, output_dir
+from ecu_runtime.replay.live_inputs import LiveInputs
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
-from ecu_runtime.service.signals import StopRequest, stop_on_signals
-from ecu_runtime.simulation.plots import plot_run
+
+if TYPE_CHECKING:
+    import can
+
+    from ecu_runtime.replay.auto_inputs import InputsChoice
+    from ecu_runtime.replay.log_reader import LogContents
+    from ecu_runtime.replay.offline import ReplayResult
+    from ecu_runtime.simulation.plots import LiveEcu
+    from ecu_runtime.simulation.recorder import Trace
 
 FRAME_FORMATS = ("log", "asc", "blf")
 OUTPUTS = (
@@ -49,7 +48,7 @@ EXIT_NOT_REPRODUCED = 3
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("replay", help="replay a recorded CAN log through the runtime (or onto a bus)")
+    parser = add_command_parser(sub, "replay")
     parser.add_argument(
         "log", type=Path, help="python-can log: .log, .asc, .blf, .csv, .trc (optionally .gz)"
     )
@@ -98,6 +97,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_offline(args: argparse.Namespace) -> int:
+    from ecu_runtime.calibration import load_calibration
+    from ecu_runtime.replay.auto_inputs import choose_live_inputs
+    from ecu_runtime.replay.heap import retain_freed_memory
+    from ecu_runtime.replay.log_reader import read_with_contract
+    from ecu_runtime.replay.log_writer import write_log
+    from ecu_runtime.replay.offline import replay_offline
+    from ecu_runtime.replay.progress import ProgressBar
+
+    if args.out is not None:
+        import ecu_runtime.simulation.plots  # noqa: F401 - the [sim] extra: missing, say so before the run
     retain_freed_memory()  # before the read's threads start
     cal = apply_overrides(load_calibration(args.calibration), args)
     inputs = [args.log, Path(args.calibration)]
@@ -120,12 +129,11 @@ def _run_offline(args: argparse.Namespace) -> int:
         if out is not None:
             frames_name = f"replay.{args.frames_format}"
             write_log(out.path(frames_name), result.output_frames.messages())
-            plot_run(
-                result.trace, f"replay of {args.log.name}, {summary['scheme']} scheme", out.path("afr.png")
-            )
+            title = f"replay of {args.log.name}, {summary['scheme']} scheme"
+            plot_run(result.trace, title, out.path("afr.png"), live_ecu(result))
             summary["outputs"] = {"frames": str(out.final(frames_name)), "plots": [str(out.final("afr.png"))]}
             out.path("metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
-    emit(summary, args.json, offline_table)
+    emit(summary, args.json, offline_table, written=[] if out is None else out.committed)
     if summary["not_reproduced"] is not None:
         print(
             f"ecu-runtime replay: {args.log}: the replay does not reproduce the logged live ECU"
@@ -136,6 +144,29 @@ def _run_offline(args: argparse.Namespace) -> int:
     return 0
 
 
+def plot_run(trace: Trace, title: str, path: Path, live: LiveEcu | None) -> None:
+    """The replay's figure (`simulation.plots.plot_run`), matplotlib imported only to draw it."""
+    from ecu_runtime.simulation.plots import plot_run as draw
+
+    draw(trace, title, path, live=live)
+
+
+def live_ecu(result: ReplayResult) -> LiveEcu | None:
+    """The logged live ECU's pulse and α̂, to draw over the replayed ones (None: none logged)."""
+    from ecu_runtime.simulation.plots import LiveEcu
+
+    commands, status = result.live_commands, result.live_status
+    if commands is None:
+        return None
+    empty = np.empty(0)
+    return LiveEcu(
+        commands.t,
+        commands.values["InjectorPulse"],
+        empty if status is None else status.t,
+        empty if status is None else status.values["AlphaHat"],
+    )
+
+
 def offline_summary(
     log: LogContents,
     result: ReplayResult,
@@ -144,6 +175,8 @@ def offline_summary(
     total_s: float,
     choice: InputsChoice | None = None,
 ) -> dict[str, Any]:
+    from ecu_runtime.replay.comparison import disagreement
+
     replayed = result.trace.t[-1] + result.trace.period_s if len(result.trace.t) else 0.0
     problem = None if result.comparison is None else disagreement(result.comparison)
     return {
@@ -245,6 +278,12 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def _run_realtime(args: argparse.Namespace) -> int:
+    from ecu_runtime.can.bus import BusConfig, open_bus
+    from ecu_runtime.replay.log_reader import read_with_contract
+    from ecu_runtime.replay.log_writer import write_log
+    from ecu_runtime.replay.playback import play, playable
+    from ecu_runtime.service.signals import StopRequest, stop_on_signals
+
     with output_dir(args.out, "replay", OUTPUTS, [args.log], args.force) as out:
         log, db = read_with_contract(args.log)
         if log.truncated is not None:
@@ -271,7 +310,7 @@ def _run_realtime(args: argparse.Namespace) -> int:
             name = f"received.{args.frames_format}"
             write_log(out.path(name), received)
             result["outputs"] = {"received": str(out.final(name))}
-    return emit(result, args.json, _realtime_text)
+    return emit(result, args.json, _realtime_text, written=[] if out is None else out.committed)
 
 
 def _realtime_text(result: dict[str, Any]) -> str:

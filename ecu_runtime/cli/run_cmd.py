@@ -15,31 +15,25 @@ import hashlib
 import logging
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ecu_runtime.calibration import CalibrationError, load_calibration
-from ecu_runtime.can.bus import BusConfig, BusOpenError
-from ecu_runtime.can.contract import ContractError, load_contract
-from ecu_runtime.control.design import DesignError
-from ecu_runtime.runtime.app import Runtime, needs_fd, receive_ids
-from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, check_guard
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
 from ecu_runtime.service.logs import FORMATTERS, configure_logging, log_event
-from ecu_runtime.service.realtime_setup import GcPolicy, RealtimeOptions
-from ecu_runtime.service.reopening_bus import ReopeningBus
-from ecu_runtime.service.service import ServiceSettings, run_service
-from ecu_runtime.service.signals import StopRequest, stop_on_signals
-from ecu_runtime.xcp.can_transport import DEFAULT_IDS
-from ecu_runtime.xcp.runtime_hook import XcpAttachment, XcpState
-from ecu_runtime.xcp.security import load_secret
+from ecu_runtime.service.realtime_setup import GcPolicy
+
+if TYPE_CHECKING:
+    from ecu_runtime.runtime.app import Runtime
+    from ecu_runtime.xcp.runtime_hook import XcpAttachment
 
 EXIT_ERROR = 2
-START_ERRORS = (CalibrationError, ContractError, DesignError, BusOpenError, OSError, ValueError)
 KERNEL_TIMESTAMPED = ("socketcan",)
 """Interfaces whose frames carry the kernel's CLOCK_REALTIME receive time: the inputs are latched
 at releases on that clock's grid (`runtime.input_latch`), so a bus log replays step for step."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("run", help="run the runtime on a CAN interface in real time (the service)")
+    parser = add_command_parser(sub, "run")
     parser.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, ...")
     parser.add_argument("--channel", required=True, help="CAN channel, e.g. can0, vcan0")
     parser.add_argument("--calibration", required=True, help="calibration TOML file")
@@ -80,7 +74,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def start_errors() -> tuple[type[Exception], ...]:
+    """What prevents a start: one `error` line, exit status 2."""
+    from ecu_runtime.calibration import CalibrationError
+    from ecu_runtime.can.bus import BusOpenError
+    from ecu_runtime.can.contract import ContractError
+    from ecu_runtime.control.design import DesignError
+
+    return (CalibrationError, ContractError, DesignError, BusOpenError, OSError, ValueError)
+
+
 def run(args: argparse.Namespace) -> int:
+    from ecu_runtime.calibration import load_calibration
+    from ecu_runtime.can.bus import BusConfig
+    from ecu_runtime.can.contract import load_contract
+    from ecu_runtime.runtime.app import needs_fd, receive_ids
+    from ecu_runtime.runtime.input_latch import check_guard
+    from ecu_runtime.service.realtime_setup import RealtimeOptions
+    from ecu_runtime.service.reopening_bus import ReopeningBus
+    from ecu_runtime.service.service import ServiceSettings, run_service
+    from ecu_runtime.service.signals import StopRequest, stop_on_signals
+    from ecu_runtime.xcp.can_transport import DEFAULT_IDS
+    from ecu_runtime.xcp.runtime_hook import XcpState
+    from ecu_runtime.xcp.security import load_secret
+
+    refused = start_errors()
     configure_logging(args.log_format)
     if args.duration is not None and args.duration <= 0:
         log_event("error", "--duration must be > 0", logging.ERROR)
@@ -112,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
             receive_ids=[f"0x{i:03X}" for i in config.receive_ids],
         )
         bus = ReopeningBus(config)
-    except START_ERRORS as exc:
+    except refused as exc:
         log_event("error", str(exc), logging.ERROR)
         return EXIT_ERROR
     settings = ServiceSettings(
@@ -131,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
                 return state.attach(runtime, bus, secret, peer=peer)
 
             run_service(cal, bus, stop, settings, db=db, attach=attach_xcp)
-    except START_ERRORS as exc:
+    except refused as exc:
         log_event("error", str(exc), logging.ERROR)
         return EXIT_ERROR
     finally:

@@ -64,9 +64,10 @@ def plot_run(
     faults: Sequence[Window] = (),
     settled_at_s: float | None = None,
     live: LiveEcu | None = None,
-) -> None:
-    """Write the run's figure to `path` as a PNG. `faults`: windows to shade; `settled_at_s`:
-    when α̂ settled for good in the 2 % band (marked); `live`: a replay's logged live ECU."""
+) -> Figure:
+    """Write the run's figure to `path` as a PNG, and return it. `faults`: windows to shade;
+    `settled_at_s`: when α̂ settled for good in the 2 % band (marked); `live`: a replay's logged
+    live ECU."""
     fig = Figure(figsize=(12, 12))
     axes = fig.subplots(5, 1, sharex=True, height_ratios=(3, 3, 1.5, 1, 2))
     t = trace.t
@@ -95,6 +96,7 @@ def plot_run(
     axes[0].set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110, format="png")
+    return fig
 
 
 def _plot_lambda(ax: Axes, trace: Trace) -> None:

@@ -5,13 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ecu_runtime.calibration import load_calibration
-from ecu_runtime.can.contract import load_contract
-from ecu_runtime.cli.outputs import OutputFile
-from ecu_runtime.xcp.a2l import CanSettings, generate_a2l
-from ecu_runtime.xcp.layout import CalibrationLayout
-from ecu_runtime.xcp.measurements import measurement_registry
-from ecu_runtime.xcp.protocol import slave_identity
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.console.outputs import OutputFile
 
 DEFAULT_CALIBRATION = Path(__file__).resolve().parents[2] / "calibrations" / "lean_burn_e85.toml"
 
@@ -30,7 +25,7 @@ def add_can_id_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("a2l", help="write the A2L that describes the XCP slave for a calibration")
+    parser = add_command_parser(sub, "a2l")
     parser.add_argument("--calibration", default=str(DEFAULT_CALIBRATION), help="calibration TOML file")
     parser.add_argument(
         "-o", "--output", type=Path, help="A2L file to write (default: the ASAM MC2 name + .a2l, here)"
@@ -42,6 +37,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ecu_runtime.calibration import load_calibration
+    from ecu_runtime.can.contract import load_contract
+    from ecu_runtime.xcp.a2l import CanSettings, generate_a2l
+    from ecu_runtime.xcp.layout import CalibrationLayout
+    from ecu_runtime.xcp.measurements import measurement_registry
+    from ecu_runtime.xcp.protocol import slave_identity
+
     cal = load_calibration(args.calibration)
     layout = CalibrationLayout.from_calibration(cal)
     registry = measurement_registry(layout, load_contract())

@@ -8,24 +8,20 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ecu_runtime.calibration import load_calibration, parse_assignment
-from ecu_runtime.can.contract import load_contract
-from ecu_runtime.cli.output import emit
+from ecu_runtime.console.commands import add_command_parser
+from ecu_runtime.console.output import emit
 from ecu_runtime.xcp.a2l_cmd import DEFAULT_CALIBRATION, add_can_id_arguments
-from ecu_runtime.xcp.can_transport import XcpCanIds
-from ecu_runtime.xcp.client import CalibrationClient, ClientError
-from ecu_runtime.xcp.layout import CalibrationLayout
-from ecu_runtime.xcp.measurements import measurement_registry
-from ecu_runtime.xcp.protocol import slave_identity
-from ecu_runtime.xcp.security import load_secret
+
+if TYPE_CHECKING:
+    from ecu_runtime.xcp.layout import CalibrationLayout
 
 EXIT_ERROR = 2
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("cal", help="list, read or write calibration parameters of a running ECU (XCP)")
+    parser = add_command_parser(sub, "cal")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     listing = actions.add_parser("list", help="every parameter with its value and unit")
     get = actions.add_parser("get", help="the values of some parameters")
@@ -51,6 +47,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ecu_runtime.calibration import load_calibration, parse_assignment
+    from ecu_runtime.can.contract import load_contract
+    from ecu_runtime.xcp.can_transport import XcpCanIds
+    from ecu_runtime.xcp.client import CalibrationClient, ClientError
+    from ecu_runtime.xcp.layout import CalibrationLayout
+    from ecu_runtime.xcp.measurements import measurement_registry
+    from ecu_runtime.xcp.protocol import slave_identity
+    from ecu_runtime.xcp.security import load_secret
+
     cal = load_calibration(args.calibration)
     layout = CalibrationLayout.from_calibration(cal)
     identity = slave_identity(layout, measurement_registry(layout, load_contract()))

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,12 +32,20 @@ def print_json(payload: dict[str, Any]) -> None:
     print(json.dumps(to_jsonable(payload), indent=2))
 
 
-def emit(summary: dict[str, Any], as_json: bool, render: Callable[[dict[str, Any]], str]) -> int:
-    """A command's result: one JSON object with --json, else the human-readable rendering."""
+def emit(
+    summary: dict[str, Any],
+    as_json: bool,
+    render: Callable[[dict[str, Any]], str],
+    written: Sequence[Path] = (),
+) -> int:
+    """A command's result: one JSON object with --json (which names its files itself), else the
+    human-readable rendering followed by the path of each file the command wrote."""
     if as_json:
         print_json(summary)
     else:
         print(render(summary))
+        for path in written:
+            print(f"wrote {path}")
     return 0
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from ecu_runtime.cli.outputs import MANIFEST, OutputDir, OutputError, OutputFile, partial_name
+from ecu_runtime.console.outputs import MANIFEST, OutputDir, OutputError, OutputFile, partial_name
 
 NAMES = ("metrics.json", "afr.png", "knock.png")
 

@@ -107,6 +107,8 @@ class OutputDir:
         self.names = frozenset(names)
         self._written: dict[str, Path] = {}
         self._created = False
+        self.committed: list[Path] = []
+        """The outputs in place once the run is complete (`commit`)."""
         if directory.exists() and not directory.is_dir():
             raise OutputError(f"{directory}: exists and is not a directory")
         entries = sorted(p.name for p in directory.iterdir()) if directory.is_dir() else []
@@ -158,6 +160,7 @@ class OutputDir:
             manifest = self.directory / f"{TEMPORARY_PREFIX}{os.getpid()}-{MANIFEST}"
             manifest.write_text(json.dumps({"command": self.command, "files": sorted(kept)}, indent=2))
             os.replace(manifest, self.directory / MANIFEST)
+        self.committed = done
         return done
 
     def discard(self) -> None:
