@@ -8,10 +8,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.validity import RxMessageMonitor
-from ecu_runtime.control.afr_controller import AfrController, ControllerState
+from ecu_runtime.control.afr_controller import ControllerState
+from ecu_runtime.control.from_calibration import build_controller
+from ecu_runtime.control.gain_table import GainTable
+from ecu_runtime.runtime.from_calibration import mode_settings
 from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, ModeState, SensorInputs
 
 
@@ -102,18 +106,30 @@ class AfrTask:
 
     def __init__(
         self,
-        controller: AfrController,
-        modes: ModeManager,
+        cal: Calibration,
+        table: GainTable,
         sensors: SensorReader,
         injector_cmd: TxMessage,
         send: Transmit,
     ) -> None:
-        self.controller = controller
-        self.modes = modes
+        """`table`: the gain table designed for `cal` (see `configure`)."""
+        self.controller = build_controller(cal, table)
+        self.modes = ModeManager(mode_settings(cal))
         self.sensors = sensors
         self.injector_cmd = injector_cmd
         self.send = send
         self.status: AfrStatus | None = None
+
+    def configure(self, cal: Calibration, table: GainTable) -> None:
+        """Take `cal` from the next step on, keeping the loop's running state: a controller built
+        for it on `table` (its gain table: designing one takes far longer than a step, so the
+        caller does it off the step, as a calibration write's worker does) takes over the old
+        one's (`AfrController.adopt_state`), and the mode manager keeps what it learned
+        (`ModeManager.retune`). Call between two steps only."""
+        controller = build_controller(cal, table)
+        controller.adopt_state(self.controller)
+        self.controller = controller
+        self.modes.retune(mode_settings(cal))
 
     def state(self) -> AfrTaskState:
         """The last status, the controller's and the mode manager's running state and the

@@ -19,14 +19,13 @@ from ecu_runtime.can.bus import BusTransmit, FrameSink, Transmit, drain, receive
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
-from ecu_runtime.control.from_calibration import build_controller
+from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.runtime.afr_task import AfrTask, AfrTaskState, SensorReader
 from ecu_runtime.runtime.clock import Clock, Idle
 from ecu_runtime.runtime.executive import Executive, ExecutiveState, InputStage, StepTask
 from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
 from ecu_runtime.runtime.knock_task import KnockTask, KnockTaskState
-from ecu_runtime.runtime.modes import ModeManager, ModeSettings
 from ecu_runtime.runtime.status_task import StatusTask
 from ecu_runtime.runtime.timing import DeadlineMonitor
 
@@ -188,17 +187,6 @@ def needs_fd(cal: Calibration) -> bool:
     return cal.knock is not None
 
 
-def mode_settings(cal: Calibration) -> ModeSettings:
-    return ModeSettings(
-        open_loop_lambda=cal.references.open_loop_lambda,
-        regen_lambda=cal.references.regen_lambda,
-        lambda_warmup_timeout_s=cal.modes.lambda_warmup_timeout_s,
-        nominal_air_g_per_s_per_krpm=cal.modes.nominal_air_g_per_s_per_krpm,
-        air_ratio_time_constant_s=cal.modes.air_ratio_time_constant_s,
-        sample_time_s=cal.plant.sample_time_s,
-    )
-
-
 def build_runtime(
     cal: Calibration,
     bus: can.BusABC | None,
@@ -232,8 +220,8 @@ def build_runtime(
         transmit = BusTransmit(bus)
 
     afr = AfrTask(
-        controller=build_controller(cal, gain_table),
-        modes=ModeManager(mode_settings(cal)),
+        cal,
+        gain_table if gain_table is not None else GainTable(speed_design_parameters(cal)),
         sensors=SensorReader(
             monitors["ENGINE_SPEED"], monitors["MAF"], monitors["LAMBDA"], monitors["LNT_REGEN_REQUEST"]
         ),

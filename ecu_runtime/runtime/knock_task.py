@@ -24,6 +24,7 @@ import can
 import cantools
 import numpy as np
 
+from ecu_runtime.calibration import Calibration
 from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage, int16_block
@@ -77,12 +78,13 @@ class _E2eGate:
         return False
 
 
-KnockRunning = tuple[KnockCounters, _E2eGate, _E2eGate, WindowAssembler, BlendSmoother]
+KnockRunning = tuple[KnockCounters, _E2eGate, _E2eGate, WindowAssembler, BlendSmoother, dict[str, int]]
 
 
 class KnockTaskState(NamedTuple):
     running: KnockRunning
-    """Copies of the counters, both E2E gates, the window assembler and the blend smoothing."""
+    """Copies of the counters, both E2E gates, the window assembler, the blend smoothing and the
+    detector's counts of invalid cycles."""
     last_cycle: int | None
     last_result: KnockResult | None
     processing: HistogramState
@@ -115,10 +117,7 @@ class KnockTask:
         self._cycle_modulo = 1 << sync.get_signal_by_name("CycleCounter").length
         max_samples = int(sync.get_signal_by_name("SampleCount").maximum)
         self.assembler = WindowAssembler(self._samples_per_frame, max_samples, self._cycle_modulo)
-        self.detector = KnockDetector(section)
-        self.point = OperatingPoint(
-            section.load_imep_bar, section.main_timing_deg_btdc, section.pilot_pulse_ms
-        )
+        self._use(section)
         self._tx = TxMessage(db.get_message_by_name("ECU_KNOCK"))
         self._send = send
         self.on_result = on_result
@@ -128,9 +127,28 @@ class KnockTask:
         """Wall time from a window's last frame to its ECU_KNOCK being sent."""
         self.last_result: KnockResult | None = None
 
+    def configure(self, cal: Calibration) -> None:
+        """Take `cal`'s [knock] section from the next window on: the detector is rebuilt from it
+        (filter, MFB75 maps, blend map, and its blend smoothing, which starts again), as is the
+        operating point; its counts of invalid cycles go on, as do the window being assembled
+        and the E2E checks. ValueError for a calibration without one. Call between two frames
+        only."""
+        if cal.knock is None:
+            raise ValueError("the knock task needs a calibration with a [knock] section")
+        invalid_cycles = self.detector.invalid_cycles
+        self._use(cal.knock)
+        self.detector.invalid_cycles = invalid_cycles
+
+    def _use(self, section: KnockSection) -> None:
+        self.detector = KnockDetector(section)
+        self.point = OperatingPoint(
+            section.load_imep_bar, section.main_timing_deg_btdc, section.pilot_pulse_ms
+        )
+
     def state(self) -> KnockTaskState:
         """Its running state, copied, for `restore`: a replay's checkpoint (`replay.following`).
-        The detector's filter and maps are settings; of it only the blend smoothing runs on."""
+        The detector's filter and maps are settings; of it only the blend smoothing and the counts
+        of invalid cycles run on."""
         return KnockTaskState(
             copy.deepcopy(self._running()),
             self._last_cycle,
@@ -141,14 +159,23 @@ class KnockTask:
 
     def restore(self, state: KnockTaskState) -> None:
         running = copy.deepcopy(state.running)
-        self.counters, self._sync_gate, self._samples_gate, self.assembler, self.detector.smoother = running
+        self.counters, self._sync_gate, self._samples_gate, self.assembler = running[:4]
+        self.detector.smoother, self.detector.invalid_cycles = running[4:]
         self._last_cycle, self.last_result = state.last_cycle, state.last_result
         self.processing.restore(state.processing)
         self._tx.counter = state.tx_counter
 
     def _running(self) -> KnockRunning:
         """Copied together, so that the gates still count into the counters."""
-        return self.counters, self._sync_gate, self._samples_gate, self.assembler, self.detector.smoother
+        detector = self.detector
+        return (
+            self.counters,
+            self._sync_gate,
+            self._samples_gate,
+            self.assembler,
+            detector.smoother,
+            detector.invalid_cycles,
+        )
 
     def on_frame(self, msg: can.Message, now_s: float) -> None:
         data = bytes(msg.data)

@@ -2,12 +2,13 @@
 
 The calibration service validates and designs off the hot path and posts the result here; the
 executive's input stage calls :meth:`CalibrationMailbox.take_pending` before the tasks of a release
-run, and :func:`apply_change` swaps the controller and the mode settings between two steps, so a
-step never sees half a calibration. A newer change replaces one not yet taken (each is complete,
-built on the one before).
+run, and :func:`apply_change` hands the calibration to each task's `configure` between two steps,
+so a step never sees half a calibration. A newer change replaces one not yet taken (each is
+complete, built on the one before).
 
-Swapping must not restart the loop: the new controller takes over the running state of the old
-one (`AfrController.adopt_state`) and the mode manager keeps what it learned (`ModeManager.retune`).
+Configuring must not restart the loop: the AFR task's new controller takes over the running state
+of the old one and its mode manager keeps what it learned (`AfrTask.configure`); the knock task
+rebuilds its detector from the new [knock] section (`KnockTask.configure`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.control.afr_controller import AfrController
 from ecu_runtime.runtime.afr_task import AfrTask
-from ecu_runtime.runtime.app import mode_settings
+from ecu_runtime.runtime.knock_task import KnockTask
 
 
 @dataclass(frozen=True)
@@ -47,8 +48,9 @@ class CalibrationMailbox:
         return change
 
 
-def apply_change(afr: AfrTask, change: CalibrationChange) -> None:
-    """Make ``change`` the calibration of ``afr``; call between two steps only."""
-    change.controller.adopt_state(afr.controller)
-    afr.controller = change.controller
-    afr.modes.retune(mode_settings(change.calibration))
+def apply_change(afr: AfrTask, knock: KnockTask | None, change: CalibrationChange) -> None:
+    """Make ``change`` the calibration of the tasks (the knock task's, if the runtime has one);
+    call between two steps only. The AFR task takes the gain table the service designed."""
+    afr.configure(change.calibration, change.controller.table)
+    if knock is not None:
+        knock.configure(change.calibration)

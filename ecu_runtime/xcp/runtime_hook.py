@@ -29,6 +29,7 @@ from ecu_runtime.knock import KnockResult
 from ecu_runtime.runtime.afr_task import AfrTask
 from ecu_runtime.runtime.app import CanInputStage, Runtime
 from ecu_runtime.runtime.executive import InputStage
+from ecu_runtime.runtime.knock_task import KnockTask
 from ecu_runtime.xcp.calibration_service import (
     CalibrationService,
     Designer,
@@ -57,12 +58,14 @@ class XcpInputStage:
         self,
         inner: InputStage,
         afr: AfrTask,
+        knock: KnockTask | None,
         mailbox: CalibrationMailbox,
         transport: XcpCanTransport | None = None,
         poll_bus: bool = True,
     ) -> None:
         self.inner = inner
         self.afr = afr
+        self.knock = knock
         self.mailbox = mailbox
         self.transport = transport
         self.poll_bus = poll_bus
@@ -71,7 +74,7 @@ class XcpInputStage:
     def before_step(self, now_s: float) -> None:
         change = self.mailbox.take_pending()
         if change is not None:
-            apply_change(self.afr, change)
+            apply_change(self.afr, self.knock, change)
             self.applied += 1
             log.info("calibration change %d in effect from t=%.3f s", change.sequence, now_s)
         self.inner.before_step(now_s)
@@ -232,7 +235,7 @@ def attach_xcp(
     shared = isinstance(inner, CanInputStage) and inner.bus is bus
     if shared:
         inner.router.add(transport)
-    stage = XcpInputStage(inner, runtime.afr, mailbox, transport, poll_bus=not shared)
+    stage = XcpInputStage(inner, runtime.afr, runtime.knock, mailbox, transport, poll_bus=not shared)
     runtime.executive.inputs = stage
     runtime.executive.tasks.append(DaqEventTask(transport))
     if runtime.knock is not None:

@@ -1,17 +1,29 @@
-"""Applying a calibration between two steps keeps the loop's state: x̂, α̂, the integrator, the last command."""
+"""Applying a calibration between two steps keeps the loop's state (x̂, α̂, the integrator, the last
+command) and puts the new values in effect at once: the AFR task's and the knock task's."""
 
 from __future__ import annotations
 
 import threading
+import uuid
 
+import can
 import pytest
 
 from ecu_runtime.calibration import with_updates
+from ecu_runtime.can.codec import decode
+from ecu_runtime.can.contract import load_contract
 from ecu_runtime.control.from_calibration import build_controller, speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
-from ecu_runtime.runtime.app import mode_settings
+from ecu_runtime.runtime.app import build_runtime
+from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.runtime.from_calibration import mode_settings
 from ecu_runtime.runtime.modes import ModeManager, SensorInputs
 from ecu_runtime.xcp.mailbox import CalibrationChange, CalibrationMailbox
+from ecu_runtime.xcp.runtime_hook import XcpInputStage
+from tests.knock.synthetic import knock_window, section
+from tests.runtime.test_knock_task import SPEED_RPM, Sender
+
+DB = load_contract()
 
 
 @pytest.fixture(scope="module")
@@ -109,3 +121,61 @@ def test_mode_settings_are_retuned_in_place(calibration):
     modes.retune(mode_settings(retuned))
     assert modes.decide(inputs, 0.025).lambda_reference == 1.25
     assert modes._air_ratio_gain == pytest.approx(0.5)
+
+
+@pytest.fixture
+def channel():
+    """A virtual bus channel of one test's own: its ECU's bus and a listener."""
+    name = f"hand-over-{uuid.uuid4().hex}"
+    buses = [can.Bus(interface="virtual", channel=name) for _ in range(2)]
+    yield buses
+    for bus in buses:
+        bus.shutdown()
+
+
+def test_the_afr_task_takes_a_calibration_with_its_running_state(calibration, table, channel):
+    """`AfrTask.configure`: the new values in effect, x̂, α̂ and what the modes learned kept."""
+    afr = build_runtime(calibration, channel[0], SimulatedClock(), DB, gain_table=table).afr
+    run_closed_loop(afr.controller, 40)
+    afr.modes.decide(SensorInputs(1500.0, 5.0, 1.3, False, None), 0.0)
+    controller, modes = afr.controller.state(), afr.modes.state()
+    old = afr.controller
+    afr.configure(with_updates(calibration, {"references.open_loop_lambda": 1.25, "lqg.Kr": 1.1}), table)
+    assert afr.controller is not old and afr.controller.Kr == 1.1
+    assert afr.modes.settings.open_loop_lambda == 1.25
+    assert afr.modes.state() == modes
+    x_hat, _, adapter, u_prev, fuel_air, started = controller
+    assert afr.controller.state()[0] == x_hat
+    assert afr.controller.state()[2:] == (adapter, u_prev, fuel_air, started)
+    assert not afr.controller.tracker.engaged, "new tracker gains: engaged again bumplessly on them"
+
+
+def test_a_knock_parameter_through_the_hand_over_changes_the_next_knock_result(calibration, table, channel):
+    """A calibration change taken at a step boundary rebuilds the knock task's detector: the same
+    window after it gives an ECU_KNOCK with the new MFB75 offset."""
+    cal = with_updates(calibration, {"knock": section().model_dump(mode="json")})
+    bus, listener = channel
+    runtime = build_runtime(cal, bus, SimulatedClock(), DB, gain_table=table)
+    knock = runtime.knock
+    assert knock is not None
+    mailbox = CalibrationMailbox()
+    stage = XcpInputStage(runtime.executive.inputs, runtime.afr, knock, mailbox)
+    sender, (volts, start_deg) = Sender(), knock_window(SPEED_RPM, onset_deg=9.0, start_deg=-16.0)
+    ecu_knock = DB.get_message_by_name("ECU_KNOCK")
+
+    def knock_result(cycle: int) -> dict:
+        for frame in sender.frames(cycle, volts, start_deg):
+            knock.on_frame(frame, 0.0)
+        msg = listener.recv(timeout=1.0)
+        assert msg is not None and msg.arbitration_id == ecu_knock.frame_id
+        return decode(ecu_knock, bytes(msg.data))
+
+    before = knock_result(7)
+    new = with_updates(cal, {"knock.offset_deg": 2.0, "references.open_loop_lambda": 1.25})
+    mailbox.post(CalibrationChange(new, build_controller(new, table), 1))
+    stage.before_step(0.025)
+    after = knock_result(8)
+    assert before["KnockValid"] == after["KnockValid"] == 1
+    assert after["Mfb75Angle"] == pytest.approx(before["Mfb75Angle"] + 2.0)
+    assert after["KnockIntegral"] == pytest.approx(before["KnockIntegral"])
+    assert runtime.afr.modes.settings.open_loop_lambda == 1.25, "the AFR task took the same change"
