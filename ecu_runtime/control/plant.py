@@ -57,14 +57,20 @@ def continuous_model(taus: TimeConstants) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def discretise(taus: TimeConstants, sample_time_s: float) -> DiscretePlant:
-    """Zero-order-hold discretisation at `sample_time_s` (the paper's T = 0.025 s), eq (3.10)."""
-    # scipy.signal takes 0.5 s to import: only a design pays for it, not every importer of the
-    # control types (the command line's parsers, the per-step modules).
-    from scipy.signal import cont2discrete  # noqa: PLC0415
+    """Zero-order-hold discretisation at `sample_time_s` (the paper's T = 0.025 s), eq (3.10).
+
+    A and B are blocks of the exponential of the augmented matrix [[Ac, Bc], [0, 0]]·T, built and
+    exponentiated exactly as scipy.signal.cont2discrete(method="zoh") does (the same bits, tested):
+    importing scipy.signal took 0.3-0.5 s of every `ecu-runtime run` start. scipy.linalg is
+    imported here, by the designs that use it, not by every importer of the control types.
+    """
+    from scipy.linalg import expm  # noqa: PLC0415
 
     Ac, Bc, Cc = continuous_model(taus)
-    A, B, C, _, _ = cont2discrete((Ac, Bc, Cc, np.zeros((1, 1))), sample_time_s, method="zoh")
-    return DiscretePlant(A=A, B=B, C=C, sample_time_s=sample_time_s)
+    n, m = Ac.shape[0], Bc.shape[1]
+    augmented = np.vstack((np.hstack((Ac, Bc)), np.zeros((m, n + m))))
+    exponential = expm(sample_time_s * augmented)[:n, :]
+    return DiscretePlant(A=exponential[:, :n], B=exponential[:, n:], C=Cc, sample_time_s=sample_time_s)
 
 
 def vector3(values: Sequence[float]) -> Vector3:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from scipy import signal
 
 __all__ = ["BandPass", "design_bandpass", "min_window_samples"]
 
@@ -42,6 +41,8 @@ def design_bandpass(fs_hz: float, low_hz: float, high_hz: float, order: int) -> 
         )
     if order < 1:
         raise ValueError(f"band-pass order must be >= 1, got {order!r}")
+    from scipy import signal  # noqa: PLC0415 - 0.3-0.5 s: only a knock calibration pays for it
+
     return signal.butter(order, (low_hz, high_hz), btype="bandpass", fs=fs_hz, output="sos")
 
 
@@ -65,6 +66,8 @@ def _zero_phase_design(
     ``sosfilt_zi`` solves a linear system per section and costs more than filtering a whole window
     (≈ 330 µs against ≈ 30 µs measured), so it is not left to ``sosfiltfilt`` to redo per window.
     """
+    from scipy import signal  # noqa: PLC0415
+
     sos = design_bandpass(fs_hz, low_hz, high_hz, order)
     return sos, signal.sosfilt_zi(sos), _pad_length(sos)
 
@@ -96,6 +99,8 @@ class BandPass:
         if x.ndim != 1 or x.size <= edge:
             raise ValueError(f"zero-phase band-pass needs a 1-D window of more than {edge} samples")
         extended = np.concatenate((2 * x[0] - x[edge:0:-1], x, 2 * x[-1] - x[-2 : -(edge + 2) : -1]))
+        from scipy import signal  # noqa: PLC0415 - loaded by the design: a lookup in sys.modules
+
         forward, _ = signal.sosfilt(sos, extended, zi=zi * extended[0])
         backward, _ = signal.sosfilt(sos, forward[::-1], zi=zi * forward[-1])
         return backward[::-1][edge:-edge]
