@@ -125,3 +125,18 @@ def test_the_scenario_help_lists_each_shipped_scenario_on_a_line_of_its_own(caps
     flowing = " ".join(text.split())
     assert "- fuel-switch-step: Fig. 3-6 (simulation): 1500 rpm, 5 bar IMEP, lean λ 1.3; the fuel" in flowing
     assert "- maf-bias-3pct: Fig. 3-9 (simulation), the MAF reads 3 % high" in flowing
+
+
+def test_run_starts_without_what_its_loop_does_not_use():
+    """`run` on a calibration without [knock] loads no scipy.signal (0.3-0.5 s, the knock filter's
+    and once the ZOH's), plots, LMI solver, XCP master or virtual engine before its first release."""
+    result = python(
+        "import sys\n"
+        "from ecu_runtime.cli.main import main\n"
+        "status = main(['run', '--interface', 'virtual', '--channel', 'startup-imports', '--calibration',"
+        f" {str(SHIPPED)!r}, '--duration', '0.05', '--log-format', 'text'])\n"
+        "unused = ('scipy.signal', 'matplotlib', 'cvxpy', 'pyxcp', 'hil_sim')\n"
+        "print(status, sorted(m for m in sys.modules if m in unused or m.split('.')[0] in unused[1:]))\n"
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "0 []"
