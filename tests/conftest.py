@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import Calibration, load_calibration
+
+# The suite designs gain tables in this process, as the commands do after limiting the BLAS pools
+# (importing the package no longer does it): with OpenBLAS's worker threads each table took
+# 0.2-2 s on the loaded 2-core machine instead of 65-110 ms.
+limit_blas_threads()
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "calibrations" / "lean_burn_e85.toml"
