@@ -23,8 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecu_runtime.calibration.knock_section import BlendMapSection, BlendPoint, BlendSmoothing
+from ecu_runtime.calibration.knock_section import BlendMapSection, BlendPoint
 from ecu_runtime.knock.maps import ReferenceWeights, axis_scale
+from ecu_runtime.knock.settings import BlendMapSettings, BlendSmoothing
 
 __all__ = [
     "BlendMap",
@@ -49,16 +50,16 @@ def nearest_class(fraction: float, classes: tuple[float, ...]) -> int:
 class BlendMap:
     """References interpolated at an operating point, and the per-cycle blend fraction."""
 
-    def __init__(self, section: BlendMapSection) -> None:
-        self.classes = section.classes
+    def __init__(self, settings: BlendMapSettings) -> None:
+        self.classes = settings.classes
         self._weights = ReferenceWeights(
-            [(p.speed_rpm, p.main_timing_deg_btdc, p.pilot_pulse_ms) for p in section.points],
-            (section.speed_scale_rpm, section.main_timing_scale_deg, section.pilot_pulse_scale_ms),
+            [(p.speed_rpm, p.main_timing_deg_btdc, p.pilot_pulse_ms) for p in settings.points],
+            (settings.speed_scale_rpm, settings.main_timing_scale_deg, settings.pilot_pulse_scale_ms),
         )
-        self._knock_int = np.array([p.knock_int for p in section.points])
-        self._mfb75 = np.array([p.mfb75_deg for p in section.points])
-        self._spreads = np.array([(p.knock_int_spread, p.mfb75_spread_deg) for p in section.points])
-        classes = section.classes
+        self._knock_int = np.array([p.knock_int for p in settings.points])
+        self._mfb75 = np.array([p.mfb75_deg for p in settings.points])
+        self._spreads = np.array([(p.knock_int_spread, p.mfb75_spread_deg) for p in settings.points])
+        classes = settings.classes
         self._low_limit = classes[0] - (classes[1] - classes[0])
         self._high_limit = classes[-1] + (classes[-1] - classes[-2])
 

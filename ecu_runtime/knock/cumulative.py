@@ -28,8 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecu_runtime.calibration.knock_section import CumulativeMapSection, CumulativePoint
+from ecu_runtime.calibration.knock_section import CumulativeMapSection
+from ecu_runtime.calibration.knock_section import CumulativePoint as CumulativePointSection
 from ecu_runtime.knock.maps import ReferenceWeights, axis_scale
+from ecu_runtime.knock.settings import CumulativeMapSettings, CumulativePoint
 
 __all__ = [
     "MIN_INTEGRAL_SHARE",
@@ -90,24 +92,24 @@ def _coefficients(point: CumulativePoint) -> list[float]:
 class CumulativeMap:
     """The calibrated estimator: MFB75 of one cycle's KnockIntCA at the commanded operating point."""
 
-    def __init__(self, section: CumulativeMapSection, first_deg: int, end_deg: int) -> None:
-        self._fractions = np.asarray(section.fractions, dtype=float)
-        self._min_integral = section.min_window_integral
+    def __init__(self, settings: CumulativeMapSettings, first_deg: int, end_deg: int) -> None:
+        self._fractions = np.asarray(settings.fractions, dtype=float)
+        self._min_integral = settings.min_window_integral
         self._first_deg = first_deg
         self._end_deg = end_deg
         self._weights = ReferenceWeights(
             [
                 (p.speed_rpm, p.load_imep_bar, p.main_timing_deg_btdc, p.pilot_pulse_ms)
-                for p in section.points
+                for p in settings.points
             ],
             (
-                section.speed_scale_rpm,
-                section.load_scale_bar,
-                section.main_timing_scale_deg,
-                section.pilot_pulse_scale_ms,
+                settings.speed_scale_rpm,
+                settings.load_scale_bar,
+                settings.main_timing_scale_deg,
+                settings.pilot_pulse_scale_ms,
             ),
         )
-        self._coefficients = np.array([_coefficients(p) for p in section.points])
+        self._coefficients = np.array([_coefficients(p) for p in settings.points])
 
     def coefficients(
         self, speed_rpm: float, load_imep_bar: float, main_timing_deg_btdc: float, pilot_pulse_ms: float
@@ -188,7 +190,7 @@ def fit_cumulative_map(
         if rank < x.shape[1]:
             raise ValueError(f"operating point {key!r}: the crossing angles do not vary independently")
         points.append(
-            CumulativePoint(
+            CumulativePointSection(
                 speed_rpm=key[0],
                 load_imep_bar=key[1],
                 main_timing_deg_btdc=key[2],

@@ -20,13 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.knock.bandpass import BandPass
 from ecu_runtime.knock.blend import BlendMap, BlendSmoother, blend_class_name, nearest_class
 from ecu_runtime.knock.cumulative import CumulativeMap
 from ecu_runtime.knock.integrals import CrankIntegrator
 from ecu_runtime.knock.maps import SpeedLoadLookup
 from ecu_runtime.knock.mfb75 import detect_mfb75_degree, interpolate_crossing
+from ecu_runtime.knock.settings import KnockSettings
 from ecu_runtime.knock.window import KnockWindow
 
 __all__ = ["DETECTOR_REASONS", "KnockDetector", "KnockResult", "OperatingPoint"]
@@ -76,22 +76,22 @@ class KnockResult:
 class KnockDetector:
     """Processes complete windows with one ``[knock]`` calibration; keeps only the blend smoothing."""
 
-    def __init__(self, section: KnockSection) -> None:
-        self.section = section
-        self.bandpass = BandPass(section.band_low_hz, section.band_high_hz, section.filter_order)
-        self.bandpass.sos(section.sample_rate_hz)  # design now, not in the first cycle
-        self._threshold = SpeedLoadLookup(section.threshold)
-        self._offset = SpeedLoadLookup(section.offset_deg)
-        self._first_deg = section.window_start_deg
-        self._bins = section.window_end_deg - section.window_start_deg
-        self._span_end = max(float(section.window_end_deg), section.knock_int_end_deg)
+    def __init__(self, settings: KnockSettings) -> None:
+        self.settings = settings
+        self.bandpass = BandPass(settings.band_low_hz, settings.band_high_hz, settings.filter_order)
+        self.bandpass.sos(settings.sample_rate_hz)  # design now, not in the first cycle
+        self._threshold = SpeedLoadLookup(settings.threshold)
+        self._offset = SpeedLoadLookup(settings.offset_deg)
+        self._first_deg = settings.window_start_deg
+        self._bins = settings.window_end_deg - settings.window_start_deg
+        self._span_end = max(float(settings.window_end_deg), settings.knock_int_end_deg)
         self.cumulative = (
-            CumulativeMap(section.cumulative, section.window_start_deg, section.window_end_deg)
-            if section.mfb75_method == "cumulative" and section.cumulative is not None
+            CumulativeMap(settings.cumulative, settings.window_start_deg, settings.window_end_deg)
+            if settings.mfb75_method == "cumulative" and settings.cumulative is not None
             else None
         )
-        self.blend_map = None if section.blend_map is None else BlendMap(section.blend_map)
-        self.smoother = BlendSmoother(section.blend_smoothing, section.blend_smoothing_cycles)
+        self.blend_map = None if settings.blend_map is None else BlendMap(settings.blend_map)
+        self.smoother = BlendSmoother(settings.blend_smoothing, settings.blend_smoothing_cycles)
         self.invalid_cycles: dict[str, int] = {}
 
     def process(self, window: KnockWindow, point: OperatingPoint) -> KnockResult:
@@ -99,11 +99,11 @@ class KnockDetector:
         reason = window.reason or self._unusable(window)
         if reason is not None:
             return self._invalid(window.cycle, reason)
-        section = self.section
+        settings = self.settings
         filtered = self.bandpass.apply(window.samples, window.fs_hz)
         integrator = CrankIntegrator(filtered, window.start_deg, window.samples_per_deg)
         per_degree = integrator.per_degree(self._first_deg, self._bins)
-        knock_int = integrator.between(0.0, section.knock_int_end_deg)
+        knock_int = integrator.between(0.0, settings.knock_int_end_deg)
         if not math.isfinite(knock_int + float(per_degree.sum())):  # all >= 0: finite sum iff all finite
             return self._invalid(window.cycle, "bad_samples")
         mfb75 = self._mfb75(per_degree, window.speed_rpm, point)
@@ -124,12 +124,12 @@ class KnockDetector:
                 per_degree, speed_rpm, point.load_imep_bar, point.main_timing_deg_btdc, point.pilot_pulse_ms
             )
         threshold = self._threshold(speed_rpm, point.load_imep_bar)
-        degree = detect_mfb75_degree(per_degree, self._first_deg, threshold, self.section.ratio)
+        degree = detect_mfb75_degree(per_degree, self._first_deg, threshold, self.settings.ratio)
         if degree is None:
             return None
         located = (
             interpolate_crossing(per_degree, self._first_deg, degree, threshold)
-            if self.section.mfb75_resolution == "interpolated"
+            if self.settings.mfb75_resolution == "interpolated"
             else float(degree)
         )
         return located + self._offset(speed_rpm, point.load_imep_bar)

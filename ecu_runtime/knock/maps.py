@@ -7,7 +7,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ecu_runtime.calibration.knock_section import SpeedLoadTable
+from ecu_runtime.knock.settings import SpeedLoadTable
 
 __all__ = ["ReferenceWeights", "SpeedLoadLookup", "axis_scale"]
 
@@ -36,7 +36,7 @@ class SpeedLoadLookup:
 
     def __init__(self, value: float | SpeedLoadTable) -> None:
         self._constant = value if isinstance(value, float) else None
-        self._table = value if isinstance(value, SpeedLoadTable) else None
+        self._table = None if isinstance(value, float) else value
 
     def __call__(self, speed_rpm: float, load_imep_bar: float) -> float:
         if self._constant is not None:

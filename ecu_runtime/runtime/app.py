@@ -21,6 +21,7 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
 from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
+from ecu_runtime.knock.from_calibration import knock_settings
 from ecu_runtime.runtime.afr_task import AfrTask, AfrTaskState, SensorReader
 from ecu_runtime.runtime.clock import Clock, Idle
 from ecu_runtime.runtime.executive import Executive, ExecutiveState, InputStage, StepTask
@@ -230,7 +231,7 @@ def build_runtime(
     )
     deadlines = DeadlineMonitor()
     status = StatusTask(afr, deadlines, TxMessage(db.get_message_by_name("ECU_STATUS")), transmit)
-    knock = KnockTask(cal.knock, db, transmit) if cal.knock is not None else None
+    knock = KnockTask(knock_settings(cal.knock), db, transmit) if cal.knock is not None else None
     events: list[EventTask] = [*event_tasks]
     if knock is not None:
         events.append(knock)

@@ -25,13 +25,14 @@ import cantools
 import numpy as np
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage, int16_block
 from ecu_runtime.can.e2e import CounterCheck
 from ecu_runtime.can.layout import MessageLayout, Reason, physical_values
 from ecu_runtime.knock import KnockDetector, KnockResult, KnockWindow, OperatingPoint, WindowAssembler
 from ecu_runtime.knock.blend import BlendSmoother
+from ecu_runtime.knock.from_calibration import knock_settings
+from ecu_runtime.knock.settings import KnockSettings
 from ecu_runtime.runtime.timing import HistogramState, LatencyHistogram
 
 SYNC_FIELDS = ("CycleCounter", "WindowStart", "EngineSpeed", "SampleRate", "SampleCount")
@@ -96,7 +97,7 @@ class KnockTask:
 
     def __init__(
         self,
-        section: KnockSection,
+        settings: KnockSettings,
         db: cantools.database.Database,
         send: Transmit,
         on_result: Callable[[KnockResult, float], None] | None = None,
@@ -117,7 +118,7 @@ class KnockTask:
         self._cycle_modulo = 1 << sync.get_signal_by_name("CycleCounter").length
         max_samples = int(sync.get_signal_by_name("SampleCount").maximum)
         self.assembler = WindowAssembler(self._samples_per_frame, max_samples, self._cycle_modulo)
-        self._use(section)
+        self._use(settings)
         self._tx = TxMessage(db.get_message_by_name("ECU_KNOCK"))
         self._send = send
         self.on_result = on_result
@@ -136,13 +137,13 @@ class KnockTask:
         if cal.knock is None:
             raise ValueError("the knock task needs a calibration with a [knock] section")
         invalid_cycles = self.detector.invalid_cycles
-        self._use(cal.knock)
+        self._use(knock_settings(cal.knock))
         self.detector.invalid_cycles = invalid_cycles
 
-    def _use(self, section: KnockSection) -> None:
-        self.detector = KnockDetector(section)
+    def _use(self, settings: KnockSettings) -> None:
+        self.detector = KnockDetector(settings)
         self.point = OperatingPoint(
-            section.load_imep_bar, section.main_timing_deg_btdc, section.pilot_pulse_ms
+            settings.load_imep_bar, settings.main_timing_deg_btdc, settings.pilot_pulse_ms
         )
 
     def state(self) -> KnockTaskState:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from ecu_runtime.calibration.knock_section import KnockSection
+from ecu_runtime.knock.from_calibration import knock_settings
+from ecu_runtime.knock.settings import KnockSettings
 
 FS_HZ = 60_000.0
 RESONANCES_HZ = (6_800.0, 11_500.0, 15_200.0)
@@ -44,6 +46,11 @@ def section(**changes: object) -> KnockSection:
     }
     data.update(changes)
     return KnockSection.model_validate(data)
+
+
+def processing(**changes: object) -> KnockSettings:
+    """The knock processing's settings of ``section(**changes)``."""
+    return knock_settings(section(**changes))
 
 
 def sample_angles(start_deg: float, end_deg: float, speed_rpm: float, fs_hz: float = FS_HZ) -> np.ndarray:

@@ -14,6 +14,7 @@ from ecu_runtime.knock.blend import (
     fit_blend_map,
     nearest_class,
 )
+from ecu_runtime.knock.from_calibration import blend_map_settings
 
 CLASSES = (0.0, 0.5, 1.0)
 # Table 4-3 / 4-2 like: KnockInt B0 < B50 ≈ B100, MFB75 earlier with biodiesel content.
@@ -109,7 +110,7 @@ def _one_point_map(knock_int: tuple[float, ...], mfb75: tuple[float, ...]) -> Bl
         pilot_pulse_scale_ms=0.1,
         points=(point,),
     )
-    return BlendMap(section)
+    return BlendMap(blend_map_settings(section))
 
 
 def test_class_references_give_their_own_fraction() -> None:
@@ -150,7 +151,7 @@ def test_coinciding_references_give_no_fraction() -> None:
 
 
 def test_references_are_exact_at_points_and_inverse_square_weighted_between(fitted: BlendMapSection) -> None:
-    blend = BlendMap(fitted)
+    blend = BlendMap(blend_map_settings(fitted))
     far, at_10, at_13 = fitted.points  # sorted: (1200, 4, 0.25), (1500, 10, 0), (1500, 13, 0)
     knock_int, mfb75, spread_k, spread_m = blend.references(1500.0, 13.0, 0.0)
     np.testing.assert_allclose(knock_int, at_13.knock_int)
@@ -164,7 +165,7 @@ def test_references_are_exact_at_points_and_inverse_square_weighted_between(fitt
 
 
 def test_forty_cycle_windows_are_classified_right_at_every_condition(fitted: BlendMapSection) -> None:
-    blend = BlendMap(fitted)
+    blend = BlendMap(blend_map_settings(fitted))
     right = total = 0
     for sample_block in np.array_split(np.array(_samples(400, seed=7), dtype=object), 90):
         smoother = BlendSmoother("mean", 40)

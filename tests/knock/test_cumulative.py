@@ -19,7 +19,9 @@ from ecu_runtime.knock.cumulative import (
     fit_cumulative_map,
     regressors,
 )
+from ecu_runtime.knock.from_calibration import cumulative_map_settings
 from ecu_runtime.knock.maps import ReferenceWeights
+from ecu_runtime.knock.settings import CumulativeMapSettings
 
 HALF = np.array([0.5])
 QUARTILES = np.array([0.25, 0.5, 0.75])
@@ -41,17 +43,20 @@ def _point(speed: float, main: float, pilot: float, intercept: float, gains: lis
     }
 
 
-def _map(*points: dict, min_window_integral: float = 1.0, fractions=(0.5,)) -> CumulativeMapSection:
-    return CumulativeMapSection.model_validate(
-        {
-            "fractions": list(fractions),
-            "min_window_integral": min_window_integral,
-            "speed_scale_rpm": 300.0,
-            "load_scale_bar": 1.0,
-            "main_timing_scale_deg": 3.0,
-            "pilot_pulse_scale_ms": 0.1,
-            "points": list(points),
-        }
+def _map(*points: dict, min_window_integral: float = 1.0, fractions=(0.5,)) -> CumulativeMapSettings:
+    """A validated cumulative map section's settings."""
+    return cumulative_map_settings(
+        CumulativeMapSection.model_validate(
+            {
+                "fractions": list(fractions),
+                "min_window_integral": min_window_integral,
+                "speed_scale_rpm": 300.0,
+                "load_scale_bar": 1.0,
+                "main_timing_scale_deg": 3.0,
+                "pilot_pulse_scale_ms": 0.1,
+                "points": list(points),
+            }
+        )
     )
 
 
@@ -204,7 +209,7 @@ def test_fit_recovers_per_point_coefficients_the_minimum_and_the_scales() -> Non
         c = truth[(point.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms)]
         got = [point.intercept_deg, *point.crossing_gains, point.log_integral_gain_deg]
         np.testing.assert_allclose(got, c, atol=1e-8)
-    estimator = CumulativeMap(fitted, -10, 40)
+    estimator = CumulativeMap(cumulative_map_settings(fitted), -10, 40)
     s = samples[0]
     assert estimator.mfb75(s.knock_int_ca, s.speed_rpm, 5.0, s.main_timing_deg_btdc, s.pilot_pulse_ms) == (
         pytest.approx(s.mfb75_true_deg)

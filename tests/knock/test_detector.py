@@ -12,7 +12,7 @@ from ecu_runtime.knock.cumulative import crossing_angles
 from ecu_runtime.knock.detector import KnockDetector, OperatingPoint
 from ecu_runtime.knock.window import KnockWindow
 
-from .synthetic import FS_HZ, burst, knock_window, sample_angles, section
+from .synthetic import FS_HZ, burst, knock_window, processing, sample_angles
 
 POINT = OperatingPoint(load_imep_bar=5.0, main_timing_deg_btdc=10.0)
 ONSETS = np.linspace(3.0, 15.0, 17)
@@ -33,7 +33,7 @@ def _single_resonance(speed_rpm: float, onset_deg: float, amplitude: float, seed
 @pytest.mark.parametrize("speed_rpm", [1200.0, 1500.0, 3000.0])
 @pytest.mark.parametrize("resolution", ["degree", "interpolated"])
 def test_burst_is_detected_at_its_onset_within_one_degree(speed_rpm: float, resolution: str) -> None:
-    detector = KnockDetector(section(mfb75_resolution=resolution))
+    detector = KnockDetector(processing(mfb75_resolution=resolution))
     for seed, onset in enumerate(ONSETS):
         result = detector.process(_single_resonance(speed_rpm, onset, 4.0, seed), POINT)
         assert result.valid
@@ -44,7 +44,7 @@ def test_burst_is_detected_at_its_onset_within_one_degree(speed_rpm: float, reso
 @pytest.mark.parametrize("speed_rpm", [1200.0, 1500.0])
 def test_beating_resonances_are_detected_within_one_degree_at_the_papers_speeds(speed_rpm: float) -> None:
     # Two resonances beat: the envelope dips every ~2°, and the rule must still find the rise.
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     angles = sample_angles(-15.3, 45.0, speed_rpm)
     for seed, onset in enumerate(ONSETS):
         noise = 0.03 * np.random.default_rng(seed).standard_normal(angles.size)
@@ -58,35 +58,35 @@ def test_beating_resonances_are_detected_within_one_degree_at_the_papers_speeds(
 
 def test_integer_resolution_reports_whole_degrees_and_interpolated_fractions() -> None:
     window = _single_resonance(1500.0, 8.4, 4.0, 0)
-    assert float(KnockDetector(section()).process(window, POINT).mfb75_deg).is_integer()  # type: ignore[arg-type]
-    value = KnockDetector(section(mfb75_resolution="interpolated")).process(window, POINT).mfb75_deg
+    assert float(KnockDetector(processing()).process(window, POINT).mfb75_deg).is_integer()  # type: ignore[arg-type]
+    value = KnockDetector(processing(mfb75_resolution="interpolated")).process(window, POINT).mfb75_deg
     assert value is not None and not float(value).is_integer()
 
 
 def test_offset_is_added_to_the_detected_angle() -> None:
     window = _single_resonance(1500.0, 8.0, 4.0, 0)
-    plain = KnockDetector(section()).process(window, POINT).mfb75_deg
-    shifted = KnockDetector(section(offset_deg=-0.75)).process(window, POINT).mfb75_deg
+    plain = KnockDetector(processing()).process(window, POINT).mfb75_deg
+    shifted = KnockDetector(processing(offset_deg=-0.75)).process(window, POINT).mfb75_deg
     assert plain is not None and shifted == pytest.approx(plain - 0.75)
 
 
 def test_threshold_table_is_looked_up_at_the_window_speed_and_load() -> None:
     # The burst's KnockIntCA peaks at about 2.3: a threshold of 5 (1500 rpm) prevents detection, 0.7 does not.
     table = {"speed_rpm": [1200.0, 1500.0], "load_imep_bar": [5.0], "values": [[0.7], [5.0]]}
-    detector = KnockDetector(section(threshold=table))
+    detector = KnockDetector(processing(threshold=table))
     assert detector.process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT).mfb75_deg is None
     assert detector.process(_single_resonance(1200.0, 8.0, 4.0, 0), POINT).mfb75_deg is not None
 
 
 def test_noise_only_window_is_valid_without_mfb75() -> None:
     samples, start = knock_window(1500.0, 100.0, noise=0.05)
-    result = KnockDetector(section()).process(_window(samples, start, 1500.0), POINT)
+    result = KnockDetector(processing()).process(_window(samples, start, 1500.0), POINT)
     assert result.valid and result.mfb75_deg is None
     assert result.knock_int is not None and result.knock_int < 20 * 0.7 / 5
 
 
 def test_result_carries_knock_int_ca_over_the_calibrated_window() -> None:
-    result = KnockDetector(section()).process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
+    result = KnockDetector(processing()).process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
     assert result.first_deg == -10
     assert result.knock_int_ca.shape == (50,)
     assert result.knock_int == pytest.approx(result.knock_int_ca[10:30].sum())
@@ -94,7 +94,7 @@ def test_result_carries_knock_int_ca_over_the_calibrated_window() -> None:
 
 
 def test_invalid_window_is_answered_and_counted_without_analysis() -> None:
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     invalid = KnockWindow(9, -15.0, 1500.0, FS_HZ, np.empty(0), reason="missing_frame")
     result = detector.process(invalid, POINT)
     assert (result.cycle, result.valid, result.reason) == (9, False, "missing_frame")
@@ -103,7 +103,7 @@ def test_invalid_window_is_answered_and_counted_without_analysis() -> None:
 
 
 def test_window_not_covering_the_calibrated_window_is_invalid() -> None:
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     late_start, start = knock_window(1500.0, 8.0, start_deg=-5.0)
     assert detector.process(_window(late_start, start, 1500.0), POINT).reason == "window_short"
     early_end, start = knock_window(1500.0, 8.0, end_deg=35.0)
@@ -114,19 +114,19 @@ def test_window_not_covering_the_calibrated_window_is_invalid() -> None:
 def test_sample_rate_whose_nyquist_is_below_the_band_is_invalid() -> None:
     samples, start = knock_window(1500.0, 8.0)
     window = KnockWindow(1, start, 1500.0, 30_000.0, samples)
-    assert KnockDetector(section()).process(window, POINT).reason == "sample_rate"
+    assert KnockDetector(processing()).process(window, POINT).reason == "sample_rate"
 
 
 def test_non_finite_samples_are_invalid_and_leave_the_blend_alone() -> None:
     samples, start = knock_window(1500.0, 8.0)
     samples[100] = np.nan
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     assert detector.process(_window(samples, start, 1500.0), POINT).reason == "bad_samples"
     assert detector.invalid_cycles == {"bad_samples": 1}
 
 
 def test_other_sample_rate_is_filtered_with_its_own_design() -> None:
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     angles = sample_angles(-15.3, 45.0, 1500.0, fs_hz=48_000.0)
     samples = burst(angles, 1500.0, 8.0, 4.0, resonances_hz=(7000.0,))
     result = detector.process(KnockWindow(1, -15.3, 1500.0, 48_000.0, samples), POINT)
@@ -149,7 +149,7 @@ def _blend_cycle(fraction: float, rng: np.random.Generator) -> KnockWindow:
 
 def test_blend_is_fitted_from_detector_output_and_then_classified() -> None:
     rng = np.random.default_rng(11)
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     samples = []
     for fraction in BLENDS:
         for _ in range(60):
@@ -158,7 +158,7 @@ def test_blend_is_fitted_from_detector_output_and_then_classified() -> None:
                 samples.append(BlendSample(1500.0, 10.0, 0.0, result.knock_int, result.mfb75_deg, fraction))
     blend_map = fit_blend_map(samples)
     for fraction in BLENDS:
-        detector = KnockDetector(section(blend_map=blend_map.model_dump(mode="json")))
+        detector = KnockDetector(processing(blend_map=blend_map.model_dump(mode="json")))
         for _ in range(40):
             result = detector.process(_blend_cycle(fraction, rng), POINT)
         assert result.blend_class == f"B{100 * fraction:g}"
@@ -167,14 +167,14 @@ def test_blend_is_fitted_from_detector_output_and_then_classified() -> None:
 
 def test_cycles_without_mfb75_or_invalid_do_not_move_the_blend() -> None:
     rng = np.random.default_rng(5)
-    detector = KnockDetector(section())
+    detector = KnockDetector(processing())
     samples = [
         BlendSample(1500.0, 10.0, 0.0, r.knock_int, r.mfb75_deg, f)
         for f in BLENDS
         for r in (detector.process(_blend_cycle(f, rng), POINT) for _ in range(20))
         if r.mfb75_deg is not None and r.knock_int is not None
     ]
-    detector = KnockDetector(section(blend_map=fit_blend_map(samples).model_dump(mode="json")))
+    detector = KnockDetector(processing(blend_map=fit_blend_map(samples).model_dump(mode="json")))
     first = detector.process(_blend_cycle(1.0, rng), POINT)
     assert first.blend_class == "B100" and first.cycle_blend_fraction is not None
     noise_only, start = knock_window(1500.0, 100.0)
@@ -187,7 +187,7 @@ def test_cycles_without_mfb75_or_invalid_do_not_move_the_blend() -> None:
 
 
 def test_without_blend_map_no_blend_is_reported() -> None:
-    result = KnockDetector(section()).process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
+    result = KnockDetector(processing()).process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
     assert (result.blend_fraction, result.blend_class, result.cycle_blend_fraction) == (None, None, None)
 
 
@@ -219,7 +219,7 @@ def _cumulative(min_window_integral: float = 2.0, **point: object) -> dict[str, 
 
 
 def test_cumulative_method_reports_the_mapped_crossing_of_the_trace() -> None:
-    detector = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative()))
+    detector = KnockDetector(processing(mfb75_method="cumulative", cumulative=_cumulative()))
     result = detector.process(_single_resonance(1500.0, 8.0, 4.0, 0), POINT)
     assert result.mfb75_deg is not None
     crossing = crossing_angles(result.knock_int_ca, result.first_deg, np.array([0.5]))
@@ -230,9 +230,11 @@ def test_cumulative_method_reports_the_mapped_crossing_of_the_trace() -> None:
 
 def test_cumulative_method_applies_the_fitted_offset_and_gains() -> None:
     window = _single_resonance(1500.0, 8.0, 4.0, 0)
-    plain = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative())).process(window, POINT)
+    plain = KnockDetector(processing(mfb75_method="cumulative", cumulative=_cumulative())).process(
+        window, POINT
+    )
     mapped = KnockDetector(
-        section(
+        processing(
             mfb75_method="cumulative",
             cumulative=_cumulative(
                 intercept_deg=-3.0, crossing_gains=[0.0, 0.5, 0.0], log_integral_gain_deg=1.0
@@ -247,14 +249,14 @@ def test_cumulative_method_applies_the_fitted_offset_and_gains() -> None:
 def test_cumulative_method_finds_mfb75_where_the_rule_does_not() -> None:
     # A burst below the rule's threshold: the rule finds nothing, the trace still has its shape.
     window = _single_resonance(1500.0, 8.0, 0.5, 0)
-    assert KnockDetector(section()).process(window, POINT).mfb75_deg is None
-    quiet_enough = section(mfb75_method="cumulative", cumulative=_cumulative(min_window_integral=0.5))
+    assert KnockDetector(processing()).process(window, POINT).mfb75_deg is None
+    quiet_enough = processing(mfb75_method="cumulative", cumulative=_cumulative(min_window_integral=0.5))
     assert KnockDetector(quiet_enough).process(window, POINT).mfb75_deg is not None
 
 
 def test_cumulative_method_gives_a_quiet_window_no_mfb75() -> None:
     samples, start = knock_window(1500.0, 100.0, noise=0.05)
-    detector = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative()))
+    detector = KnockDetector(processing(mfb75_method="cumulative", cumulative=_cumulative()))
     result = detector.process(_window(samples, start, 1500.0), POINT)
     assert result.valid and result.mfb75_deg is None
     assert float(result.knock_int_ca.sum()) < 2.0
@@ -262,13 +264,13 @@ def test_cumulative_method_gives_a_quiet_window_no_mfb75() -> None:
 
 def test_rule_method_ignores_a_cumulative_map_kept_beside_it() -> None:
     window = _single_resonance(1500.0, 8.0, 4.0, 0)
-    with_map = KnockDetector(section(mfb75_method="rule", cumulative=_cumulative())).process(window, POINT)
-    assert with_map.mfb75_deg == KnockDetector(section()).process(window, POINT).mfb75_deg
+    with_map = KnockDetector(processing(mfb75_method="rule", cumulative=_cumulative())).process(window, POINT)
+    assert with_map.mfb75_deg == KnockDetector(processing()).process(window, POINT).mfb75_deg
 
 
 def test_cumulative_mfb75_feeds_the_blend() -> None:
     rng = np.random.default_rng(8)
-    plain = KnockDetector(section(mfb75_method="cumulative", cumulative=_cumulative()))
+    plain = KnockDetector(processing(mfb75_method="cumulative", cumulative=_cumulative()))
     samples = [
         BlendSample(1500.0, 10.0, 0.0, r.knock_int, r.mfb75_deg, f)
         for f in BLENDS
@@ -277,7 +279,7 @@ def test_cumulative_mfb75_feeds_the_blend() -> None:
     ]
     blend_map = fit_blend_map(samples).model_dump(mode="json")
     detector = KnockDetector(
-        section(mfb75_method="cumulative", cumulative=_cumulative(), blend_map=blend_map)
+        processing(mfb75_method="cumulative", cumulative=_cumulative(), blend_map=blend_map)
     )
     for _ in range(40):
         result = detector.process(_blend_cycle(1.0, rng), POINT)

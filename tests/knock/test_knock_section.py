@@ -9,6 +9,7 @@ from pydantic import BaseModel, ValidationError
 
 from ecu_runtime.calibration.knock_section import KnockSection, SpeedLoadTable
 from ecu_runtime.calibration.loading import _describe_all
+from ecu_runtime.knock import settings
 from ecu_runtime.knock.maps import SpeedLoadLookup
 
 from .synthetic import POINT, TABLE, section
@@ -179,7 +180,7 @@ def test_lookup_of_a_number_is_constant() -> None:
 
 
 def test_lookup_interpolates_bilinearly_and_holds_beyond_the_edges() -> None:
-    table = SpeedLoadTable(
+    table = settings.SpeedLoadTable(
         speed_rpm=(1000.0, 2000.0), load_imep_bar=(2.0, 6.0), values=((1.0, 3.0), (5.0, 7.0))
     )
     lookup = SpeedLoadLookup(table)
@@ -191,7 +192,7 @@ def test_lookup_interpolates_bilinearly_and_holds_beyond_the_edges() -> None:
 
 
 def test_lookup_with_one_breakpoint_ignores_that_axis() -> None:
-    table = SpeedLoadTable(speed_rpm=(1000.0, 2000.0), load_imep_bar=(5.0,), values=((1.0,), (2.0,)))
+    table = settings.SpeedLoadTable(speed_rpm=(1000.0, 2000.0), load_imep_bar=(5.0,), values=((1.0,), (2.0,)))
     assert SpeedLoadLookup(table)(1500.0, 99.0) == pytest.approx(1.5)
 
 

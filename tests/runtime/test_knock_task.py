@@ -12,7 +12,7 @@ from ecu_runtime.can.codec import TxMessage, decode
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.e2e import checksum_ok
 from ecu_runtime.runtime.knock_task import KnockTask
-from tests.knock.synthetic import knock_window, section
+from tests.knock.synthetic import knock_window, processing
 
 DB = load_contract()
 SAMPLES_PER_FRAME = 28
@@ -57,7 +57,7 @@ def window() -> tuple[np.ndarray, float]:
 
 def run(frames: list[can.Message]) -> tuple[KnockTask, list[dict]]:
     sent: list[tuple[int, bytes, bool]] = []
-    task = KnockTask(section(), DB, lambda *frame: sent.append(frame) or True)
+    task = KnockTask(processing(), DB, lambda *frame: sent.append(frame) or True)
     for k, frame in enumerate(frames):
         task.on_frame(frame, 0.001 * k)
     message = DB.get_message_by_name("ECU_KNOCK")

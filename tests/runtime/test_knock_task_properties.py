@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.e2e import protect
 from ecu_runtime.runtime.knock_task import KnockTask
-from tests.knock.synthetic import section
+from tests.knock.synthetic import processing
 
 DB = load_contract()
 SYNC = DB.get_message_by_name("CRANK_SYNC")
@@ -39,7 +39,7 @@ def header(draw: st.DrawFn, cycle: int) -> bytes:
 @given(data=st.data())
 def test_any_e2e_correct_frames_never_raise_and_every_answer_is_in_the_dbc_range(data: st.DataObject) -> None:
     sent: list[tuple[int, bytes]] = []
-    task = KnockTask(section(), DB, lambda frame_id, payload, fd: sent.append((frame_id, payload)) or True)
+    task = KnockTask(processing(), DB, lambda frame_id, payload, fd: sent.append((frame_id, payload)) or True)
     counters = {SYNC.frame_id: 0, SAMPLES.frame_id: 0}
     cycle = data.draw(st.integers(0, 4095))
     steps = data.draw(st.lists(st.sampled_from(("header", "random_header", "samples")), max_size=30))
