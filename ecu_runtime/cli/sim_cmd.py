@@ -16,7 +16,7 @@ from ecu_runtime.cli.overrides import add_override_arguments, apply_overrides
 from ecu_runtime.console.commands import add_command_parser
 from ecu_runtime.console.output import emit, to_jsonable
 from ecu_runtime.console.outputs import add_output_dir_arguments, output_dir
-from ecu_runtime.simulation.lockstep_bus import TRANSPORTS
+from ecu_runtime.simulation.transports import TRANSPORTS
 
 if TYPE_CHECKING:
     import hil_sim

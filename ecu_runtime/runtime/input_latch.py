@@ -32,11 +32,14 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import can
 import numpy as np
 
-from ecu_runtime.can.bus import FrameSink
+if TYPE_CHECKING:  # annotations only: `ecu-runtime run --help` reads DEFAULT_GUARD_S without python-can
+    import can
+
+    from ecu_runtime.can.bus import FrameSink
 
 RESOLUTION_NS = 1_000
 """Logs keep microseconds: grid, guard and stamps are compared in whole ones."""

@@ -27,9 +27,9 @@ from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.knock_record import CYCLE_MODULUS, KnockRecorder, KnockTrace, join
-from ecu_runtime.simulation.lockstep_bus import TRANSPORTS
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
 from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
+from ecu_runtime.simulation.transports import TRANSPORTS
 
 
 @dataclass(frozen=True)

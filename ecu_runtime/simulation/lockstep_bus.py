@@ -20,9 +20,6 @@ from typing import Any, ClassVar
 import can
 from can.typechecking import CanFilters
 
-TRANSPORTS = ("lockstep", "virtual")
-"""The in-process buses a simulation runs on: this one, or python-can's thread-safe `virtual`."""
-
 
 class LockstepBus(can.BusABC):
     """One endpoint on a named in-process channel; see the module docstring for the contract."""
