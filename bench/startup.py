@@ -57,16 +57,19 @@ def environment(tree: Path) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), os.environ.get("PYTHONPATH", "")])}
 
 
-def time_to_exit(argv: list[str], env: dict[str, str] | None = None) -> float:
+def time_to_exit(argv: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) -> float:
+    """Spawn to exit; run in `cwd`, the tree measured (`-m` puts the working directory first)."""
     started = time.perf_counter()
-    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
+    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env, cwd=cwd)
     return time.perf_counter() - started
 
 
-def time_to_first_release(argv: list[str], env: dict[str, str]) -> tuple[float, float]:
-    """Spawn to the `running` line, and spawn to exit, of one `run` process."""
+def time_to_first_release(argv: list[str], tree: Path) -> tuple[float, float]:
+    """Spawn to the `running` line, and spawn to exit, of one `run` process of `tree`."""
     started = time.perf_counter()
-    process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    process = subprocess.Popen(
+        argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=environment(tree), cwd=tree
+    )
     assert process.stderr is not None
     running = None
     for line in process.stderr:
@@ -94,7 +97,10 @@ def measurements(tree: Path, label: str, with_version: bool) -> dict[str, Measur
     env = environment(tree)
     argvs = [["--help"], *([["--version"]] if with_version else []), *[[c.name, "--help"] for c in COMMANDS]]
     return {
-        f"{label}ecu-runtime {' '.join(a)}": ((lambda a=a: time_to_exit([*COMMAND, *a], env)), HELP_LIMIT_S)
+        f"{label}ecu-runtime {' '.join(a)}": (
+            (lambda a=a: time_to_exit([*COMMAND, *a], env, tree)),
+            HELP_LIMIT_S,
+        )
         for a in argvs
     }
 
@@ -117,7 +123,7 @@ def main() -> None:
         for name, (measure, _limit) in measured.items():
             samples[name].append(measure())
         for label, tree in trees.items():
-            running, ended = time_to_first_release([*COMMAND, *RUN_ARGS], environment(tree))
+            running, ended = time_to_first_release([*COMMAND, *RUN_ARGS], tree)
             first_release[label].append(running)
             whole_run[label].append(ended)
     print(f"{args.runs} fresh processes each, {' '.join(COMMAND)}; this checkout {ROOT}")
