@@ -1,4 +1,5 @@
-"""Shared output helpers: numpy to JSON, and matrix printing."""
+"""Shared output helpers: numpy to JSON, and matrix printing. numpy is not imported to print a
+result without it (`record`, `cal`, `schema`): only the matrix printing needs it, and loads it."""
 
 from __future__ import annotations
 
@@ -7,18 +8,17 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def to_jsonable(value: Any) -> Any:
-    """Numpy arrays and scalars to lists and floats, NaN and infinities to null (JSON has none),
-    recursively."""
-    if isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
+    """Numpy arrays and scalars (whatever has `tolist`) to lists and Python numbers, NaN and
+    infinities to null (JSON has none), recursively."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
@@ -55,10 +55,14 @@ def warn(command: str, message: str) -> None:
 
 
 def format_matrix(name: str, matrix: np.ndarray, digits: int = 6) -> str:
+    import numpy as np  # noqa: PLC0415 - loaded by the design that made the matrix
+
     rows = np.atleast_2d(matrix)
     body = "\n".join("  [" + ", ".join(f"{v:{digits + 4}.{digits}f}" for v in row) + "]" for row in rows)
     return f"{name} =\n{body}"
 
 
 def format_vector(values: np.ndarray, digits: int = 4) -> str:
+    import numpy as np  # noqa: PLC0415
+
     return "[" + ", ".join(f"{v:.{digits}f}" for v in np.ravel(values)) + "]"
