@@ -20,14 +20,7 @@ from ecu_runtime.console.outputs import MANIFEST
 from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.simulation import plots
 
-SMALL_MATRIX = """
-[matrix]
-speeds_rpm = [1500.0]
-biodiesel_percent = [0.0, 100.0]
-cycles = 6
-settle_cycles = 2
-injections = [{ main_timing_deg_btdc = 10.0, main_pulse_ms = 0.5 }]
-"""
+from ..simulation.test_knock_sim import SMALL_MATRIX
 
 
 @pytest.fixture
