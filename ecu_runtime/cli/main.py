@@ -8,6 +8,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.console.commands import BY_NAME, COMMANDS, Command, missing_extra
 
 EXIT_ERROR = 2
@@ -70,8 +71,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser(command.name if command else None).parse_args(argv)
     try:
         if command is not None and command.linear_algebra:
-            from ecu_runtime import limit_blas_threads  # noqa: PLC0415
-
             limit_blas_threads()
         return args.run(args)
     except ModuleNotFoundError as exc:
