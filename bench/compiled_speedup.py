@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from replay_speed import make_log
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 
@@ -33,6 +34,8 @@ CHILD = """
 import hashlib, json, resource, sys, time
 from ecu_runtime.replay.heap import retain_freed_memory
 retain_freed_memory()  # as `ecu-runtime replay` does
+from ecu_runtime import limit_blas_threads
+limit_blas_threads()  # as the command does
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.compiled import compiled_now
@@ -119,4 +122,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from bench_timing import report, time_calls
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.control.from_calibration import build_controller, speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable, design_row
@@ -75,4 +76,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()

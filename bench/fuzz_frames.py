@@ -25,6 +25,7 @@ from campaigns.frames.campaign import (
     fps_summary,
     run_campaign,
 )
+from ecu_runtime import limit_blas_threads
 
 PROGRESS_EVERY = 10
 """Progress lines in a run (one per tenth of the frames)."""
@@ -95,4 +96,5 @@ def print_report(report: CampaignReport, clean_releases_per_s: float, out: Path)
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     sys.exit(main())

@@ -37,6 +37,7 @@ from campaigns.xcp.brute_force import BruteForceReport, real_time_brute_force, s
 from campaigns.xcp.fuzz import run_campaign
 from campaigns.xcp.judge import FuzzReport
 from campaigns.xcp.lateness import SATURATED_BUS_CTOS_PER_S, LatenessReport, lateness_campaign
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.runtime.timing import TimingSummary
 
@@ -151,4 +152,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     sys.exit(main())

@@ -28,6 +28,7 @@ import can
 import numpy as np
 
 import hil_sim
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
@@ -143,4 +144,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()

@@ -21,6 +21,7 @@ import numpy as np
 from bench_timing import report, time_calls
 from scipy import signal
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.knock import BlendSample, KnockDetector, KnockWindow, OperatingPoint, WindowAssembler
@@ -234,4 +235,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()

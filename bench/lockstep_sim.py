@@ -13,6 +13,7 @@ import gc
 
 import numpy as np
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.simulation.lockstep import TRANSPORTS, run_scenario
@@ -47,4 +48,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()

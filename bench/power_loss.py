@@ -33,6 +33,7 @@ import numpy as np
 
 from campaigns.power_loss.ecu_processes import process_campaign
 from campaigns.power_loss.writes import Injection, PowerLossReport, power_loss_campaign
+from ecu_runtime import limit_blas_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTCOMES = ("old", "new", "refused-with-message", "corrupt", "default")
@@ -128,4 +129,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     sys.exit(main())

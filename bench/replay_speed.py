@@ -32,6 +32,7 @@ import can
 import numpy as np
 
 import hil_sim
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import Calibration, load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
@@ -257,4 +258,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()

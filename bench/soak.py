@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from campaigns.soak import SHIPPED, report_lines, run_soak
+from ecu_runtime import limit_blas_threads
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,4 +33,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     sys.exit(main())

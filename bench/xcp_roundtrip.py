@@ -35,6 +35,7 @@ import can
 from bench_timing import report
 from pyxcp.daq_stim import DaqList, DaqOnlinePolicy
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import Calibration, load_calibration
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
@@ -331,4 +332,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    limit_blas_threads()  # as the commands that design gains do
     main()
