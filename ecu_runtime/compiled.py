@@ -29,6 +29,7 @@ COMPILED_MODULES = (
     "ecu_runtime.runtime.clock",
     "ecu_runtime.runtime.executive",
     "ecu_runtime.runtime.modes",
+    "ecu_runtime.runtime.sensor_inputs",
     "ecu_runtime.runtime.status_task",
     "ecu_runtime.runtime.timing",
     "ecu_runtime.simulation.recorder",

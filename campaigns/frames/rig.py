@@ -36,9 +36,10 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.can.validity import ValidityConfig
 from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
-from ecu_runtime.runtime.app import CONSUMED, STATE_SIGNALS, build_runtime, needs_fd, receive_ids
+from ecu_runtime.runtime.app import build_runtime, needs_fd, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
+from ecu_runtime.runtime.sensor_inputs import CONSUMED, STATE_SIGNALS
 
 CALIBRATIONS = Path(__file__).resolve().parents[2] / "calibrations"
 

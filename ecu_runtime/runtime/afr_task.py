@@ -11,12 +11,12 @@ from dataclasses import dataclass
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
-from ecu_runtime.can.validity import RxMessageMonitor
 from ecu_runtime.control.afr_controller import ControllerState
 from ecu_runtime.control.from_calibration import build_controller
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.runtime.from_calibration import mode_settings
-from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, ModeState, SensorInputs
+from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, ModeState
+from ecu_runtime.runtime.sensor_inputs import SensorInputs, SensorReader
 
 
 @dataclass(init=False)
@@ -73,29 +73,6 @@ class AfrStatus:
         self.maf_valid = maf_valid
         self.lambda_valid = lambda_valid
         self.adaptation_active = adaptation_active
-
-
-class SensorReader:
-    """Turns the RX monitors of the four consumed messages into one step's `SensorInputs`."""
-
-    def __init__(
-        self,
-        speed: RxMessageMonitor,
-        maf: RxMessageMonitor,
-        lambda_: RxMessageMonitor,
-        regen: RxMessageMonitor,
-    ) -> None:
-        self.speed, self.maf, self.lambda_, self.regen = speed, maf, lambda_, regen
-
-    def read(self) -> SensorInputs:
-        regen = self.regen.valid_value
-        return SensorInputs(
-            speed_rpm=self.speed.valid_value("EngineSpeed"),
-            air_g_per_s=self.maf.valid_value("AirMassFlow"),
-            lambda_measured=self.lambda_.valid_value("Lambda"),
-            regen_requested=regen("RegenRequest") == 1,
-            target_lambda=regen("TargetLambda"),
-        )
 
 
 AfrTaskState = tuple[AfrStatus | None, ControllerState, ModeState, int]

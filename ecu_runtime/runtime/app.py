@@ -22,19 +22,18 @@ from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityCon
 from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.knock.from_calibration import knock_settings
-from ecu_runtime.runtime.afr_task import AfrTask, AfrTaskState, SensorReader
+from ecu_runtime.runtime.afr_task import AfrTask, AfrTaskState
 from ecu_runtime.runtime.clock import Clock, Idle
 from ecu_runtime.runtime.executive import Executive, ExecutiveState, InputStage, StepTask
 from ecu_runtime.runtime.input_latch import BusClockGrid, InputLatch
 from ecu_runtime.runtime.knock_task import KnockTask, KnockTaskState
+from ecu_runtime.runtime.sensor_inputs import CONSUMED, STATE_SIGNALS, SensorReader
 from ecu_runtime.runtime.status_task import StatusTask
 from ecu_runtime.runtime.timing import DeadlineMonitor
 
 log = logging.getLogger(__name__)
 
-CONSUMED = ("ENGINE_SPEED", "MAF", "LAMBDA", "LNT_REGEN_REQUEST")
 KNOCK_CONSUMED = ("CRANK_SYNC", "KNOCK_SAMPLES")
-STATE_SIGNALS = {"LAMBDA": "SensorState"}
 
 
 class EventTask(Protocol):
@@ -223,9 +222,7 @@ def build_runtime(
     afr = AfrTask(
         cal,
         gain_table if gain_table is not None else GainTable(speed_design_parameters(cal)),
-        sensors=SensorReader(
-            monitors["ENGINE_SPEED"], monitors["MAF"], monitors["LAMBDA"], monitors["LNT_REGEN_REQUEST"]
-        ),
+        sensors=SensorReader(monitors),
         injector_cmd=TxMessage(db.get_message_by_name("INJECTOR_CMD")),
         send=transmit,
     )

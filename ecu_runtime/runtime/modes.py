@@ -23,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
+from ecu_runtime.runtime.sensor_inputs import SensorInputs
+
 ModeState = tuple[float | None, bool, float | None, float]
 
 
@@ -33,31 +35,6 @@ class Mode(IntEnum):
     OPEN_LOOP = 1
     REGEN = 2
     LIMP = 3
-
-
-@dataclass(init=False)
-class SensorInputs:
-    """The validated inputs of one step; None means the signal is not valid now."""
-
-    speed_rpm: float | None
-    air_g_per_s: float | None
-    lambda_measured: float | None
-    regen_requested: bool
-    target_lambda: float | None
-
-    def __init__(
-        self,
-        speed_rpm: float | None,
-        air_g_per_s: float | None,
-        lambda_measured: float | None,
-        regen_requested: bool,
-        target_lambda: float | None,
-    ) -> None:
-        self.speed_rpm = speed_rpm
-        self.air_g_per_s = air_g_per_s
-        self.lambda_measured = lambda_measured
-        self.regen_requested = regen_requested
-        self.target_lambda = target_lambda
 
 
 @dataclass(init=False)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from ecu_runtime.control.fueling import fuel_command
 from ecu_runtime.runtime.afr_task import AfrTask
-from ecu_runtime.runtime.modes import Mode, SensorInputs
+from ecu_runtime.runtime.modes import Mode
 
 
 @dataclass(frozen=True)
@@ -43,15 +43,7 @@ class SafeCommand:
 
 def safe_command(afr: AfrTask, now_s: float) -> SafeCommand:
     """The LIMP open-loop command at the current operating point (see the module docstring)."""
-    seen = afr.sensors.read()
-    inputs = SensorInputs(
-        speed_rpm=seen.speed_rpm,
-        air_g_per_s=seen.air_g_per_s,
-        lambda_measured=None,
-        regen_requested=False,
-        target_lambda=seen.target_lambda,
-    )
-    decision = afr.modes.decide(inputs, now_s)
+    decision = afr.modes.decide(afr.sensors.read().without_lambda(), now_s)
     controller = afr.controller
     alpha_hat = controller.adapter.alpha_hat
     if not decision.fuel_enabled:

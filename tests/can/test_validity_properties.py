@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from ecu_runtime.can.e2e import e2e_checksum, protect
 from ecu_runtime.can.validity import RxDispatcher, RxMessageMonitor, ValidityConfig
-from ecu_runtime.runtime.app import CONSUMED, STATE_SIGNALS
+from ecu_runtime.runtime.sensor_inputs import CONSUMED, STATE_SIGNALS
 
 CONFIG = ValidityConfig()
 PROPERTY = settings(max_examples=100, deadline=None)

@@ -20,8 +20,9 @@ from ecu_runtime.replay.log_writer import open_log_writer, write_log
 from ecu_runtime.replay.offline import LiveInputs, release_schedule
 from ecu_runtime.replay.recording import record
 from ecu_runtime.replay.stamps import logged_microseconds
-from ecu_runtime.runtime.app import CONSUMED, FrameRouter
+from ecu_runtime.runtime.app import FrameRouter
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, InputLatch, bus_microsecond
+from ecu_runtime.runtime.sensor_inputs import CONSUMED
 
 DB = load_contract()
 PERIOD_S = 0.025

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from ecu_runtime.runtime.modes import Mode, ModeManager, ModeSettings, SensorInputs
+from ecu_runtime.runtime.modes import Mode, ModeManager, ModeSettings
+from ecu_runtime.runtime.sensor_inputs import SensorInputs
 
 SETTINGS = ModeSettings(
     open_loop_lambda=1.3,
