@@ -33,12 +33,12 @@ from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.sim_cmd import DEFAULT_DIESEL_CALIBRATION
-from ecu_runtime.replay.capture import capture_scenario
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.playback import play, playable
 from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import RealTimeClock
 from ecu_runtime.runtime.timing import TimingSummary
+from ecu_runtime.simulation.capture import capture_scenario
 
 DB = load_contract()
 KNOCK_IDS = {DB.get_message_by_name(n).frame_id for n in ("CRANK_SYNC", "KNOCK_SAMPLES")}

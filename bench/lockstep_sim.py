@@ -16,7 +16,8 @@ import numpy as np
 from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
-from ecu_runtime.simulation.lockstep import TRANSPORTS, run_scenario
+from ecu_runtime.simulation.lockstep import run_scenario
+from ecu_runtime.simulation.transports import TRANSPORTS
 
 
 def main() -> None:

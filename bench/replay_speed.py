@@ -38,7 +38,6 @@ from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.compiled import COMPILED_MODULES, compiled_now
-from ecu_runtime.replay.capture import capture_scenario
 from ecu_runtime.replay.frame_feed import TIME_TOLERANCE_S
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import LogContents, read_log
@@ -46,6 +45,7 @@ from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, ReplayResult, release_schedule, replay_offline
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.simulation.capture import capture_scenario
 from ecu_runtime.simulation.recorder import Recorder, no_truth
 
 MINUTES = 10.0

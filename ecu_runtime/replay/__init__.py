@@ -6,6 +6,6 @@ the live ECU's own frames, and decodes columns of them; `frame_feed` hands the s
 the runtime as simulated time passes and `sent_frames` keeps what it sends; `offline` runs the
 replay and its metrics; `comparison` checks a
 replay against the live ECU it was recorded from; `playback` puts a log's frames on a real bus in
-real time; `recording` writes a bus to a log; `capture` records an in-process closed loop, the
-reference for the replay tests and the benchmark; `progress` is the terminal progress bar.
+real time; `recording` writes a bus to a log; `progress` is the terminal progress bar. The in-process
+closed loop whose log a replay is tested against is `simulation.capture`'s.
 """

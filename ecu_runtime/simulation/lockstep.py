@@ -1,35 +1,28 @@
 """Closed loop on the embedded virtual engine, in lockstep over an in-process python-can bus.
 
-The runtime and `hil_sim` meet only on the bus: the engine sends sensor frames and reads
-INJECTOR_CMD, the runtime does the reverse, exactly as two processes on vcan0 would. The bus is
-the single-threaded `lockstep` interface by default (`lockstep_bus`) or python-can's `virtual`;
-both carry the same frames in the same order, so they give the same numbers. The
-simulated clock hands control to the engine before each release (`advance_to`), so the run is
-deterministic and as fast as the machine allows. Ground truth for the metrics comes from the
-engine's `truth` snapshot (the same values it puts on HIL_TRUTH), read by the recorder only.
+The world (`lockstep_world`: engine, runtime, clock and recorder on one channel) runs to the
+scenario's end on the single-threaded `lockstep` interface by default (`lockstep_bus`) or
+python-can's `virtual`; both carry the same frames in the same order, so they give the same
+numbers. The run is deterministic and as fast as the machine allows. Ground truth for the metrics
+comes from the engine's `truth` snapshot (the same values it puts on HIL_TRUTH), read by the
+recorder only.
 """
 
 from __future__ import annotations
 
 import time
-import uuid
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
-import can
-
 import hil_sim
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import BusConfig, open_bus
-from ecu_runtime.can.contract import load_contract
 from ecu_runtime.knock import KnockResult
-from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
-from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.runtime.app import Runtime
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.knock_record import CYCLE_MODULUS, KnockRecorder, KnockTrace, join
+from ecu_runtime.simulation.lockstep_world import lockstep_world
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
-from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
-from ecu_runtime.simulation.transports import TRANSPORTS
+from ecu_runtime.simulation.recorder import Trace
 
 
 @dataclass(frozen=True)
@@ -63,34 +56,18 @@ def run_scenario(
     transport: str = "lockstep",
 ) -> SimulationResult:
     """Run one scenario (a name, a file, or a `Scenario`) to its end: trace, metrics, timing."""
-    if transport not in TRANSPORTS:
-        raise ValueError(f"transport {transport!r} is not one of {', '.join(TRANSPORTS)}")
     scenario = (
         scenario_name if isinstance(scenario_name, hil_sim.Scenario) else hil_sim.load_scenario(scenario_name)
     )
-    db = load_contract()
-    channel = f"lockstep-{uuid.uuid4().hex}"
-    engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
-    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db, cal)))
-    try:
-        engine = hil_sim.VirtualEngine(engine_bus, scenario, seed=seed)
-        clock = SimulatedClock(on_advance=engine.advance_to)
-        runtime = build_runtime(cal, ecu_bus, clock, db)
-        period = cal.plant.sample_time_s
-        steps = round(scenario.duration_s / period) + 1
-
-        recorder = Recorder(runtime.afr, engine_truth(engine), steps, period)
-        runtime.executive.tasks.append(recorder)
+    with lockstep_world(cal, scenario, seed=seed, transport=transport) as world:
+        runtime, engine = world.runtime, world.engine
         knock = KnockRecorder() if runtime.knock is not None and engine.diesel is not None else None
         if knock is not None:
             runtime.knock.on_result = knock.on_result
         started = time.perf_counter()
-        timing = runtime.executive.run(duration_s=scenario.duration_s)
+        timing = world.run()
         wall = time.perf_counter() - started
-    finally:
-        engine_bus.shutdown()
-        ecu_bus.shutdown()
-    trace = recorder.trace()
+    trace = world.recorder.trace()
     speed_x = scenario.duration_s / wall if wall > 0 else None
     return SimulationResult(
         scenario=scenario.name,

@@ -1,4 +1,7 @@
-"""Per-step record of a closed-loop run: what the ECU decided beside the engine's ground truth."""
+"""Per-step record of a closed-loop run: what the ECU decided beside the engine's ground truth.
+
+The truth comes from the caller (`lockstep_world.engine_truth` for the virtual engine, `no_truth`
+for a replay), so this compiled per-step module imports no virtual engine."""
 
 from __future__ import annotations
 
@@ -10,7 +13,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-import hil_sim
 from ecu_runtime.runtime.afr_task import AfrTask
 
 FIELDS = (
@@ -41,12 +43,6 @@ NO_TRUTH = TruthSample(alpha=math.nan, lambda_exhaust=math.nan, speed_rpm=math.n
 def no_truth() -> TruthSample:
     """For a run without ground truth (a replay fills it in from the log afterwards)."""
     return NO_TRUTH
-
-
-def engine_truth(engine: hil_sim.VirtualEngine) -> Callable[[], TruthSample]:
-    """The virtual engine's ground truth for the recorder, read once per step."""
-    step_truth = engine.step_truth
-    return lambda: TruthSample(*step_truth())
 
 
 @dataclass

@@ -17,8 +17,8 @@ from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.main import main
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.console.outputs import MANIFEST
-from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.simulation import plots
+from ecu_runtime.simulation.capture import Capture, capture_scenario
 
 from ..simulation.test_knock_sim import SMALL_MATRIX
 

@@ -8,7 +8,7 @@ import pytest
 
 import hil_sim
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.replay.capture import Capture, capture_scenario
+from ecu_runtime.simulation.capture import Capture, capture_scenario
 
 SCENARIO = Path(__file__).parent / "scenarios" / "switch-and-regen-20s.toml"
 

@@ -19,9 +19,9 @@ import pytest
 from ecu_runtime.can.e2e import e2e_checksum, protect
 from ecu_runtime.cli import replay_cmd
 from ecu_runtime.cli.main import main
-from ecu_runtime.replay.capture import Capture
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.log_writer import write_log
+from ecu_runtime.simulation.capture import Capture
 
 ECU_IDS = (0x100, 0x200)
 

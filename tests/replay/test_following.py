@@ -12,13 +12,13 @@ import pytest
 import hil_sim
 from ecu_runtime.calibration import Calibration, load_calibration
 from ecu_runtime.can.contract import load_contract
-from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.replay.following import ReplayWorld, same_command
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.offline import LiveInputs, _replay_world, release_schedule
 from ecu_runtime.runtime.clock import SimulatedClock
+from ecu_runtime.simulation.capture import Capture, capture_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 

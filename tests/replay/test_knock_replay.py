@@ -10,11 +10,11 @@ import numpy as np
 import hil_sim
 from ecu_runtime.calibration import load_calibration
 from ecu_runtime.can.contract import load_contract
-from ecu_runtime.replay.capture import capture_scenario
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.offline import replay_offline
 from ecu_runtime.runtime.app import Runtime
+from ecu_runtime.simulation.capture import capture_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 

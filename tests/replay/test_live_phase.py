@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ecu_runtime.cli.main import main
-from ecu_runtime.replay.capture import Capture
 from ecu_runtime.replay.live_phase import OnPhase, live_phase
+from ecu_runtime.simulation.capture import Capture
 
 PERIOD_S = 0.025
 

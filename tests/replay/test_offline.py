@@ -21,11 +21,11 @@ from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay import following
-from ecu_runtime.replay.capture import Capture, capture_scenario
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, ReplayResult, release_origin, replay_offline
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
+from ecu_runtime.simulation.capture import Capture, capture_scenario
 from ecu_runtime.simulation.lockstep import run_scenario
 from tests.replay.conftest import SCENARIO
 

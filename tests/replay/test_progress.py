@@ -5,10 +5,10 @@ from __future__ import annotations
 import io
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.replay.capture import Capture
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.offline import replay_offline
 from ecu_runtime.replay.progress import ProgressBar
+from ecu_runtime.simulation.capture import Capture
 
 
 def test_nothing_is_drawn_when_not_a_terminal():

@@ -1,8 +1,8 @@
 """An in-process closed loop (runtime + virtual engine in lockstep, as `sim` runs it) with every bus
 frame written to a log: the reference run a replay must reproduce, and the benchmark's input.
 
-The same wiring as `simulation.lockstep` (same buses, clock, engine, recorder), plus a third node
-on the channel that listens to everything, like `candump -l` on vcan0. The engine's frames carry
+The world `sim` runs (`lockstep_world`: the same buses, clock, engine and recorder), plus a third
+node on the channel that listens to everything, like `candump -l` on vcan0. The engine's frames carry
 their simulated send time; the runtime's carry none (python-can stamps 0), so the listener stamps
 its copies with the release that sent them (its wake-up time, see `wake_lateness_s`): it drains
 before the engine advances to the next release. Its stamps are truncated to the microsecond, as
@@ -11,7 +11,6 @@ candump's are.
 
 from __future__ import annotations
 
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,14 +19,12 @@ import can
 
 import hil_sim
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.bus import BusConfig, open_bus
-from ecu_runtime.can.contract import load_contract
 from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
-from ecu_runtime.runtime.app import build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, microsecond_stamp
-from ecu_runtime.simulation.recorder import Recorder, Trace, engine_truth
+from ecu_runtime.simulation.lockstep_world import lockstep_world
+from ecu_runtime.simulation.recorder import Trace
 
 LOG_CHANNEL = "vcan0"
 
@@ -73,18 +70,13 @@ def capture_scenario(
     """
     if not 0.0 <= delivery_delay_s < cal.plant.sample_time_s:
         raise ValueError(f"delivery delay {delivery_delay_s} s: needs 0 <= delay < one period")
-    db = load_contract()
-    channel = f"capture-{uuid.uuid4().hex}"
-    engine_bus = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
-    ecu_bus = open_bus(BusConfig(interface=transport, channel=channel, receive_ids=receive_ids(db, cal)))
-    tap = can.Bus(interface=transport, channel=channel, preserve_timestamps=True)
-    ecu_ids = set(ecu_messages(db))
+    period = cal.plant.sample_time_s
+    grid = BusClockGrid.of_period(period, guard_s=guard_s) if latched else None
     frames: list[can.Message] = []
-    try:
-        engine = hil_sim.VirtualEngine(engine_bus, scenario, seed=seed)
-        clock = SimulatedClock()
-
-        period = cal.plant.sample_time_s
+    with lockstep_world(cal, scenario, seed, transport, grid, listeners=1) as world:
+        (tap,) = world.listeners
+        ecu_ids = set(ecu_messages(world.db))
+        engine = world.engine
         sent = [0.0]
 
         def listen() -> None:
@@ -99,25 +91,16 @@ def capture_scenario(
             sent[0] = woke + (0.0 if send_delay_s is None else send_delay_s(k))
             engine.advance_to(max(woke - delivery_delay_s, engine.now_s))
 
-        clock.on_advance = advance
-        grid = BusClockGrid.of_period(period, guard_s=guard_s) if latched else None
-        runtime = build_runtime(cal, ecu_bus, clock, db, grid=grid)
-
-        recorder = Recorder(
-            runtime.afr, engine_truth(engine), round(scenario.duration_s / period) + 1, period
-        )
-        runtime.executive.tasks.append(recorder)
+        world.clock.on_advance = advance
+        runtime = world.runtime
         stalls = [f for f in (step_time_s, send_delay_s) if f is not None]
         if stalls:
-            runtime.executive.tasks.append(StepTime(clock, lambda k: max(f(k) for f in stalls), period))
-        runtime.executive.run(duration_s=scenario.duration_s)
+            runtime.executive.tasks.append(StepTime(world.clock, lambda k: max(f(k) for f in stalls), period))
+        world.run()
         listen()
-    finally:
-        for bus in (engine_bus, ecu_bus, tap):
-            bus.shutdown()
     path = Path(path)
     late = runtime.latch.late_frames if runtime.latch is not None else 0
-    return Capture(path, write_log(path, frames), recorder.trace(), late)
+    return Capture(path, write_log(path, frames), world.recorder.trace(), late)
 
 
 class StepTime:
