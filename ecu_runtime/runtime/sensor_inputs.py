@@ -33,7 +33,7 @@ STATE_SIGNALS = {"LAMBDA": "SensorState"}
 """A message whose sensor reports its own state: the monitor invalidates the message's signals
 while that state is not OK."""
 
-CONSUMED = tuple(dict.fromkeys(source.message for source in INPUTS.values()))
+CONSUMED = tuple(dict.fromkeys([source.message for source in INPUTS.values()]))
 """The messages the AFR step consumes, in the order of `INPUTS`."""
 
 
