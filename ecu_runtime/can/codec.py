@@ -13,7 +13,6 @@ from typing import Any
 import can
 from cantools.database.can import Message, Signal
 from cantools.database.namedsignalvalue import NamedSignalValue
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.contract import ContractError
@@ -59,7 +58,6 @@ def _require_raw_codes_fit(message: str, signal: Signal, lo: float, hi: float) -
         raise ContractError(f"{message}.{signal.name}: range or value table beyond its {signal.length} bits")
 
 
-@mypyc_attr(serializable=True)
 class _TxField:
     """What encoding one signal needs, from its layout, as typed attributes of its own (read
     unboxed on the compiled path, one lookup each)."""
@@ -78,7 +76,6 @@ class _TxField:
         self.mask = field.mask
 
 
-@mypyc_attr(serializable=True)
 class TxMessage:
     """One transmitted message: encodes signal values and fills Checksum and its own rolling Counter.
 

@@ -16,8 +16,6 @@ from __future__ import annotations
 import enum
 from typing import Final
 
-from mypy_extensions import mypyc_attr
-
 COUNTER_MODULO = 16
 CRC_POLY = 0x1D
 CRC_INIT = CRC_XOROUT = 0xFF
@@ -69,7 +67,10 @@ class CounterResult(enum.Enum):
     JUMP = enum.auto()
 
 
-@mypyc_attr(serializable=True)
+CounterState = tuple[int | None, int]
+"""A `CounterCheck`'s last counter and its count of frames lost, for `CounterCheck.restore`."""
+
+
 class CounterCheck:
     """Alive-counter supervision of one message: repeated → stale sender, jump → lost frames."""
 
@@ -84,6 +85,13 @@ class CounterCheck:
         """Forget the last counter, e.g. after a timeout, when the gap mod 16 says nothing."""
         self._last = None
         self.lost = 0
+
+    def state(self) -> CounterState:
+        return self._last, self.lost
+
+    def restore(self, state: CounterState) -> None:
+        """Back to a `state` of this check, e.g. at a replay's checkpoint."""
+        self._last, self.lost = state
 
     def update(self, counter: int) -> CounterResult:
         last, self._last = self._last, counter

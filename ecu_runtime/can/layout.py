@@ -6,10 +6,8 @@ contract is Intel), with its signedness, scale and offset, DBC range and SNA cod
 facts of the message (its length, the Checksum byte, the Counter nibble). The receive path's
 validity, the knock task, the replay's columns (`ecu_runtime.can.columns`, the same shifts and
 masks over numpy arrays) and XCP's measurement limits all read it, so that a value decodes, and a
-frame is judged, one way only.
-
-A layout is immutable once built: a replay's checkpoints share it (`__deepcopy__` returns it)
-rather than copy it with the monitors that hold it.
+frame is judged, one way only. A layout is immutable once built: the state of a receive path
+(`RxDispatcher.state`) leaves it out.
 """
 
 from __future__ import annotations
@@ -20,7 +18,6 @@ from collections.abc import Sequence
 from typing import Final
 
 from cantools.database.can import Message, Signal
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.contract import ContractError
 from ecu_runtime.can.e2e import CounterCheck, CounterResult, counter_of, e2e_checksum
@@ -70,7 +67,6 @@ class Reason(enum.Enum):
     SENSOR_STATE = "sensor state"
 
 
-@mypyc_attr(serializable=True)
 class SignalLayout:
     """One signal: raw code = (payload >> start) & mask, two's complement if signed; physical =
     raw · scale + offset, NaN for the SNA code; [minimum, maximum] the DBC range (±inf if absent)."""
@@ -120,7 +116,6 @@ class SignalLayout:
         return math.nan if raw == self.sna else raw * self.scale + self.offset
 
 
-@mypyc_attr(serializable=True)
 class MessageLayout:
     """Every signal of one message (`signals`, by name; `fields`: those other than Checksum and
     Counter, in DBC order) and its E2E check."""
@@ -138,9 +133,6 @@ class MessageLayout:
         )
         multiplexers = [s.name for s in message.signals if s.is_multiplexer]
         self.multiplexer: SignalLayout | None = self.signals[multiplexers[0]] if multiplexers else None
-
-    def __deepcopy__(self, memo: dict[int, object]) -> MessageLayout:
-        return self
 
     def signal(self, name: str) -> SignalLayout:
         """One signal's layout; a clear error for a name the message does not have."""

@@ -18,17 +18,16 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 from cantools.database.can import Message
-from mypy_extensions import mypyc_attr
 
 from ecu_runtime.can.contract import ContractError, cycle_time_s
-from ecu_runtime.can.e2e import CounterCheck
+from ecu_runtime.can.e2e import CounterCheck, CounterState
 from ecu_runtime.can.layout import MessageLayout, Reason, SignalLayout
 
 
-@mypyc_attr(serializable=True)
 @dataclass(frozen=True)
 class ValidityConfig:
     timeout_cycles: float = 3.0
@@ -41,7 +40,6 @@ class ValidityConfig:
             raise ValueError(f"invalid {self}: need timeout_cycles > 0 and frame counts >= 1")
 
 
-@mypyc_attr(serializable=True)
 @dataclass(slots=True)
 class SignalState:
     value: float | None
@@ -52,7 +50,6 @@ class SignalState:
     last_good_s: float | None
 
 
-@mypyc_attr(serializable=True)
 @dataclass(slots=True)
 class RxCounters:
     """Cumulative counts of one message, for status and run summaries."""
@@ -67,8 +64,45 @@ class RxCounters:
     sna: int = 0
     timeouts: int = 0
 
+    def state(self) -> tuple[int, ...]:
+        return (
+            self.frames,
+            self.accepted,
+            self.checksum_errors,
+            self.stale,
+            self.lost,
+            self.malformed,
+            self.out_of_range,
+            self.sna,
+            self.timeouts,
+        )
 
-@mypyc_attr(serializable=True)
+    def restore(self, state: tuple[int, ...]) -> None:
+        (
+            self.frames,
+            self.accepted,
+            self.checksum_errors,
+            self.stale,
+            self.lost,
+            self.malformed,
+            self.out_of_range,
+            self.sna,
+            self.timeouts,
+        ) = state
+
+
+class TrackState(NamedTuple):
+    """Where one signal's debounce stood (`_Track`)."""
+
+    value: float | None
+    valid: bool
+    reason: Reason
+    last_good_s: float | None
+    last_bad: Reason
+    good_streak: int
+    bad_streak: int
+
+
 class _Track:
     """Debounce state of one signal; mutated in place on the hot path."""
 
@@ -98,6 +132,28 @@ class _Track:
         self.good_streak = 0
         self.bad_streak = 0
 
+    def state(self) -> TrackState:
+        return TrackState(
+            self.value,
+            self.valid,
+            self.reason,
+            self.last_good_s,
+            self.last_bad,
+            self.good_streak,
+            self.bad_streak,
+        )
+
+    def restore(self, state: TrackState) -> None:
+        (
+            self.value,
+            self.valid,
+            self.reason,
+            self.last_good_s,
+            self.last_bad,
+            self.good_streak,
+            self.bad_streak,
+        ) = state
+
     def good(self, value: float, t_s: float, needed: int) -> None:
         self.bad_streak = 0
         self.good_streak += 1
@@ -124,7 +180,17 @@ class _Track:
         self.good_streak = 0
 
 
-@mypyc_attr(serializable=True)
+class MonitorState(NamedTuple):
+    """Where one message's monitor stood: its signals (in DBC order), alive counter and counts."""
+
+    tracks: tuple[TrackState, ...]
+    counter: CounterState
+    counters: tuple[int, ...]
+    last_accepted_s: float | None
+    timed_out: bool
+    drop_reason: Reason | None
+
+
 class RxMessageMonitor:
     """Validity of every signal of one received message (Checksum and Counter excluded).
 
@@ -196,6 +262,28 @@ class RxMessageMonitor:
         25 ms step (KeyError for a name not in the message)."""
         track = self._tracks[name]
         return track.value if track.valid else None
+
+    def state(self) -> MonitorState:
+        """All that frames and polls change, for `restore` (a replay's checkpoint)."""
+        return MonitorState(
+            tuple([track.state() for track in self._track_list]),
+            self._counter.state(),
+            self._counters.state(),
+            self._last_accepted_s,
+            self._timed_out,
+            self._drop_reason,
+        )
+
+    def restore(self, state: MonitorState) -> None:
+        """Back to a `state` of this monitor, in place (the ones holding it keep it); the state
+        stays as it was, to be restored again."""
+        for track, track_state in zip(self._track_list, state.tracks, strict=True):
+            track.restore(track_state)
+        self._counter.restore(state.counter)
+        self._counters.restore(state.counters)
+        self._last_accepted_s = state.last_accepted_s
+        self._timed_out = state.timed_out
+        self._drop_reason = state.drop_reason
 
     def on_frame(self, data: bytes, t_s: float) -> bool:
         """Check and take one frame received at `t_s`; True if accepted (fresh and intact).
@@ -276,7 +364,6 @@ class RxMessageMonitor:
                 track.bad(Reason.OUT_OF_RANGE, bad_needed)
 
 
-@mypyc_attr(serializable=True)
 @dataclass(slots=True)
 class DispatchCounters:
     messages: int = 0
@@ -285,14 +372,39 @@ class DispatchCounters:
     error_frames: int = 0
     remote_frames: int = 0
 
+    def state(self) -> tuple[int, ...]:
+        return self.messages, self.unknown_id, self.extended_id, self.error_frames, self.remote_frames
 
-@mypyc_attr(serializable=True)
+    def restore(self, state: tuple[int, ...]) -> None:
+        self.messages, self.unknown_id, self.extended_id, self.error_frames, self.remote_frames = state
+
+
+class DispatcherState(NamedTuple):
+    """Where a receive path stood: its counts and each monitor's state (in the monitors' order)."""
+
+    counters: tuple[int, ...]
+    monitors: tuple[MonitorState, ...]
+
+
 class RxDispatcher:
     """Routes received frames to their message monitor by 11-bit id; everything else is counted."""
 
     def __init__(self, monitors: Mapping[int, RxMessageMonitor]) -> None:
         self.monitors = dict(monitors)
         self.counters = DispatchCounters()
+
+    def state(self) -> DispatcherState:
+        """All that frames and polls change, as immutable values, for `restore`."""
+        return DispatcherState(
+            self.counters.state(), tuple([monitor.state() for monitor in self.monitors.values()])
+        )
+
+    def restore(self, state: DispatcherState) -> None:
+        """Back to a `state` of this receive path, in place: whoever holds a monitor keeps it. A
+        state can be restored any number of times."""
+        self.counters.restore(state.counters)
+        for monitor, monitor_state in zip(self.monitors.values(), state.monitors, strict=True):
+            monitor.restore(monitor_state)
 
     def on_message(self, msg: can.Message, t_s: float) -> None:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:

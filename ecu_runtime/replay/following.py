@@ -18,14 +18,13 @@ back drops what came since; a reading that is not kept is run again from its che
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from ecu_runtime.can.validity import RxDispatcher
+from ecu_runtime.can.validity import DispatcherState
 from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.live_skips import LiveSkips
 from ecu_runtime.replay.sent_frames import SentFrames
@@ -41,8 +40,7 @@ class WorldState(NamedTuple):
     feed: tuple[int, int]
     sent: int
     runtime: RuntimeState
-    rx: RxDispatcher
-    """A copy of the RX monitors and their dispatcher's counts."""
+    rx: DispatcherState
     recorder: int
     skips: tuple[np.ndarray, frozenset[int]] | None
 
@@ -68,7 +66,7 @@ class ReplayWorld:
             self.feed.state(),
             len(self.sent),
             self.runtime.state(),
-            _rx_copy(self.runtime.dispatcher),
+            self.runtime.dispatcher.state(),
             len(self.recorder),
             None if skips is None else skips.state(),
         )
@@ -80,7 +78,7 @@ class ReplayWorld:
         self.feed.restore(state.feed)
         self.sent.restore(state.sent)
         self.runtime.restore(state.runtime)
-        _restore_rx(self.runtime.dispatcher, state.rx)
+        self.runtime.dispatcher.restore(state.rx)
         self.recorder.restore(state.recorder)
         if self.skips is not None and state.skips is not None:
             self.skips.restore(state.skips)
@@ -102,25 +100,6 @@ class ReplayWorld:
             if k == release and sent.ids[i] == frame_id:
                 return sent.data[i]
         return None
-
-
-def _rx_copy(dispatcher: RxDispatcher) -> RxDispatcher:
-    """The RX monitors with the dispatcher's counts, copied alone (the contract's messages shared)."""
-    return copy.deepcopy(dispatcher, {id(m.message): m.message for m in dispatcher.monitors.values()})
-
-
-def _restore_rx(dispatcher: RxDispatcher, saved: RxDispatcher) -> None:
-    """Each monitor of `dispatcher` takes the state of a fresh copy of its saved twin, in place:
-    the AFR task's sensor reader and the frame router keep the monitors they hold."""
-    twin = _rx_copy(saved)
-    dispatcher.counters = twin.counters
-    for frame_id, monitor in dispatcher.monitors.items():
-        source = twin.monitors[frame_id]
-        set_state = getattr(monitor, "__setstate__", None)
-        if set_state is not None:  # compiled: mypyc's state of a serializable class
-            set_state(source.__getstate__())
-        else:
-            vars(monitor).update(vars(source))
 
 
 def same_command(replayed: bytes | None, live: bytes) -> bool:

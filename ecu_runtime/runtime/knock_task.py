@@ -27,7 +27,7 @@ import numpy as np
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage, int16_block
-from ecu_runtime.can.e2e import CounterCheck
+from ecu_runtime.can.e2e import CounterCheck, CounterState
 from ecu_runtime.can.layout import MessageLayout, Reason, physical_values
 from ecu_runtime.knock import KnockDetector, KnockResult, KnockWindow, OperatingPoint, WindowAssembler
 from ecu_runtime.knock.blend import BlendSmoother
@@ -56,36 +56,37 @@ class KnockCounters:
 
 
 class _E2eGate:
-    """One event message's layout, its E2E check (length, CRC, counter: repeat = stale) on this
-    message's own alive counter, counted."""
+    """One event message's layout and its E2E check (length, CRC, counter: repeat = stale) on this
+    message's own alive counter."""
 
-    def __init__(self, message: cantools.database.can.Message, counters: KnockCounters) -> None:
+    def __init__(self, message: cantools.database.can.Message) -> None:
         self.layout = MessageLayout(message)
         self.counter = CounterCheck()
-        self.counters = counters
 
-    def passes(self, data: bytes) -> bool:
-        c = self.counters
+    def passes(self, data: bytes, counters: KnockCounters) -> bool:
+        """True if the frame is intact and fresh; a dropped frame is counted in `counters`."""
         dropped = self.layout.e2e_check(data, self.counter)
         if dropped is None:
-            c.lost_frames += self.counter.lost
+            counters.lost_frames += self.counter.lost
             return True
         if dropped is Reason.MALFORMED:
-            c.malformed += 1
+            counters.malformed += 1
         elif dropped is Reason.CHECKSUM:
-            c.checksum_errors += 1
+            counters.checksum_errors += 1
         else:
-            c.stale += 1
+            counters.stale += 1
         return False
 
 
-KnockRunning = tuple[KnockCounters, _E2eGate, _E2eGate, WindowAssembler, BlendSmoother, dict[str, int]]
+KnockRunning = tuple[KnockCounters, WindowAssembler, BlendSmoother, dict[str, int]]
 
 
 class KnockTaskState(NamedTuple):
     running: KnockRunning
-    """Copies of the counters, both E2E gates, the window assembler, the blend smoothing and the
-    detector's counts of invalid cycles."""
+    """Copies of the counters, the window assembler, the blend smoothing and the detector's
+    counts of invalid cycles."""
+    alive_counters: tuple[CounterState, CounterState]
+    """The E2E alive counters of CRANK_SYNC and KNOCK_SAMPLES."""
     last_cycle: int | None
     last_result: KnockResult | None
     processing: HistogramState
@@ -106,8 +107,8 @@ class KnockTask:
         sync = db.get_message_by_name("CRANK_SYNC")
         samples = db.get_message_by_name("KNOCK_SAMPLES")
         self.counters = KnockCounters()
-        self._sync_gate = _E2eGate(sync, self.counters)
-        self._samples_gate = _E2eGate(samples, self.counters)
+        self._sync_gate = _E2eGate(sync)
+        self._samples_gate = _E2eGate(samples)
         self.frame_ids: tuple[int, ...] = (sync.frame_id, samples.frame_id)
         self._sync_fields = self._sync_gate.layout.select(SYNC_FIELDS)
         self._header_fields = self._samples_gate.layout.select(HEADER_FIELDS)
@@ -152,6 +153,7 @@ class KnockTask:
         of invalid cycles run on."""
         return KnockTaskState(
             copy.deepcopy(self._running()),
+            (self._sync_gate.counter.state(), self._samples_gate.counter.state()),
             self._last_cycle,
             self.last_result,
             self.processing.state(),
@@ -160,23 +162,16 @@ class KnockTask:
 
     def restore(self, state: KnockTaskState) -> None:
         running = copy.deepcopy(state.running)
-        self.counters, self._sync_gate, self._samples_gate, self.assembler = running[:4]
-        self.detector.smoother, self.detector.invalid_cycles = running[4:]
+        self.counters, self.assembler, self.detector.smoother, self.detector.invalid_cycles = running
+        self._sync_gate.counter.restore(state.alive_counters[0])
+        self._samples_gate.counter.restore(state.alive_counters[1])
         self._last_cycle, self.last_result = state.last_cycle, state.last_result
         self.processing.restore(state.processing)
         self._tx.counter = state.tx_counter
 
     def _running(self) -> KnockRunning:
-        """Copied together, so that the gates still count into the counters."""
         detector = self.detector
-        return (
-            self.counters,
-            self._sync_gate,
-            self._samples_gate,
-            self.assembler,
-            detector.smoother,
-            detector.invalid_cycles,
-        )
+        return self.counters, self.assembler, detector.smoother, detector.invalid_cycles
 
     def on_frame(self, msg: can.Message, now_s: float) -> None:
         data = bytes(msg.data)
@@ -187,7 +182,7 @@ class KnockTask:
 
     def _on_sync(self, data: bytes, now_s: float) -> None:
         self.counters.sync_frames += 1
-        if not self._sync_gate.passes(data):
+        if not self._sync_gate.passes(data, self.counters):
             return
         started = self._stopwatch()
         h = physical_values(self._sync_fields, data)
@@ -201,7 +196,7 @@ class KnockTask:
 
     def _on_samples(self, data: bytes, now_s: float) -> None:
         self.counters.sample_frames += 1
-        if not self._samples_gate.passes(data):
+        if not self._samples_gate.passes(data, self.counters):
             return
         started = self._stopwatch()
         h = physical_values(self._header_fields, data)

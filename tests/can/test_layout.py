@@ -3,7 +3,6 @@ form over a log equals their form for one frame."""
 
 from __future__ import annotations
 
-import copy
 import math
 
 import cantools
@@ -16,7 +15,6 @@ from ecu_runtime.can.columns import checksums_ok, counters, physical_column, raw
 from ecu_runtime.can.contract import ContractError, load_contract
 from ecu_runtime.can.e2e import CounterCheck, checksum_ok, counter_of, protect
 from ecu_runtime.can.layout import MessageLayout, Reason, physical_values
-from ecu_runtime.can.validity import RxMessageMonitor, ValidityConfig
 
 DB = load_contract()
 LAYOUTS = {m.name: MessageLayout(m) for m in DB.messages}
@@ -156,18 +154,6 @@ def test_a_motorola_signal_is_a_contract_error() -> None:
 def test_an_unknown_signal_name_is_a_contract_error() -> None:
     with pytest.raises(ContractError, match="LAMBDA: no signal 'Lamda'"):
         LAYOUTS["LAMBDA"].select(["Lambda", "Lamda"])
-
-
-def test_checkpoints_share_the_layout_and_copy_the_state() -> None:
-    """A replay's checkpoint deep-copies the monitors: the layout, immutable, stays one object;
-    the alive counter and signal states are the copy's own."""
-    monitor = RxMessageMonitor(DB.get_message_by_name("MAF"), ValidityConfig())
-    assert monitor.on_frame(_protected("MAF", 1), 0.0)
-    twin = copy.deepcopy(monitor)
-    assert twin.layout is monitor.layout
-    assert twin.on_frame(_protected("MAF", 2), 0.01)
-    assert not monitor.on_frame(_protected("MAF", 1), 0.01)  # its own counter: 1 again is stale
-    assert (twin.counters.accepted, monitor.counters.stale) == (2, 1)
 
 
 def test_a_signed_field_decodes_alike_in_columns_frames_and_cantools() -> None:
