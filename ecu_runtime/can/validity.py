@@ -18,7 +18,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, Final, NamedTuple
 
 import can
 from cantools.database.can import Message
@@ -64,31 +64,8 @@ class RxCounters:
     sna: int = 0
     timeouts: int = 0
 
-    def state(self) -> tuple[int, ...]:
-        return (
-            self.frames,
-            self.accepted,
-            self.checksum_errors,
-            self.stale,
-            self.lost,
-            self.malformed,
-            self.out_of_range,
-            self.sna,
-            self.timeouts,
-        )
 
-    def restore(self, state: tuple[int, ...]) -> None:
-        (
-            self.frames,
-            self.accepted,
-            self.checksum_errors,
-            self.stale,
-            self.lost,
-            self.malformed,
-            self.out_of_range,
-            self.sna,
-            self.timeouts,
-        ) = state
+_RX_COUNTS: Final = tuple(f.name for f in dataclasses.fields(RxCounters))
 
 
 class TrackState(NamedTuple):
@@ -133,26 +110,10 @@ class _Track:
         self.bad_streak = 0
 
     def state(self) -> TrackState:
-        return TrackState(
-            self.value,
-            self.valid,
-            self.reason,
-            self.last_good_s,
-            self.last_bad,
-            self.good_streak,
-            self.bad_streak,
-        )
+        return TrackState(*_values(self, TrackState._fields))
 
     def restore(self, state: TrackState) -> None:
-        (
-            self.value,
-            self.valid,
-            self.reason,
-            self.last_good_s,
-            self.last_bad,
-            self.good_streak,
-            self.bad_streak,
-        ) = state
+        _set_values(self, TrackState._fields, state)
 
     def good(self, value: float, t_s: float, needed: int) -> None:
         self.bad_streak = 0
@@ -268,7 +229,7 @@ class RxMessageMonitor:
         return MonitorState(
             tuple([track.state() for track in self._track_list]),
             self._counter.state(),
-            self._counters.state(),
+            _values(self._counters, _RX_COUNTS),
             self._last_accepted_s,
             self._timed_out,
             self._drop_reason,
@@ -280,7 +241,7 @@ class RxMessageMonitor:
         for track, track_state in zip(self._track_list, state.tracks, strict=True):
             track.restore(track_state)
         self._counter.restore(state.counter)
-        self._counters.restore(state.counters)
+        _set_values(self._counters, _RX_COUNTS, state.counters)
         self._last_accepted_s = state.last_accepted_s
         self._timed_out = state.timed_out
         self._drop_reason = state.drop_reason
@@ -372,11 +333,8 @@ class DispatchCounters:
     error_frames: int = 0
     remote_frames: int = 0
 
-    def state(self) -> tuple[int, ...]:
-        return self.messages, self.unknown_id, self.extended_id, self.error_frames, self.remote_frames
 
-    def restore(self, state: tuple[int, ...]) -> None:
-        self.messages, self.unknown_id, self.extended_id, self.error_frames, self.remote_frames = state
+_DISPATCH_COUNTS: Final = tuple(f.name for f in dataclasses.fields(DispatchCounters))
 
 
 class DispatcherState(NamedTuple):
@@ -396,13 +354,14 @@ class RxDispatcher:
     def state(self) -> DispatcherState:
         """All that frames and polls change, as immutable values, for `restore`."""
         return DispatcherState(
-            self.counters.state(), tuple([monitor.state() for monitor in self.monitors.values()])
+            _values(self.counters, _DISPATCH_COUNTS),
+            tuple([monitor.state() for monitor in self.monitors.values()]),
         )
 
     def restore(self, state: DispatcherState) -> None:
         """Back to a `state` of this receive path, in place: whoever holds a monitor keeps it. A
         state can be restored any number of times."""
-        self.counters.restore(state.counters)
+        _set_values(self.counters, _DISPATCH_COUNTS, state.counters)
         for monitor, monitor_state in zip(self.monitors.values(), state.monitors, strict=True):
             monitor.restore(monitor_state)
 
@@ -432,3 +391,14 @@ class RxDispatcher:
     def poll(self, t_s: float) -> None:
         for monitor in self.monitors.values():
             monitor.poll(t_s)
+
+
+def _values(record: object, names: tuple[str, ...]) -> tuple[Any, ...]:
+    """The attributes `names` of `record`, for `_set_values`: a state is taken and restored by one
+    list of names, not by two that could drift apart."""
+    return tuple([getattr(record, name) for name in names])
+
+
+def _set_values(record: object, names: tuple[str, ...], values: tuple[Any, ...]) -> None:
+    for name, value in zip(names, values, strict=True):
+        setattr(record, name, value)
