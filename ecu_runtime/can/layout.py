@@ -15,7 +15,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Sequence
-from typing import Final
+from typing import Final, Protocol
 
 from cantools.database.can import Message, Signal
 
@@ -65,6 +65,25 @@ class Reason(enum.Enum):
     OUT_OF_RANGE = "out of range"
     SNA = "signal not available"
     SENSOR_STATE = "sensor state"
+
+
+class DropCounts(Protocol):
+    """Counts of the frames an E2E check dropped, by reason: the receive path's and the knock
+    task's counters, each with their own other counts."""
+
+    malformed: int
+    checksum_errors: int
+    stale: int
+
+
+def count_drop(counts: DropCounts, reason: Reason) -> None:
+    """Count one frame `MessageLayout.e2e_check` dropped for `reason`."""
+    if reason is Reason.MALFORMED:
+        counts.malformed += 1
+    elif reason is Reason.CHECKSUM:
+        counts.checksum_errors += 1
+    else:
+        counts.stale += 1
 
 
 class SignalLayout:

@@ -25,7 +25,7 @@ from cantools.database.can import Message
 
 from ecu_runtime.can.contract import ContractError, cycle_time_s
 from ecu_runtime.can.e2e import CounterCheck, CounterState
-from ecu_runtime.can.layout import MessageLayout, Reason, SignalLayout
+from ecu_runtime.can.layout import MessageLayout, Reason, SignalLayout, count_drop
 
 
 @dataclass(frozen=True)
@@ -256,12 +256,7 @@ class RxMessageMonitor:
         counters.frames += 1
         dropped = self.layout.e2e_check(data, self._counter)
         if dropped is not None:
-            if dropped is Reason.MALFORMED:
-                counters.malformed += 1
-            elif dropped is Reason.CHECKSUM:
-                counters.checksum_errors += 1
-            else:
-                counters.stale += 1
+            count_drop(counters, dropped)
             return self._drop(dropped)
         counters.lost += self._counter.lost
         counters.accepted += 1

@@ -28,7 +28,7 @@ from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage, int16_block
 from ecu_runtime.can.e2e import CounterCheck, CounterState
-from ecu_runtime.can.layout import MessageLayout, Reason, physical_values
+from ecu_runtime.can.layout import MessageLayout, count_drop, physical_values
 from ecu_runtime.knock import KnockDetector, KnockResult, KnockWindow, OperatingPoint, WindowAssembler
 from ecu_runtime.knock.blend import BlendSmoother
 from ecu_runtime.knock.from_calibration import knock_settings
@@ -69,12 +69,7 @@ class _E2eGate:
         if dropped is None:
             counters.lost_frames += self.counter.lost
             return True
-        if dropped is Reason.MALFORMED:
-            counters.malformed += 1
-        elif dropped is Reason.CHECKSUM:
-            counters.checksum_errors += 1
-        else:
-            counters.stale += 1
+        count_drop(counters, dropped)
         return False
 
 

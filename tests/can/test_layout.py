@@ -3,6 +3,7 @@ form over a log equals their form for one frame."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cantools
@@ -14,7 +15,8 @@ from hypothesis import strategies as st
 from ecu_runtime.can.columns import checksums_ok, counters, physical_column, raw_column, words
 from ecu_runtime.can.contract import ContractError, load_contract
 from ecu_runtime.can.e2e import CounterCheck, checksum_ok, counter_of, protect
-from ecu_runtime.can.layout import MessageLayout, Reason, physical_values
+from ecu_runtime.can.layout import MessageLayout, Reason, count_drop, physical_values
+from ecu_runtime.can.validity import RxCounters
 
 DB = load_contract()
 LAYOUTS = {m.name: MessageLayout(m) for m in DB.messages}
@@ -166,3 +168,13 @@ def test_a_signed_field_decodes_alike_in_columns_frames_and_cantools() -> None:
     assert [field.physical(MessageLayout.payload(f)) for f in frames] == expected
     assert physical_column(field, word).tolist() == expected
     assert min(expected) < 0 < max(expected)
+
+
+@pytest.mark.parametrize(
+    ("reason", "name"),
+    [(Reason.MALFORMED, "malformed"), (Reason.CHECKSUM, "checksum_errors"), (Reason.STALE_COUNTER, "stale")],
+)
+def test_each_drop_reason_is_counted_under_the_name_the_status_reports(reason: Reason, name: str) -> None:
+    counts = RxCounters()
+    count_drop(counts, reason)
+    assert dataclasses.asdict(counts) == {**dataclasses.asdict(RxCounters()), name: 1}
