@@ -14,6 +14,7 @@ Run: python bench/knock_window.py [--windows N]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -23,13 +24,14 @@ from scipy import signal
 
 from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
-from ecu_runtime.calibration.knock_section import KnockSection
 from ecu_runtime.knock import BlendSample, KnockDetector, KnockWindow, OperatingPoint, WindowAssembler
 from ecu_runtime.knock.bandpass import design_bandpass
 from ecu_runtime.knock.blend import fit_blend_map
 from ecu_runtime.knock.cumulative import CumulativeMap
+from ecu_runtime.knock.from_calibration import knock_settings
 from ecu_runtime.knock.integrals import CrankIntegrator
 from ecu_runtime.knock.mfb75 import detect_mfb75_degree
+from ecu_runtime.knock.settings import KnockSettings
 
 FS_HZ = 60_000.0
 DELIVERED_START_DEG = -15.3  # the sensor side's window: calibrated -10..+40° plus filter margin
@@ -38,13 +40,14 @@ SAMPLES_PER_FRAME = 28  # int16 samples in a 64-byte CAN FD frame after counter,
 POINT = OperatingPoint(load_imep_bar=5.0, main_timing_deg_btdc=10.0)
 
 DIESEL_CALIBRATION = Path(__file__).resolve().parents[1] / "calibrations" / "diesel_biodiesel.toml"
-# the shipped [knock] section (its MFB75 method and cumulative map), without its fitted offset and
-# blend map (fitted here on synthetic data)
-SECTION = {
-    **load_calibration(DIESEL_CALIBRATION).knock.model_dump(mode="json"),  # type: ignore[union-attr]
-    "offset_deg": 0.0,
-    "blend_map": None,
-}
+
+
+def shipped_settings() -> KnockSettings:
+    """The shipped [knock] section's settings (its MFB75 method and cumulative map), without its
+    fitted offset and blend map (fitted here on synthetic data)."""
+    section = load_calibration(DIESEL_CALIBRATION).knock
+    assert section is not None, f"{DIESEL_CALIBRATION} has a [knock] section"
+    return dataclasses.replace(knock_settings(section), offset_deg=0.0, blend_map=None)
 
 
 def angles(speed_rpm: float) -> np.ndarray:
@@ -64,9 +67,9 @@ def burst_window(
     return np.where(t_s >= 0, ringing, 0.0) + noise
 
 
-def section_with_blend_map() -> KnockSection:
-    """The shipped section plus a blend map fitted on synthetic B0/B50/B100 cycles at 1500 and 6000 rpm."""
-    plain = KnockDetector(KnockSection.model_validate(SECTION))
+def settings_with_blend_map(shipped: KnockSettings) -> KnockSettings:
+    """The shipped settings plus a blend map fitted on synthetic B0/B50/B100 cycles at 1500 and 6000 rpm."""
+    plain = KnockDetector(shipped)
     rng = np.random.default_rng(1)
     samples = []
     for speed in (1500.0, 6000.0):
@@ -78,9 +81,7 @@ def section_with_blend_map() -> KnockSection:
                     samples.append(
                         BlendSample(speed, 10.0, 0.0, result.knock_int, result.mfb75_deg, fraction)
                     )
-    return KnockSection.model_validate(
-        {**SECTION, "blend_map": fit_blend_map(samples).model_dump(mode="json")}
-    )
+    return dataclasses.replace(shipped, blend_map=fit_blend_map(samples))
 
 
 def windows_at(speed_rpm: float, count: int) -> list[KnockWindow]:
@@ -118,11 +119,11 @@ def median_us(samples_ns: list[int]) -> float:
     return float(np.median(samples_ns)) / 1000.0
 
 
-def filter_bias(causal: bool) -> dict[tuple[float, float], float]:
+def filter_bias(shipped: KnockSettings, causal: bool) -> dict[tuple[float, float], float]:
     """Mean detected - true onset (°) over onsets 3-15° ATDC, per (resonance, speed), by the rule: the
     bursts' onset is what (4.7)-(4.9) locates (the cumulative map is fitted to the engine, not to them)."""
     detector = KnockDetector(
-        KnockSection.model_validate({**SECTION, "mfb75_method": "rule", "mfb75_resolution": "interpolated"})
+        dataclasses.replace(shipped, mfb75_method="rule", mfb75_resolution="interpolated")
     )
     if causal:
         detector.bandpass.apply = lambda x, fs: signal.sosfilt(detector.bandpass.sos(fs), x)  # type: ignore[method-assign]
@@ -141,17 +142,15 @@ def filter_bias(causal: bool) -> dict[tuple[float, float], float]:
     return out
 
 
-def bench_speed(section: KnockSection, speed: float, count: int) -> None:
+def bench_speed(settings: KnockSettings, speed: float, count: int) -> None:
     """Whole window and its parts at one speed, and the causal filter as the comparison."""
     windows = windows_at(speed, 400)
     n = windows[0].samples.size
     span = DELIVERED_END_DEG - DELIVERED_START_DEG
     print(f"--- {speed:.0f} rpm: {n} samples per window ({n / span:.2f} per degree), fs = {FS_HZ:.0f} Hz")
-    other = "rule" if section.mfb75_method == "cumulative" else "cumulative"
-    for method in (section.mfb75_method, other):
-        detector = KnockDetector(
-            KnockSection.model_validate({**section.model_dump(mode="json"), "mfb75_method": method})
-        )
+    other = "rule" if settings.mfb75_method == "cumulative" else "cumulative"
+    for method in (settings.mfb75_method, other):
+        detector = KnockDetector(dataclasses.replace(settings, mfb75_method=method))
 
         def process(k: int, detector: KnockDetector = detector) -> object:
             return detector.process(windows[k % len(windows)], POINT)
@@ -174,8 +173,8 @@ def bench_speed(section: KnockSection, speed: float, count: int) -> None:
         "  MFB75 rule (4.7)-(4.9)",
         time_calls(lambda k: detect_mfb75_degree(per_degree, -10, 0.7, 1.5), count),
     )
-    if section.cumulative is not None:
-        estimator = CumulativeMap(section.cumulative, -10, 40)
+    if settings.cumulative is not None:
+        estimator = CumulativeMap(settings.cumulative, -10, 40)
         report(
             "  MFB75 cumulative crossings + map",
             time_calls(lambda k: estimator.mfb75(per_degree, speed, 5.0, 10.0, 0.0), count),
@@ -191,11 +190,11 @@ def bench_speed(section: KnockSection, speed: float, count: int) -> None:
     report("comparison: causal band-pass (sosfilt)", time_calls(lambda k: signal.sosfilt(sos, x), count))
 
 
-def bench_scaling(section: KnockSection, count: int) -> None:
+def bench_scaling(settings: KnockSettings, count: int) -> None:
     """Median cost per window over speed, and the share of one core per cylinder count."""
     print("--- scaling (median µs per window; windows/s = cylinders × rpm / 120; share of one core)")
     print(f"{'rpm':>6} {'samples':>8} {'µs/window':>10}   " + "  ".join(f"{c} cyl" for c in (1, 4, 6, 8)))
-    detector = KnockDetector(section)
+    detector = KnockDetector(settings)
     for speed in (600.0, 1000.0, 1500.0, 3000.0, 4500.0, 6000.0, 7500.0):
         windows = windows_at(speed, 200)
 
@@ -212,10 +211,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--windows", type=int, default=5000)
     args = parser.parse_args()
-    section = section_with_blend_map()
+    shipped = shipped_settings()
+    settings = settings_with_blend_map(shipped)
     for speed in (1500.0, 6000.0):
-        bench_speed(section, speed, args.windows)
-    bench_scaling(section, max(args.windows // 5, 500))
+        bench_speed(settings, speed, args.windows)
+    bench_scaling(settings, max(args.windows // 5, 500))
 
     start = time.perf_counter()
     for _ in range(20):
@@ -225,7 +225,7 @@ def main() -> None:
     print(f"first window at a new sample rate: band-pass design + initial state {design_us:.0f} µs, once")
 
     print("--- MFB75 bias, mean (detected - burst onset) in °, onsets 3-15° ATDC, interpolated resolution")
-    zero_phase, causal = filter_bias(False), filter_bias(True)
+    zero_phase, causal = filter_bias(shipped, False), filter_bias(shipped, True)
     for (resonance, speed), bias in zero_phase.items():
         print(
             f"  resonance {resonance / 1000:4.0f} kHz, {speed:5.0f} rpm: zero phase {bias:+5.2f}°"

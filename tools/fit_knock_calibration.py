@@ -22,6 +22,7 @@ Run: python tools/fit_knock_calibration.py [--calibration FILE] [--scenario knoc
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from collections import defaultdict
 from typing import Any
@@ -34,6 +35,8 @@ from ecu_runtime.calibration.knock_section import BlendMapSection, CumulativeMap
 from ecu_runtime.cli.sim_cmd import DEFAULT_DIESEL_CALIBRATION
 from ecu_runtime.knock import BlendSample, fit_blend_map
 from ecu_runtime.knock.cumulative import CumulativeMap, CumulativeSample, fit_cumulative_map
+from ecu_runtime.knock.from_calibration import cumulative_map_settings
+from ecu_runtime.knock.settings import BlendMapSettings, CumulativeMapSettings
 from ecu_runtime.simulation.knock_matrix import MatrixTest, matrix_tests, run_matrix, run_test, window_mask
 from ecu_runtime.simulation.knock_record import KnockTrace
 
@@ -82,8 +85,10 @@ def main() -> None:
         fitted = fit_cumulative_map(
             _cumulative_samples(runs, knock.load_imep_bar), knock.window_start_deg, tuple(args.fractions)
         )
-        cumulative = CumulativeMapSection.model_validate(_rounded(fitted.model_dump()))
-        estimator = CumulativeMap(cumulative, knock.window_start_deg, knock.window_end_deg)
+        cumulative = CumulativeMapSection.model_validate(_section_data(fitted))
+        estimator = CumulativeMap(
+            cumulative_map_settings(cumulative), knock.window_start_deg, knock.window_end_deg
+        )
         estimates = [_estimates(estimator, test, trace, knock.load_imep_bar) for test, trace, _ in runs]
         updates["knock.cumulative"] = cumulative.model_dump()
         cycles = sum(int(fired.sum()) for _, _, fired in runs)
@@ -158,7 +163,7 @@ def _fit_blend(
         for key, _ in usable
         for ki, mfb, blend in samples[key]
     )
-    return BlendMapSection.model_validate(_rounded(fitted.model_dump())), left_out
+    return BlendMapSection.model_validate(_section_data(fitted)), left_out
 
 
 def _estimates(
@@ -205,6 +210,11 @@ def _toml(table: str, content: dict) -> str:
         lines.append(f"[[{table}.points]]")
         lines += [f"{k} = {_value(v)}" for k, v in point.items()]
     return "\n".join(lines)
+
+
+def _section_data(fitted: BlendMapSettings | CumulativeMapSettings) -> dict[str, Any]:
+    """A fitted map as the data of its calibration section, rounded as printed."""
+    return _rounded(dataclasses.asdict(fitted))
 
 
 def _rounded(value: Any) -> Any:

@@ -23,9 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecu_runtime.calibration.knock_section import BlendMapSection, BlendPoint
 from ecu_runtime.knock.maps import ReferenceWeights, axis_scale
-from ecu_runtime.knock.settings import BlendMapSettings, BlendSmoothing
+from ecu_runtime.knock.settings import BlendMapSettings, BlendPoint, BlendSmoothing
 
 __all__ = [
     "BlendMap",
@@ -177,7 +176,7 @@ def fit_blend_map(
     samples: Iterable[BlendSample],
     classes: tuple[float, ...] = (0.0, 0.5, 1.0),
     class_tolerance: float = 1e-6,
-) -> BlendMapSection:
+) -> BlendMapSettings:
     """Fit the blend map from labelled cycles: class means and pooled spreads per operating point.
 
     Every operating point present must have at least one cycle of every class and more cycles than
@@ -198,7 +197,7 @@ def fit_blend_map(
     if not groups:
         raise ValueError("no samples to fit the blend map from")
     points = [_fit_point(key, by_class, classes) for key, by_class in sorted(groups.items())]
-    return BlendMapSection(
+    return BlendMapSettings(
         classes=tuple(float(c) for c in classes),
         speed_scale_rpm=axis_scale(key[0] for key in groups),
         main_timing_scale_deg=axis_scale(key[1] for key in groups),

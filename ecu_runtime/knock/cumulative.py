@@ -28,8 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecu_runtime.calibration.knock_section import CumulativeMapSection
-from ecu_runtime.calibration.knock_section import CumulativePoint as CumulativePointSection
 from ecu_runtime.knock.maps import ReferenceWeights, axis_scale
 from ecu_runtime.knock.settings import CumulativeMapSettings, CumulativePoint
 
@@ -154,7 +152,7 @@ class CumulativeSample:
 
 def fit_cumulative_map(
     samples: Iterable[CumulativeSample], first_deg: int, fractions: tuple[float, ...]
-) -> CumulativeMapSection:
+) -> CumulativeMapSettings:
     """Least squares of the true MFB75 on [1, θ_1 .. θ_K, ln E] per operating point.
 
     ``min_window_integral`` is MIN_INTEGRAL_SHARE of the smallest window total among the samples;
@@ -190,7 +188,7 @@ def fit_cumulative_map(
         if rank < x.shape[1]:
             raise ValueError(f"operating point {key!r}: the crossing angles do not vary independently")
         points.append(
-            CumulativePointSection(
+            CumulativePoint(
                 speed_rpm=key[0],
                 load_imep_bar=key[1],
                 main_timing_deg_btdc=key[2],
@@ -200,7 +198,7 @@ def fit_cumulative_map(
                 log_integral_gain_deg=float(solution[-1]),
             )
         )
-    return CumulativeMapSection(
+    return CumulativeMapSettings(
         fractions=tuple(float(f) for f in fractions),
         min_window_integral=min_integral,
         speed_scale_rpm=axis_scale(k[0] for k in groups),

@@ -1,5 +1,5 @@
 """The knock processing's settings from a validated [knock] section: the one place in `knock` that
-reads the calibration model (the fitters, which write calibration sections, aside)."""
+reads the calibration model."""
 
 from __future__ import annotations
 

@@ -3,7 +3,9 @@ section by `knock.from_calibration` (the one place in `knock` that reads it), so
 processing needs no calibration model and a test or a tool can set it up directly.
 
 Fields mean what the section's keys of the same names mean (`ecu_runtime.calibration.knock_section`
-has their units, sources and rules); the section has validated them.
+has their units, sources and rules); the section has validated them. The fitters
+(`fit_blend_map`, `fit_cumulative_map`) return these records too: `dataclasses.asdict` of one is
+the data of its calibration section, which validates it.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -15,6 +17,7 @@ from ecu_runtime.knock.blend import (
     nearest_class,
 )
 from ecu_runtime.knock.from_calibration import blend_map_settings
+from ecu_runtime.knock.settings import BlendMapSettings
 
 CLASSES = (0.0, 0.5, 1.0)
 # Table 4-3 / 4-2 like: KnockInt B0 < B50 ≈ B100, MFB75 earlier with biodiesel content.
@@ -45,11 +48,11 @@ def _samples(cycles: int, seed: int) -> list[BlendSample]:
 
 
 @pytest.fixture(scope="module")
-def fitted() -> BlendMapSection:
+def fitted() -> BlendMapSettings:
     return fit_blend_map(_samples(200, seed=1))
 
 
-def test_fit_recovers_class_means_and_spreads(fitted: BlendMapSection) -> None:
+def test_fit_recovers_class_means_and_spreads(fitted: BlendMapSettings) -> None:
     by_key = {(p.speed_rpm, p.main_timing_deg_btdc, p.pilot_pulse_ms): p for p in fitted.points}
     assert set(by_key) == set(MEANS)
     for key, per_class in MEANS.items():
@@ -60,7 +63,7 @@ def test_fit_recovers_class_means_and_spreads(fitted: BlendMapSection) -> None:
         assert point.mfb75_spread_deg == pytest.approx(SPREAD[key][1], rel=0.1)
 
 
-def test_fit_scales_are_the_smallest_gaps_between_calibration_values(fitted: BlendMapSection) -> None:
+def test_fit_scales_are_the_smallest_gaps_between_calibration_values(fitted: BlendMapSettings) -> None:
     assert (fitted.speed_scale_rpm, fitted.main_timing_scale_deg, fitted.pilot_pulse_scale_ms) == (
         300.0,
         3.0,
@@ -68,8 +71,8 @@ def test_fit_scales_are_the_smallest_gaps_between_calibration_values(fitted: Ble
     )
 
 
-def test_fit_result_is_a_valid_calibration_section(fitted: BlendMapSection) -> None:
-    assert BlendMapSection.model_validate(fitted.model_dump(mode="json")) == fitted
+def test_fit_result_is_a_valid_calibration_section_of_the_same_settings(fitted: BlendMapSettings) -> None:
+    assert blend_map_settings(BlendMapSection.model_validate(dataclasses.asdict(fitted))) == fitted
 
 
 def test_fit_refuses_a_point_without_every_class() -> None:
@@ -150,8 +153,8 @@ def test_coinciding_references_give_no_fraction() -> None:
     assert blend.fraction(1500.0, 13.0, 0.0, 20.0, 6.0) is None
 
 
-def test_references_are_exact_at_points_and_inverse_square_weighted_between(fitted: BlendMapSection) -> None:
-    blend = BlendMap(blend_map_settings(fitted))
+def test_references_are_exact_at_points_and_inverse_square_weighted_between(fitted: BlendMapSettings) -> None:
+    blend = BlendMap(fitted)
     far, at_10, at_13 = fitted.points  # sorted: (1200, 4, 0.25), (1500, 10, 0), (1500, 13, 0)
     knock_int, mfb75, spread_k, spread_m = blend.references(1500.0, 13.0, 0.0)
     np.testing.assert_allclose(knock_int, at_13.knock_int)
@@ -164,8 +167,8 @@ def test_references_are_exact_at_points_and_inverse_square_weighted_between(fitt
     np.testing.assert_allclose(mfb75, expected)
 
 
-def test_forty_cycle_windows_are_classified_right_at_every_condition(fitted: BlendMapSection) -> None:
-    blend = BlendMap(blend_map_settings(fitted))
+def test_forty_cycle_windows_are_classified_right_at_every_condition(fitted: BlendMapSettings) -> None:
+    blend = BlendMap(fitted)
     right = total = 0
     for sample_block in np.array_split(np.array(_samples(400, seed=7), dtype=object), 90):
         smoother = BlendSmoother("mean", 40)

@@ -5,6 +5,7 @@ Values are binary fractions so that the cases at a threshold are exact.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -209,7 +210,8 @@ def test_fit_recovers_per_point_coefficients_the_minimum_and_the_scales() -> Non
         c = truth[(point.speed_rpm, point.main_timing_deg_btdc, point.pilot_pulse_ms)]
         got = [point.intercept_deg, *point.crossing_gains, point.log_integral_gain_deg]
         np.testing.assert_allclose(got, c, atol=1e-8)
-    estimator = CumulativeMap(cumulative_map_settings(fitted), -10, 40)
+    assert cumulative_map_settings(CumulativeMapSection.model_validate(dataclasses.asdict(fitted))) == fitted
+    estimator = CumulativeMap(fitted, -10, 40)
     s = samples[0]
     assert estimator.mfb75(s.knock_int_ca, s.speed_rpm, 5.0, s.main_timing_deg_btdc, s.pilot_pulse_ms) == (
         pytest.approx(s.mfb75_true_deg)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -158,7 +159,7 @@ def test_blend_is_fitted_from_detector_output_and_then_classified() -> None:
                 samples.append(BlendSample(1500.0, 10.0, 0.0, result.knock_int, result.mfb75_deg, fraction))
     blend_map = fit_blend_map(samples)
     for fraction in BLENDS:
-        detector = KnockDetector(processing(blend_map=blend_map.model_dump(mode="json")))
+        detector = KnockDetector(processing(blend_map=dataclasses.asdict(blend_map)))
         for _ in range(40):
             result = detector.process(_blend_cycle(fraction, rng), POINT)
         assert result.blend_class == f"B{100 * fraction:g}"
@@ -174,7 +175,7 @@ def test_cycles_without_mfb75_or_invalid_do_not_move_the_blend() -> None:
         for r in (detector.process(_blend_cycle(f, rng), POINT) for _ in range(20))
         if r.mfb75_deg is not None and r.knock_int is not None
     ]
-    detector = KnockDetector(processing(blend_map=fit_blend_map(samples).model_dump(mode="json")))
+    detector = KnockDetector(processing(blend_map=dataclasses.asdict(fit_blend_map(samples))))
     first = detector.process(_blend_cycle(1.0, rng), POINT)
     assert first.blend_class == "B100" and first.cycle_blend_fraction is not None
     noise_only, start = knock_window(1500.0, 100.0)
@@ -277,7 +278,7 @@ def test_cumulative_mfb75_feeds_the_blend() -> None:
         for r in (plain.process(_blend_cycle(f, rng), POINT) for _ in range(30))
         if r.mfb75_deg is not None and r.knock_int is not None
     ]
-    blend_map = fit_blend_map(samples).model_dump(mode="json")
+    blend_map = dataclasses.asdict(fit_blend_map(samples))
     detector = KnockDetector(
         processing(mfb75_method="cumulative", cumulative=_cumulative(), blend_map=blend_map)
     )
