@@ -37,6 +37,10 @@ class AfrStatus:
     phi_command: float
     pulse_ms: float
     fuel_mg: float
+    speed_rpm: float
+    """The speed the step used: the measured one, else the last valid one held (0 if none)."""
+    air_g_per_s: float
+    """The air the step used: the MAF, else its speed-density estimate."""
     speed_valid: bool
     maf_valid: bool
     lambda_valid: bool
@@ -54,6 +58,8 @@ class AfrStatus:
         phi_command: float,
         pulse_ms: float,
         fuel_mg: float,
+        speed_rpm: float,
+        air_g_per_s: float,
         speed_valid: bool,
         maf_valid: bool,
         lambda_valid: bool,
@@ -69,6 +75,8 @@ class AfrStatus:
         self.phi_command = phi_command
         self.pulse_ms = pulse_ms
         self.fuel_mg = fuel_mg
+        self.speed_rpm = speed_rpm
+        self.air_g_per_s = air_g_per_s
         self.speed_valid = speed_valid
         self.maf_valid = maf_valid
         self.lambda_valid = lambda_valid
@@ -158,6 +166,8 @@ class AfrTask:
             phi_command=result.u,
             pulse_ms=result.fuel.pulse_ms,
             fuel_mg=result.fuel.fuel_mg,
+            speed_rpm=decision.speed_rpm,
+            air_g_per_s=decision.air_g_per_s,
             speed_valid=inputs.speed_rpm is not None,
             maf_valid=inputs.air_g_per_s is not None,
             lambda_valid=inputs.lambda_measured is not None,
@@ -178,6 +188,8 @@ class AfrTask:
             phi_command=0.0,
             pulse_ms=0.0,
             fuel_mg=0.0,
+            speed_rpm=decision.speed_rpm,
+            air_g_per_s=decision.air_g_per_s,
             speed_valid=False,
             maf_valid=inputs.air_g_per_s is not None,
             lambda_valid=inputs.lambda_measured is not None,

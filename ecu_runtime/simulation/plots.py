@@ -1,8 +1,9 @@
 """The paper's figures from a recorded run, drawn to answer an engineer's questions: λ against its
 reference (Figs. 3-6..3-14) with the regenerations, LIMP and the scenario's fault windows shaded;
-α̂ against α with the ±2 % band and where it settled; the engine speed; the mode; the injector
-pulse; and, for a replay, the logged live ECU's α̂ and pulse over the replayed ones. The knock
-traces (Figs. 4-4/4-5) and the knock matrix (Tables 4-2/4-3) have figures of their own.
+α̂ against α with the ±2 % band and where it settled; the engine speed and the air the ECU
+used; the mode; the injector pulse; and, for a replay, the logged live ECU's α̂ and pulse over
+the replayed ones. The knock traces (Figs. 4-4/4-5) and the knock matrix (Tables 4-2/4-3) have
+figures of their own.
 
 Each file is a bare matplotlib Figure rendered with Agg: no pyplot backend, headless on a box and
 in CI. Legends sit beside the axes, never on the data; a λ spike (a sensor fault) does not set the
@@ -68,27 +69,31 @@ def plot_run(
     """Write the run's figure to `path` as a PNG, and return it. `faults`: windows to shade;
     `settled_at_s`: when α̂ settled for good in the 2 % band (marked); `live`: a replay's logged
     live ECU."""
-    fig = Figure(figsize=(12, 12))
-    axes = fig.subplots(5, 1, sharex=True, height_ratios=(3, 3, 1.5, 1, 2))
+    fig = Figure(figsize=(12, 13.5))
+    axes = fig.subplots(6, 1, sharex=True, height_ratios=(3, 3, 1.5, 1.5, 1, 2))
     t = trace.t
     _plot_lambda(axes[0], trace)
     _plot_alpha(axes[1], trace, settled_at_s, live)
     ax = axes[2]
     if np.isfinite(trace.speed_rpm).any():
         ax.plot(t, trace.speed_rpm, lw=0.9, color="tab:brown", label="engine speed")
+    ax.plot(t, trace.ecu_speed_rpm, lw=0.7, color="k", ls=":", label="speed the ECU used")
     ax.set_ylabel("speed [rpm]")
     ax = axes[3]
-    ax.step(t, trace.mode, where="post", color="tab:green", label="ECU mode")
-    ax.set_yticks([m.value for m in Mode], [m.name for m in Mode], fontsize=7)
-    ax.set_ylabel("mode")
-    ax = axes[4]
+    ax.plot(t, trace.ecu_air_g_per_s, lw=0.8, color="tab:cyan", label="air the ECU used (MAF, else estimate)")
+    ax.set_ylabel("air [g/s]")
+    mode_ax = axes[4]
+    mode_ax.step(t, trace.mode, where="post", color="tab:green", label="ECU mode")
+    mode_ax.set_yticks([m.value for m in Mode], [m.name for m in Mode], fontsize=7)
+    mode_ax.set_ylabel("mode")
+    ax = axes[5]
     ax.plot(t, trace.pulse_ms, lw=0.8, color="tab:purple", label="pulse (ECU)")
     if live is not None and len(live.command_t):
         ax.plot(live.command_t, live.pulse_ms, lw=0.6, color="tab:orange", ls="--", label="pulse (live ECU)")
     ax.set_ylabel("injector pulse [ms]")
     ax.set_xlabel("time [s]")
     for ax in axes:
-        _shade(ax, trace, faults, labelled=ax is axes[3])
+        _shade(ax, trace, faults, labelled=ax is mode_ax)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(**LEGEND)

@@ -27,6 +27,8 @@ FIELDS = (
     "pulse_ms",
     "speed_rpm",
     "regen_true",
+    "ecu_speed_rpm",
+    "ecu_air_g_per_s",
 )
 
 
@@ -57,8 +59,10 @@ class Trace:
     alpha_true: np.ndarray
     phi_command: np.ndarray
     pulse_ms: np.ndarray
-    speed_rpm: np.ndarray
+    speed_rpm: np.ndarray  # the virtual engine's true speed; a replay's logged ENGINE_SPEED
     regen_true: np.ndarray
+    ecu_speed_rpm: np.ndarray  # the speed the ECU's step used (measured, else held)
+    ecu_air_g_per_s: np.ndarray  # the air it used (MAF, else its speed-density estimate)
 
 
 _ROW = struct.Struct(f"<{len(FIELDS)}d")
@@ -67,8 +71,8 @@ _ROW = struct.Struct(f"<{len(FIELDS)}d")
 
 class Recorder:
     """A step task (after the AFR task) that packs one row of doubles per step into a buffer sized
-    for the run at the start; `trace` reads the buffer as an array. A Python tuple of eleven
-    float objects a step (about 0.4 KB) would take a 10-minute replay 10 MB, and the arrays twice
+    for the run at the start; `trace` reads the buffer as an array. A Python tuple of thirteen
+    float objects a step (about 0.5 KB) would take a 10-minute replay 10 MB, and the arrays twice
     the time to build from them (a numpy row assignment would cost ≈ 1.5 µs a step)."""
 
     period_steps = 1
@@ -109,6 +113,8 @@ class Recorder:
             s.pulse_ms,
             truth.speed_rpm,
             float(truth.regen_active),
+            s.speed_rpm,
+            s.air_g_per_s,
         )
         self._count += 1
 

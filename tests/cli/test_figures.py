@@ -131,3 +131,4 @@ def test_a_rig_log_without_truth_draws_no_truth(live_log: Capture, tmp_path: Pat
     labels = legend_labels(figure)
     assert "α̂ (live ECU)" in labels
     assert not {"α true", "λ true (exhaust)", "±2 % of α"} & labels
+    assert {"speed the ECU used", "air the ECU used (MAF, else estimate)"} <= labels  # from the log's frames

@@ -26,6 +26,8 @@ def trace(n: int, **columns: np.ndarray) -> Trace:
         "pulse_ms": np.ones(n),
         "speed_rpm": np.full(n, 1500.0),
         "regen_true": np.zeros(n),
+        "ecu_speed_rpm": np.full(n, 1500.0),
+        "ecu_air_g_per_s": np.full(n, 5.0),
     }
     base.update(columns)
     return Trace(period_s=T, **base)

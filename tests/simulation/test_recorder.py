@@ -27,7 +27,22 @@ def afr(calibration):
 
 def status(t_s: float, mode: Mode, lambda_measured: float | None, alpha_hat: float) -> AfrStatus:
     return AfrStatus(
-        t_s, mode, 1.0, lambda_measured, 1.01, alpha_hat, 30.0, 0.7, 3.25, 12.5, True, True, True, True
+        t_s,
+        mode,
+        1.0,
+        lambda_measured,
+        1.01,
+        alpha_hat,
+        30.0,
+        0.7,
+        3.25,
+        12.5,
+        1490.0,
+        4.8,
+        True,
+        True,
+        True,
+        True,
     )
 
 
@@ -52,6 +67,7 @@ def test_each_step_is_kept_as_given_and_the_length_bounds_the_record(afr):
     assert trace.phi_command.tolist() == [0.7, 0.7] and trace.pulse_ms.tolist() == [3.25, 3.25]
     assert trace.alpha_true.tolist() == [0.95, 0.96] and trace.lambda_true.tolist() == [1.02, 0.99]
     assert trace.speed_rpm.tolist() == [1500.0, 1510.0] and trace.regen_true.tolist() == [1.0, 0.0]
+    assert trace.ecu_speed_rpm.tolist() == [1490.0, 1490.0] and trace.ecu_air_g_per_s.tolist() == [4.8, 4.8]
 
 
 def test_going_back_to_a_checkpoint_keeps_the_rows_before_it_and_records_the_steps_again(afr):
