@@ -1,6 +1,6 @@
 """The closed loop on the virtual engine over the lockstep bus, in simulated time (deterministic seeds).
 
-These pin what the loop does today; the paper's figures it does not reach are in the issue notes.
+These pin what the loop does today; where it stands against the paper's figures is in docs/simulation.md.
 """
 
 from __future__ import annotations

@@ -78,8 +78,9 @@ def test_the_matrix_runs_every_blend_speed_injection_with_its_own_seed(
 
 
 def test_knock_matrix_meets_the_acceptance_figures_with_the_shipped_calibration(diesel: Calibration) -> None:
-    """Issue 4: the whole matrix (30 tests × 40 cycles on the matrix's own seeds, ≈ 8 s), with the
-    shipped calibration fitted on other seeds by tools/fit_knock_calibration.py."""
+    """The acceptance figures of docs/knock.md on the whole matrix (30 tests × 40 cycles on the
+    matrix's own seeds, ≈ 8 s), with the shipped calibration fitted on other seeds by
+    tools/fit_knock_calibration.py."""
     result = run_matrix(diesel, hil_sim.load_scenario("knock-matrix"))
     assert len(result.rows) == 30 and {r.cycles for r in result.rows} == {40}
     assert result.detection_rate >= 0.99

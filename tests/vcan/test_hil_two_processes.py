@@ -52,7 +52,7 @@ then sits lean of the target (Jensen), by more than 0.03 in 11 of 40 regeneratio
 scenario in lockstep (seeds 1-20, max 0.057). With V = 0.05 (Kf = [0.27, 0.35, 0.19]) the same 40
 are within 0.011. A deployment sets V for its sensor; this run does, through the calibration file."""
 REGEN_LAMBDA_TOLERANCE = 0.03
-"""|mean true λ − TargetLambda| over a regeneration after its first second: the issue's figure."""
+"""|mean true λ − TargetLambda| over a regeneration after its first second: the required tracking."""
 MIN_LAMBDA_ESTIMATE = 1.0
 """During the bad-checksum burst (see its test)."""
 BURST_AFTER_S = 50.0
