@@ -1,7 +1,9 @@
 """`ecu-runtime cal list|get|set`: read and write calibration parameters of a running ECU over XCP.
 
 A thin client on pyxcp (``client.py``). The image is the one of ``--calibration`` (the file the
-ECU was started with and the A2L generated from); GET_ID must agree. ``set`` needs ``--key-file``.
+ECU was started with and the A2L generated from); GET_ID must agree. ``set`` needs ``--key-file``
+and checks the change on this host first, with the ECU's own model on the values the ECU runs (read
+from its working page): a change the model refuses prints the model's lines and is never sent.
 """
 
 from __future__ import annotations
@@ -47,8 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecu_runtime.calibration import load_calibration, parse_assignment
+    from ecu_runtime.calibration import CalibrationError, load_calibration, parse_assignment
     from ecu_runtime.can.contract import load_contract
+    from ecu_runtime.xcp.calibration_service import validated_change
     from ecu_runtime.xcp.can_transport import XcpCanIds
     from ecu_runtime.xcp.client import CalibrationClient, ClientError
     from ecu_runtime.xcp.layout import CalibrationLayout
@@ -80,7 +83,12 @@ def run(args: argparse.Namespace) -> int:
             elif args.action == "get":
                 values = client.read(args.paths)
             else:
-                blocks = client.write(updates)
+                image = client.read_image()
+                try:
+                    validated_change(layout, client.running_calibration(cal, image), updates)
+                except CalibrationError as exc:
+                    return _fail(*exc.problems)
+                blocks = client.write(updates, image)
                 values = client.read(list(updates))
                 summary = {"written": values, "blocks": [list(b.paths) for b in blocks]}
                 return emit(summary, args.json, lambda s: _render(layout, s["written"]))
@@ -98,6 +106,8 @@ def _render(layout: CalibrationLayout, values: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _fail(message: str) -> int:
-    print(f"ecu-runtime cal: error: {message}", file=sys.stderr)
+def _fail(*lines: str) -> int:
+    """One error line per problem (a change the model refuses may break several of its rules)."""
+    for line in lines:
+        print(f"ecu-runtime cal: error: {line}", file=sys.stderr)
     return EXIT_ERROR

@@ -93,6 +93,17 @@ def design_checked_table(params: SpeedDesignParameters) -> GainTable:
     return table
 
 
+def validated_change(layout: CalibrationLayout, cal: Calibration, updates: Mapping[str, Any]) -> Calibration:
+    """``cal`` with ``updates``, checked as the ECU checks a write: the model's rules, then the shapes of
+    the layout the memory image has. One function for both sides, so ``cal set`` refuses on the host
+    exactly what the ECU would, with the model's lines (CalibrationError)."""
+    new = with_updates(cal, updates)
+    problems = layout.shape_problems(new)
+    if problems:
+        raise CalibrationError(problems)
+    return new
+
+
 def run_in_background() -> None:
     """Make the calling thread (or process) an ordinary one, away from the real-time loop.
 
@@ -220,10 +231,7 @@ class CalibrationService:
         assert updates is not None
         changes = {path: (plain_value(_old_value(old, path)), plain_value(v)) for path, v in updates.items()}
         try:
-            new = replacement if replacement is not None else with_updates(old, updates)
-            problems = self.layout.shape_problems(new)
-            if problems:
-                raise CalibrationError(problems)
+            new = validated_change(self.layout, old if replacement is None else replacement, updates)
         except CalibrationError as exc:
             return self._refuse(who, changes, Err.OUT_OF_RANGE, "; ".join(exc.problems))
         changes = {

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from types import SimpleNamespace, TracebackType
 from typing import Any
 
+from ecu_runtime.calibration import Calibration, with_updates
 from ecu_runtime.xcp.can_transport import DEFAULT_IDS, XcpCanIds
 from ecu_runtime.xcp.constants import Err
 from ecu_runtime.xcp.layout import CalibrationLayout, Parameter, ValueEncodingError
@@ -192,16 +193,25 @@ class CalibrationClient(AbstractContextManager["CalibrationClient"]):
         return values
 
     def read_all(self) -> dict[str, Any]:
-        image = self.read_bytes(self.layout.base, self.layout.size)
+        image = self.read_image()
         base = self.layout.base
         return {p.path: p.decode(image[p.address - base : p.end - base]) for p in self.layout.parameters}
+
+    def read_image(self) -> bytes:
+        """The ECU's working page: every parameter's bytes."""
+        return self.read_bytes(self.layout.base, self.layout.size)
+
+    def running_calibration(self, base: Calibration, image: bytes) -> Calibration:
+        """``base`` (the file the ECU was started with) with the values ``image`` (its working page
+        as read) holds: the calibration the ECU runs, which a change is validated against."""
+        return with_updates(base, self.layout.updates(base, self.layout.parameters, image))
 
     def write(self, values: Mapping[str, Any], current: bytes | None = None) -> list[Block]:
         """Write ``values`` (path → value) in as few atomic blocks as the addresses allow.
 
         ``current`` is the working page to fill gaps between the parameters from; read if not given.
         """
-        image = current if current is not None else self.read_bytes(self.layout.base, self.layout.size)
+        image = current if current is not None else self.read_image()
         blocks = plan_blocks(self.layout, values, image)
         for block in blocks:
             with self._errors(", ".join(block.paths)):

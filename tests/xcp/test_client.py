@@ -18,7 +18,7 @@ from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.persistence import toml_text
 
 from .conftest import parse_a2l
-from .helpers import SECRET, served, unique_channel
+from .helpers import SECRET, make_stack, served, unique_channel
 
 
 def cli(argv: list[str]) -> int:
@@ -146,11 +146,40 @@ def test_a_write_left_unanswered_is_the_error_reported_not_the_disconnect_after_
     assert "DISCONNECT" not in err  # refused with ERR_CMD_BUSY while the write is pending
 
 
-def test_cal_set_of_a_refused_value_fails_with_the_reason(ecu, key_file, capsys):
+def test_cal_set_refuses_on_the_host_with_the_models_line_and_writes_nothing(ecu, key_file, capsys):
     stack, bus = ecu
-    assert cli(["cal", "set", "references.open_loop_lambda=3.5", "--key-file", str(key_file), *bus]) == 2
-    assert "ERR_OUT_OF_RANGE: refused by the ECU's calibration model" in capsys.readouterr().err
+    argv = ["cal", "set", "references.open_loop_lambda=9", "adaptation.alpha_initial=1.4"]
+    assert cli([*argv, "--key-file", str(key_file), *bus]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "ecu-runtime cal: error: adaptation.alpha_initial = 1.4: "
+        "must be within [alpha_min, alpha_max] = [0.6, 1.1]",
+        "ecu-runtime cal: error: references.open_loop_lambda = 9: must be < 3",
+    ]
     assert stack.service.working.references.open_loop_lambda == 1.3
+    assert stack.audit.entries() == []  # the ECU never saw a request
+
+
+def test_cal_set_validates_against_the_values_the_ecu_runs_not_the_file(
+    calibration, tmp_path, key_file, capsys
+):
+    running = with_updates(calibration, {"adaptation.alpha_max": 1.6})  # the file still says 1.1
+    stack = make_stack(calibration, tmp_path, working=running)
+    channel = unique_channel()
+    options = ["--timeout", "10", "--key-file", str(key_file), "--interface", "virtual", "--channel", channel]
+    try:
+        with served(stack.slave, channel):
+            assert cli(["cal", "set", "adaptation.alpha_initial=1.4", *options]) == 0
+            capsys.readouterr()
+            assert cli(["cal", "set", "adaptation.alpha_max=1.2", *options]) == 2
+    finally:
+        stack.service.close()
+    assert (
+        "alpha_initial = 1.4: must be within [alpha_min, alpha_max] = [0.6, 1.2]" in capsys.readouterr().err
+    )
+    assert (stack.service.working.adaptation.alpha_initial, stack.service.working.adaptation.alpha_max) == (
+        1.4,
+        1.6,
+    )
 
 
 def test_cal_set_without_key_file_is_refused(ecu, capsys):
