@@ -11,7 +11,7 @@ imported here only, so the runtime itself never loads it.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from types import SimpleNamespace, TracebackType
@@ -21,11 +21,12 @@ from ecu_runtime.calibration import Calibration, with_updates
 from ecu_runtime.xcp.can_transport import DEFAULT_IDS, XcpCanIds
 from ecu_runtime.xcp.constants import Err
 from ecu_runtime.xcp.layout import CalibrationLayout, Parameter, ValueEncodingError
-from ecu_runtime.xcp.protocol import SlaveIdentity
+from ecu_runtime.xcp.protocol import USER_LAST_REFUSAL, SlaveIdentity
 from ecu_runtime.xcp.security import compute_key
 
 MAX_BLOCK_BYTES = 255
 
+# What an error code means where the ECU gives no reason of its own (see CalibrationClient.last_refusal).
 _EXPLANATIONS = {
     Err.ACCESS_LOCKED: "calibration is locked (give the key file)",
     Err.ACCESS_DENIED: "not accessible (an ECU without a key file cannot be unlocked)",
@@ -214,9 +215,20 @@ class CalibrationClient(AbstractContextManager["CalibrationClient"]):
         image = current if current is not None else self.read_image()
         blocks = plan_blocks(self.layout, values, image)
         for block in blocks:
-            with self._errors(", ".join(block.paths)):
+            with _ErrorTranslation(", ".join(block.paths), self.last_refusal):
                 self._master.push(block.address, 0, block.data)
         return blocks
+
+    def last_refusal(self) -> str:
+        """The ECU's reason for the last command it refused in this session ("" if it gave none),
+        read with the USER_CMD last-refusal sub-command five bytes at a time (docs/xcp.md)."""
+        text = bytearray()
+        while True:
+            answer = bytes(self._master.userCmd(USER_LAST_REFUSAL, len(text).to_bytes(2, "little")))
+            length, chunk = int.from_bytes(answer[:2], "little"), answer[2:]
+            text += chunk
+            if len(text) >= length or not chunk:
+                return text[:length].decode(errors="replace")
 
     def _parameter(self, path: str) -> Parameter:
         p = self.layout.by_path.get(path)
@@ -231,8 +243,10 @@ class CalibrationClient(AbstractContextManager["CalibrationClient"]):
 class _ErrorTranslation(AbstractContextManager[None]):
     """pyxcp's exceptions as one ClientError line naming what was being done."""
 
-    def __init__(self, what: str) -> None:
+    def __init__(self, what: str, reason: Callable[[], str] | None = None) -> None:
         self.what = what
+        self.reason = reason
+        """Asks the ECU why it refused (a write's refusal has the model's or the design's words)."""
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
@@ -243,12 +257,24 @@ class _ErrorTranslation(AbstractContextManager[None]):
 
         if isinstance(exc, XcpResponseError):
             code = Err(int(exc.get_error_code()))
-            raise ClientError(f"{self.what}: ERR_{code.name}: {_EXPLANATIONS.get(code, 'refused')}") from None
+            explanation = self._reason() or _EXPLANATIONS.get(code, "refused")
+            raise ClientError(f"{self.what}: ERR_{code.name}: {explanation}") from None
         if isinstance(exc, XcpTimeoutError):
             raise ClientError(
                 f"{self.what}: no answer from the ECU (is ecu-runtime run serving XCP?)"
             ) from None
         return False
+
+    def _reason(self) -> str:
+        """The ECU's own reason, or "" when there is none or the ECU cannot tell (no user command)."""
+        if self.reason is None:
+            return ""
+        from pyxcp.types import XcpResponseError, XcpTimeoutError  # noqa: PLC0415
+
+        try:
+            return self.reason()
+        except (XcpResponseError, XcpTimeoutError):
+            return ""
 
 
 def iter_rows(layout: CalibrationLayout, values: Mapping[str, Any]) -> Iterator[tuple[str, str, str]]:

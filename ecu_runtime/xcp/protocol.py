@@ -74,6 +74,14 @@ PAGE_MODE_XCP = 0x02
 PAGE_MODE_ALL = 0x80
 CALIBRATION_SEGMENT = 0
 
+USER_CMD = 0xF1
+"""ASAM XCP's USER_CMD, the command left to the slave's vendor (pyxcp's ``userCmd``)."""
+USER_LAST_REFUSAL = 0x01
+"""USER_CMD sub-command: the reason of the last refused command, as text (docs/xcp.md)."""
+REFUSAL_BYTES_PER_FRAME = MAX_CTO - 3
+MAX_REFUSAL_BYTES = 2048
+"""The reason kept is cut to this many bytes of UTF-8: a bounded answer, 410 frames at most."""
+
 CAL_PAG_COMMANDS = frozenset(
     {
         Cmd.DOWNLOAD,
@@ -82,6 +90,7 @@ CAL_PAG_COMMANDS = frozenset(
         Cmd.SET_CAL_PAGE,
         Cmd.GET_CAL_PAGE,
         Cmd.COPY_CAL_PAGE,
+        USER_CMD,
     }
 )
 DAQ_COMMANDS = frozenset(
@@ -123,6 +132,7 @@ PACKET_LENGTHS = {
     Cmd.ALLOC_DAQ: 4,
     Cmd.ALLOC_ODT: 5,
     Cmd.ALLOC_ODT_ENTRY: 6,
+    USER_CMD: 2,
 }
 """Bytes of each command's packet as the standard lays it out (data bytes not counted): a shorter
 one is ERR_CMD_SYNTAX, never read as if zero-padded. Commands of one byte are not listed; CONNECT
@@ -251,6 +261,8 @@ class XcpSlave:
         self._staging: _Staging | None = None
         self._block_remaining = 0
         self._pending: Future[ChangeOutcome] | None = None
+        self.last_refusal = b""
+        """The reason of the last command this session refused (UTF-8), for USER_CMD last refusal."""
         self.completion_listener: Callable[[], None] | None = None
         """Called (from the calibration worker) when a deferred command has finished, so the
         transport can answer at once instead of at its next poll."""
@@ -285,6 +297,7 @@ class XcpSlave:
             Cmd.SET_DAQ_LIST_MODE: self._set_daq_list_mode,
             Cmd.START_STOP_DAQ_LIST: self._start_stop_daq_list,
             Cmd.START_STOP_SYNCH: self._start_stop_synch,
+            USER_CMD: self._user_cmd,
         }
 
     @property
@@ -315,6 +328,8 @@ class XcpSlave:
             if command in (Cmd.DOWNLOAD, Cmd.DOWNLOAD_NEXT):
                 self._drop_staging(exc.code.name)
             log.debug("%s: command %#04x refused: %s", self.who, command, exc)
+            if command != USER_CMD:
+                self._keep_refusal(exc.detail)
             return [exc.packet()]
         except (IndexError, struct.error):
             return [XcpError(Err.CMD_SYNTAX, "packet too short").packet()]
@@ -340,6 +355,7 @@ class XcpSlave:
         self._pending = None
         if outcome.accepted:
             return _ok()
+        self._keep_refusal(outcome.reason)
         return [XcpError(outcome.error or Err.GENERIC, outcome.reason).packet()]
 
     def on_event(self, channel: int, now_s: float) -> list[bytes]:
@@ -376,6 +392,7 @@ class XcpSlave:
 
     def _reset_session(self) -> None:
         self.connected = False
+        self.last_refusal = b""
         self.protection = PROTECTED
         self.xcp_page = self.service.ecu_page
         self.mta = 0
@@ -614,6 +631,21 @@ class XcpSlave:
             )
         self._staging = None
         self._block_remaining = 0
+
+    def _keep_refusal(self, reason: str) -> None:
+        encoded = reason.encode()
+        self.last_refusal = encoded[:MAX_REFUSAL_BYTES].decode(errors="ignore").encode()
+
+    def _user_cmd(self, cto: bytes) -> list[bytes]:
+        """USER_CMD last refusal: [0xF1, 0x01, offset u16] answers [0xFF, length u16, up to 5 bytes
+        of the reason from offset]; the master asks from offset 0 in steps of 5 until it has length."""
+        if cto[1] != USER_LAST_REFUSAL:
+            raise XcpError(Err.OUT_OF_RANGE, f"no user command {cto[1]:#04x}")
+        if len(cto) < 4:
+            raise XcpError(Err.CMD_SYNTAX, "USER_CMD last refusal needs a 2-byte offset")
+        offset = _u16(cto, 2)
+        text = self.last_refusal[offset : offset + REFUSAL_BYTES_PER_FRAME]
+        return [bytes((PID_RES,)) + len(self.last_refusal).to_bytes(2, "little") + text]
 
     # -- pages -----------------------------------------------------------------------------------
 

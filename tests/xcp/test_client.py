@@ -182,6 +182,25 @@ def test_cal_set_validates_against_the_values_the_ecu_runs_not_the_file(
     )
 
 
+def test_cal_set_prints_the_ecus_own_reason_for_a_refusal_the_model_cannot_foresee(ecu, key_file, capsys):
+    stack, bus = ecu
+    negative = "[[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, -1.0, 0], [0, 0, 0, -1.0]]"  # the model allows it
+    options = ["--timeout", "10", "--key-file", str(key_file), *bus]
+    assert cli(["cal", "set", f"lqg.Q={negative}", *options]) == 2
+    assert capsys.readouterr().err == (
+        "ecu-runtime cal: error: lqg.Q: ERR_OUT_OF_RANGE: gain design refused: "
+        "LQ-integral loop is not stable: spectral radius 1.1050 ≥ 1\n"
+    )
+    assert cli(["cal", "set", "plant.sample_time_s=0.02", *options]) == 2
+    assert capsys.readouterr().err == (
+        "ecu-runtime cal: error: plant.sample_time_s: ERR_WRITE_PROTECTED: plant.sample_time_s is read-only: "
+        "the executive's period is fixed when the runtime starts\n"
+    )
+    assert stack.service.working.lqg.Q == stack.service.reference.lqg.Q
+    assert stack.service.working.plant.sample_time_s == 0.025
+    assert [entry["outcome"] for entry in stack.audit.entries()] == ["refused"]
+
+
 def test_cal_set_without_key_file_is_refused(ecu, capsys):
     _, bus = ecu
     assert cli(["cal", "set", "references.open_loop_lambda=1.25", *bus]) == 2

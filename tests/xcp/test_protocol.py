@@ -8,7 +8,7 @@ import zlib
 import pytest
 
 from ecu_runtime.xcp.constants import PID_ERR, PID_RES, Cmd, Err, Resource
-from ecu_runtime.xcp.protocol import EVENT_KNOCK, EVENT_STEP
+from ecu_runtime.xcp.protocol import EVENT_KNOCK, EVENT_STEP, MAX_REFUSAL_BYTES, USER_CMD, USER_LAST_REFUSAL
 
 from .helpers import Stack, afr_status, key_for, make_stack
 
@@ -272,6 +272,40 @@ def test_an_out_of_range_write_is_refused_and_the_value_unchanged(unlocked):
     download(unlocked, where, struct.pack("<d", 3.5))
     assert unlocked.wait_idle() == err(Err.OUT_OF_RANGE)
     assert struct.unpack("<d", upload(unlocked, where, 8)) == (1.3,)
+
+
+def last_refusal(stack: Stack) -> tuple[int, bytes]:
+    """USER_CMD last refusal, frame by frame as docs/xcp.md lays it out: (length, the text read)."""
+    text = b""
+    while True:
+        (answer,) = stack.slave.handle(bytes((USER_CMD, USER_LAST_REFUSAL)) + len(text).to_bytes(2, "little"))
+        assert answer[0] == PID_RES and len(answer) <= 8
+        length = int.from_bytes(answer[1:3], "little")
+        text += answer[3:]
+        if len(text) >= length:
+            return length, text
+
+
+def test_the_reason_of_a_refused_write_is_read_back_with_the_user_command(unlocked):
+    assert last_refusal(unlocked) == (0, b"")
+    download(unlocked, address(unlocked, "references.open_loop_lambda"), struct.pack("<d", 3.5))
+    assert unlocked.wait_idle() == err(Err.OUT_OF_RANGE)
+    expected = b"references.open_loop_lambda = 3.5: must be < 3"
+    assert last_refusal(unlocked) == (len(expected), expected)
+    assert unlocked.slave.handle(bytes((USER_CMD, 0x7F, 0, 0))) == err(Err.OUT_OF_RANGE)
+    assert last_refusal(unlocked)[1] == expected  # a refused user command is not a write's reason
+    download(unlocked, address(unlocked, "plant.sample_time_s"), struct.pack("<d", 0.02))  # refused at once
+    assert last_refusal(unlocked)[1].decode().startswith("plant.sample_time_s is read-only: ")
+    connect(unlocked)  # a new session starts with no reason
+    assert unlocked.slave.handle(bytes((USER_CMD, USER_LAST_REFUSAL, 0, 0))) == err(Err.ACCESS_LOCKED)
+    assert unlock(unlocked, Resource.CAL_PAG)[0] == PID_RES
+    assert last_refusal(unlocked) == (0, b"")
+
+
+def test_a_long_reason_is_cut_on_a_character_boundary(unlocked):
+    unlocked.slave._keep_refusal("λ" * MAX_REFUSAL_BYTES)  # two bytes each: the cut falls after a whole one
+    length, text = last_refusal(unlocked)
+    assert (length, text.decode()) == (MAX_REFUSAL_BYTES, "λ" * (MAX_REFUSAL_BYTES // 2))
 
 
 def test_a_write_split_6_plus_2_takes_effect_when_complete(unlocked):
