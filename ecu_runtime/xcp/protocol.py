@@ -21,6 +21,10 @@ parameter is kept and completed by the next contiguous DOWNLOAD (masters split a
 6 + 2 bytes; pyxcp's ``push`` does even that as DOWNLOAD(block, 6) + DOWNLOAD(2)), any other
 command in between discards it. Several parameters change atomically when one DOWNLOAD block
 (up to 255 bytes) spans them, or with COPY_CAL_PAGE from the reference page.
+
+A refused command's reason (the detail of its ERR packet: the model's lines, the gain design's,
+read-only) is kept for the session and answered by USER_CMD sub-command ``USER_LAST_REFUSAL``, five
+bytes a frame, so a master can print why and not only the error code (docs/xcp.md).
 """
 
 from __future__ import annotations
