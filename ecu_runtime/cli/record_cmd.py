@@ -2,7 +2,8 @@
 
 The log is written as `NAME.partial.EXT` and renamed to the name asked for when the recording
 ends; killed outright, the recorder leaves the partial log, which holds every frame older than a
-second (`recording`). An existing file is never overwritten without `--force`.
+second (`recording`), except an `.mf4`, written only at the end (`mdf_log`). An existing file is
+never overwritten without `--force`.
 """
 
 from __future__ import annotations
@@ -20,7 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--interface", required=True, help="python-can interface: socketcan, virtual, ...")
     parser.add_argument("--channel", required=True, help="CAN channel, e.g. can0, vcan0")
     parser.add_argument(
-        "-o", "--output", required=True, type=Path, help="log file; the extension picks the format"
+        "-o",
+        "--output",
+        required=True,
+        type=Path,
+        help="log file; the extension picks the format (.mf4: ASAM MDF4 with the DBC attached)",
     )
     parser.add_argument("--force", action="store_true", help="replace the output file if it exists")
     parser.add_argument(
@@ -34,8 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ecu_runtime.can.bus import BusConfig, open_bus
-    from ecu_runtime.replay.log_writer import open_log_writer
-    from ecu_runtime.replay.recording import record
+    from ecu_runtime.replay.recording import open_recording_writer, record
     from ecu_runtime.service.signals import StopRequest, stop_on_signals
 
     if args.duration is not None and args.duration <= 0:
@@ -43,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     output = OutputFile(args.output, args.force)
     bus = open_bus(BusConfig(args.interface, args.channel, args.fd, args.bitrate))
     try:
-        writer = open_log_writer(output.partial)
+        writer = open_recording_writer(output.partial)
         try:
             stop = StopRequest()
             with stop_on_signals(stop):

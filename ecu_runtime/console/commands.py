@@ -61,7 +61,7 @@ COMMANDS = (
 )
 BY_NAME = {command.name: command for command in COMMANDS}
 
-EXTRAS = {"cvxpy": "analysis", "clarabel": "analysis", "matplotlib": "sim", "pyxcp": "cal"}
+EXTRAS = {"cvxpy": "analysis", "clarabel": "analysis", "matplotlib": "sim", "pyxcp": "cal", "asammdf": "mdf"}
 """The optional dependencies, by the extra of the distribution that installs them."""
 
 

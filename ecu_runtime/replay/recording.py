@@ -10,7 +10,8 @@ took even for a frame stamped within a microsecond of its grid point. An interfa
 bus-off) is counted and retried; the recording resumes when frames come again. On a stop, frames
 already received are still written. What the writer holds is handed to the operating system at
 least every `FLUSH_INTERVAL_S`, so a recorder killed outright (SIGKILL, a crash) leaves a log that
-holds every frame older than a second.
+holds every frame older than a second; an MDF4 recording (`.mf4`, `mdf_log`) is written only when
+it ends, so a killed one leaves an empty file.
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import can
 
-from ecu_runtime.replay.log_writer import flush_log
+from ecu_runtime.replay.log_writer import flush_log, open_log_writer
 from ecu_runtime.runtime.input_latch import microsecond_stamp
 
 RECV_TIMEOUT_S = 0.1
@@ -39,6 +41,24 @@ class RecordSummary:
     receive_errors: int
     wall_s: float
     interrupted: bool
+
+
+def open_recording_writer(path: Path) -> can.Listener:
+    """The writer of a recording to `path`: python-can's for its extension, for `.mf4` one that
+    attaches the contract and writes in blocks (ModuleNotFoundError without asammdf)."""
+    if path.suffix.lower() == ".mf4":
+        from ecu_runtime.replay.mdf_log import BlockMF4Writer  # noqa: PLC0415 - asammdf: 0.5 s to import
+
+        return BlockMF4Writer(path)
+    return open_log_writer(path)
+
+
+def _flush(writer: can.Listener) -> None:
+    write_block = getattr(writer, "write_block", None)  # an MDF4 recording's (mdf_log)
+    if write_block is not None:
+        write_block()
+    else:
+        flush_log(writer)
 
 
 def record(
@@ -59,7 +79,7 @@ def record(
         if end is not None and now >= end:
             break
         if now - flushed >= FLUSH_INTERVAL_S:
-            flush_log(writer)
+            _flush(writer)
             flushed = now
         timeout = RECV_TIMEOUT_S if end is None else min(RECV_TIMEOUT_S, end - now)
         try:

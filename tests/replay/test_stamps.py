@@ -16,9 +16,9 @@ from ecu_runtime.can.validity import RxDispatcher
 from ecu_runtime.replay.frame_feed import FrameFeed
 from ecu_runtime.replay.frames import sort_frames
 from ecu_runtime.replay.log_reader import read_log
-from ecu_runtime.replay.log_writer import open_log_writer, write_log
+from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.replay.offline import LiveInputs, release_schedule
-from ecu_runtime.replay.recording import record
+from ecu_runtime.replay.recording import open_recording_writer, record
 from ecu_runtime.replay.stamps import logged_microseconds
 from ecu_runtime.runtime.app import FrameRouter
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, InputLatch, bus_microsecond
@@ -109,7 +109,7 @@ def recorded(frames: list[can.Message], path: Path) -> Path:
     sender = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     for msg in frames:
         sender.send(msg)
-    writer = open_log_writer(path)
+    writer = open_recording_writer(path)
     try:
         summary = record(bus, writer, lambda: False, duration_s=0.2)
     finally:
@@ -120,7 +120,7 @@ def recorded(frames: list[can.Message], path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("suffix", [".log", ".blf"])
+@pytest.mark.parametrize("suffix", [".log", ".blf", ".mf4"])
 def test_the_replay_of_a_recording_gives_a_release_the_frames_the_live_latch_gave_it(
     tmp_path: Path, suffix: str
 ):

@@ -1,0 +1,86 @@
+"""Recording CAN to ASAM MDF4 (`.mf4`): python-can's MF4 writer, with the contract attached and the
+data frames written in blocks.
+
+python-can's writer hands asammdf one sample per frame, about 190 µs each (measured: 20 000
+frames in 3.8 s), a fifth of a core on a bus of 1000 frames/s. Here data frames are kept and
+written as one block of samples at each `write_block` (the recorder's flush, every 0.5 s) and at
+the end; error and remote frames, rare, go through python-can's writer one by one. asammdf keeps
+the samples in a temporary file of its own and writes the MDF only when the recording stops, so a
+recorder killed outright leaves an empty `.partial.mf4`: record a bus that may be cut off to a
+`.log` or `.blf` instead, which keep what was received. `dbc/engine.dbc` is attached to the file, so
+asammdf's `MDF.extract_bus_logging` (and CANape, INCA) decode the signals without being given it.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from pathlib import Path
+
+import asammdf  # noqa: F401 - python-can's writer needs it; missing, the command names the extra
+import can
+import numpy as np
+from can.io.mf4 import STD_DTYPE
+from can.util import channel2int, len2dlc
+
+from ecu_runtime.can.contract import DEFAULT_DBC
+
+DATA_FRAME_GROUP = 0
+"""python-can's writer's channel group of data frames (then error frames, then remote frames)."""
+DATA_BYTES = STD_DTYPE["CAN_DataFrame.DataBytes"].shape[0]
+
+
+class BlockMF4Writer(can.MF4Writer):
+    """python-can's MF4 writer that appends data frames to the file a block at a time."""
+
+    def __init__(self, path: str | Path, database: str | Path = DEFAULT_DBC) -> None:
+        super().__init__(path, database=database)
+        self._pending: list[can.Message] = []
+        self._started = False
+
+    def _start_at(self, stamp: float) -> None:
+        """The measurement starts at the first frame's whole second: python-can's writer starts
+        it when it was opened and stores times relative to it, which loses the microseconds of a
+        frame stamped far from then (a simulated run's, from 0 s), in float64."""
+        whole = math.floor(stamp)
+        self._mdf.header.start_time = datetime.fromtimestamp(whole, UTC)
+        self._start_time = self.last_timestamp = float(whole)
+        self._started = True
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if not self._started and msg.timestamp is not None:
+            self._start_at(msg.timestamp)
+        if msg.is_error_frame or msg.is_remote_frame:
+            super().on_message_received(msg)
+        else:
+            self._pending.append(msg)
+
+    def write_block(self) -> None:
+        """Append the data frames received since the last block to the measurement."""
+        frames, self._pending = self._pending, []
+        if not frames:
+            return
+        stamps = np.empty(len(frames))
+        for i, msg in enumerate(frames):  # python-can's rule: a missing stamp is the last one written
+            if msg.timestamp is None:
+                stamps[i] = self.last_timestamp
+            else:
+                self.last_timestamp = max(self.last_timestamp, msg.timestamp)
+                stamps[i] = msg.timestamp
+        block = np.zeros(len(frames), dtype=STD_DTYPE)
+        block["CAN_DataFrame.BusChannel"] = [channel2int(m.channel) or 0 for m in frames]
+        block["CAN_DataFrame.ID"] = [m.arbitration_id for m in frames]
+        block["CAN_DataFrame.IDE"] = [m.is_extended_id for m in frames]
+        block["CAN_DataFrame.Dir"] = [0 if m.is_rx else 1 for m in frames]
+        block["CAN_DataFrame.DataLength"] = [len(m.data) for m in frames]
+        block["CAN_DataFrame.DLC"] = [len2dlc(m.dlc) if m.is_fd else m.dlc for m in frames]
+        block["CAN_DataFrame.EDL"] = [m.is_fd for m in frames]
+        block["CAN_DataFrame.BRS"] = [m.is_fd and m.bitrate_switch for m in frames]
+        block["CAN_DataFrame.ESI"] = [m.is_fd and m.error_state_indicator for m in frames]
+        payload = b"".join(bytes(m.data).ljust(DATA_BYTES, b"\0") for m in frames)
+        block["CAN_DataFrame.DataBytes"] = np.frombuffer(payload, np.uint8).reshape(len(frames), DATA_BYTES)
+        self._mdf.extend(DATA_FRAME_GROUP, [(stamps - self._start_time, None), (block, None)])
+
+    def stop(self) -> None:
+        self.write_block()
+        super().stop()
