@@ -55,6 +55,34 @@ BlendSmoothing = Literal["mean", "median", "ewma"]
 PositiveReal = Annotated[Real, Field(gt=0)]
 Share = Annotated[Real, Field(gt=0, lt=1)]
 
+MAX_SPEED_RPM = 20_000.0
+"""No reciprocating engine turns faster: the bound of every engine speed of the section."""
+
+MAX_TIMING_DEG = 90.0
+"""Injection happens within a quarter turn of TDC: the bound of every injection timing."""
+
+MAX_PILOT_MS = 10.0
+"""A pilot injection lasts well under 10 ms (Table 4-2: 0.25-0.35 ms)."""
+
+MAX_LOAD_BAR = 100.0
+"""No engine reaches 100 bar IMEP (record diesels reach 30-40)."""
+
+MAX_CRANK_DEG = 720.0
+"""One four-stroke cycle: the bound of every crank-angle result (MFB75, offsets, intercepts)."""
+
+MAX_SIGNAL = 1e6
+"""Bound of a knock-sensor integral (signal units × crank degrees): a 24-bit converter's full scale
+over a whole cycle stays below it."""
+
+EngineSpeed = Annotated[PositiveReal, Field(le=MAX_SPEED_RPM)]
+InjectionTiming = Annotated[Real, Field(ge=-MAX_TIMING_DEG, le=MAX_TIMING_DEG)]
+PilotPulse = Annotated[NonNegativeReal, Field(le=MAX_PILOT_MS)]
+Load = Annotated[PositiveReal, Field(le=MAX_LOAD_BAR)]
+CrankAngle = Annotated[Real, Field(ge=-MAX_CRANK_DEG, le=MAX_CRANK_DEG)]
+SignalIntegral = Annotated[NonNegativeReal, Field(le=MAX_SIGNAL)]
+TableEntry = Annotated[Real, Field(ge=-MAX_SIGNAL, le=MAX_SIGNAL)]
+"""An entry of a speed × load table: a threshold (a signal integral) or an offset (crank degrees)."""
+
 
 def _reference_point_problems(
     points: Sequence[Any], fields: tuple[str, ...], needed: int, per: str, key: Callable[[Any], tuple]
@@ -91,16 +119,18 @@ class SpeedLoadTable(Section):
     makes the table independent of that axis.
     """
 
-    speed_rpm: tuple[PositiveReal, ...] = Field(
-        min_length=1, description="Engine-speed breakpoints, rpm, strictly increasing."
+    speed_rpm: tuple[EngineSpeed, ...] = Field(
+        min_length=1, description="Engine-speed breakpoints, rpm, strictly increasing; each <= 20000 rpm."
     )
-    load_imep_bar: tuple[Real, ...] = Field(
+    load_imep_bar: tuple[Annotated[Real, Field(ge=-MAX_LOAD_BAR, le=MAX_LOAD_BAR)], ...] = Field(
         min_length=1,
         description="Load breakpoints as indicated mean effective pressure, bar (the paper's load "
-        "measure, Table 4-1: 5 bar IMEP), strictly increasing.",
+        "measure, Table 4-1: 5 bar IMEP), strictly increasing; within ±100 bar, which no engine reaches.",
     )
-    values: tuple[tuple[Real, ...], ...] = Field(
-        min_length=1, description="One row per speed breakpoint, one entry per load breakpoint."
+    values: tuple[tuple[TableEntry, ...], ...] = Field(
+        min_length=1,
+        description="One row per speed breakpoint, one entry per load breakpoint; each within ±1e6 "
+        "(no threshold or offset comes near).",
     )
 
     @field_validator("speed_rpm", "load_imep_bar")
@@ -134,7 +164,7 @@ def _number_or_table(value: Any) -> str | None:
 
 
 ScalarOrTable = Annotated[
-    Annotated[Real, Tag("number")] | Annotated[SpeedLoadTable, Tag("table")],
+    Annotated[TableEntry, Tag("number")] | Annotated[SpeedLoadTable, Tag("table")],
     Discriminator(
         _number_or_table,
         custom_error_type=FIELD_RULE_ERROR,
@@ -151,23 +181,26 @@ def _table_values(value: float | SpeedLoadTable) -> list[float]:
 class BlendPoint(Section):
     """Reference features of every blend class at one operating point (fitted, see knock.blend)."""
 
-    speed_rpm: PositiveReal = Field(description="Engine speed of this reference point, rpm.")
-    main_timing_deg_btdc: Real = Field(description="Main injection timing, crank degrees before TDC.")
-    pilot_pulse_ms: NonNegativeReal = Field(description="Pilot injection pulse, ms (0: no pilot).")
-    knock_int: tuple[NonNegativeReal, ...] = Field(
+    speed_rpm: EngineSpeed = Field(description="Engine speed of this reference point, rpm (<= 20000).")
+    main_timing_deg_btdc: InjectionTiming = Field(
+        description="Main injection timing, crank degrees before TDC (within ±90: a quarter turn)."
+    )
+    pilot_pulse_ms: PilotPulse = Field(description="Pilot injection pulse, ms (0: no pilot; <= 10).")
+    knock_int: tuple[SignalIntegral, ...] = Field(
         min_length=2,
         description="Mean KnockInt (4.5) of each blend class, in the order of blend_map.classes, "
-        "signal units × crank degrees.",
+        "signal units × crank degrees (<= 1e6, a 24-bit converter's full scale over a cycle).",
     )
-    mfb75_deg: tuple[Real, ...] = Field(
+    mfb75_deg: tuple[CrankAngle, ...] = Field(
         min_length=2,
-        description="Mean detected MFB75 of each blend class, crank degrees after TDC, in class order.",
+        description="Mean detected MFB75 of each blend class, crank degrees after TDC, in class order "
+        "(within ±720, one cycle).",
     )
-    knock_int_spread: PositiveReal = Field(
+    knock_int_spread: Annotated[SignalIntegral, Field(gt=0)] = Field(
         description="Cycle-to-cycle spread (pooled within-class standard deviation) of KnockInt, "
         "signal units × crank degrees; normalises that feature."
     )
-    mfb75_spread_deg: PositiveReal = Field(
+    mfb75_spread_deg: Annotated[PositiveReal, Field(le=MAX_CRANK_DEG)] = Field(
         description="Cycle-to-cycle spread (pooled within-class standard deviation) of the detected "
         "MFB75, crank degrees; normalises that feature."
     )
@@ -180,26 +213,33 @@ class BlendMapSection(Section):
     space scaled by the three ``*_scale`` values.
     """
 
-    classes: tuple[Real, ...] = Field(
+    classes: tuple[Annotated[Real, Field(ge=0, le=1)], ...] = Field(
         min_length=2,
         description="Biodiesel fractions of the blend classes, 0..1, strictly increasing "
         "(B0, B50, B100: [0.0, 0.5, 1.0]).",
     )
-    speed_scale_rpm: PositiveReal = Field(description="Speed difference counted as one distance unit, rpm.")
-    main_timing_scale_deg: PositiveReal = Field(
+    speed_scale_rpm: EngineSpeed = Field(description="Speed difference counted as one distance unit, rpm.")
+    main_timing_scale_deg: Annotated[PositiveReal, Field(le=MAX_TIMING_DEG)] = Field(
         description="Main-timing difference counted as one distance unit, crank degrees."
     )
-    pilot_pulse_scale_ms: PositiveReal = Field(
+    pilot_pulse_scale_ms: Annotated[PositiveReal, Field(le=MAX_PILOT_MS)] = Field(
         description="Pilot-pulse difference counted as one distance unit, ms."
     )
     points: tuple[BlendPoint, ...] = Field(min_length=1, description="Reference operating points.")
+
+    @field_validator("classes", mode="before")
+    @classmethod
+    def _check_classes_range(cls, classes: Any) -> Any:
+        """The range in one line, before the entries' own [0, 1] bounds would name a single entry."""
+        numbers = isinstance(classes, list | tuple) and classes and all(isinstance(c, float) for c in classes)
+        if numbers and (classes[0] < 0 or classes[-1] > 1):
+            raise field_rule(f"classes must lie within [0, 1] (has {classes[0]!r}..{classes[-1]!r})")
+        return classes
 
     @field_validator("classes")
     @classmethod
     def _check_classes(cls, classes: tuple[float, ...]) -> tuple[float, ...]:
         _strictly_increasing("classes", classes)
-        if classes[0] < 0 or classes[-1] > 1:
-            raise field_rule(f"classes must lie within [0, 1] (has {classes[0]!r}..{classes[-1]!r})")
         return classes
 
     @model_validator(mode="after")
@@ -223,20 +263,25 @@ class CumulativePoint(Section):
     θ_k the crank angle where the cumulative KnockIntCA reaches fractions[k] of the window total.
     """
 
-    speed_rpm: PositiveReal = Field(description="Engine speed of this reference point, rpm.")
-    load_imep_bar: PositiveReal = Field(description="Load of this reference point (IMEP), bar.")
-    main_timing_deg_btdc: Real = Field(description="Main injection timing, crank degrees before TDC.")
-    pilot_pulse_ms: NonNegativeReal = Field(description="Pilot injection pulse, ms (0: no pilot).")
-    intercept_deg: Real = Field(description="Constant term of the estimate, crank degrees after TDC.")
-    crossing_gains: tuple[Real, ...] = Field(
+    speed_rpm: EngineSpeed = Field(description="Engine speed of this reference point, rpm (<= 20000).")
+    load_imep_bar: Load = Field(description="Load of this reference point (IMEP), bar (<= 100).")
+    main_timing_deg_btdc: InjectionTiming = Field(
+        description="Main injection timing, crank degrees before TDC (within ±90: a quarter turn)."
+    )
+    pilot_pulse_ms: PilotPulse = Field(description="Pilot injection pulse, ms (0: no pilot; <= 10).")
+    intercept_deg: CrankAngle = Field(
+        description="Constant term of the estimate, crank degrees after TDC (within ±720, one cycle)."
+    )
+    crossing_gains: tuple[Annotated[Real, Field(ge=-100, le=100)], ...] = Field(
         min_length=1,
         description="Weight of each crossing angle in the estimate, in the order of "
-        "cumulative.fractions, dimensionless (degree of MFB75 per degree of crossing).",
+        "cumulative.fractions, dimensionless (degree of MFB75 per degree of crossing); within ±100, "
+        "beyond which one degree of crossing would move MFB75 past the whole window.",
     )
-    log_integral_gain_deg: Real = Field(
+    log_integral_gain_deg: CrankAngle = Field(
         description="Weight of ln(window total of KnockIntCA) in the estimate, crank degrees per unit "
         "of the logarithm (stronger knock shifts the energy, hence the crossings, towards the premixed "
-        "burn)."
+        "burn); within ±720, one cycle."
     )
 
 
@@ -253,17 +298,17 @@ class CumulativeMapSection(Section):
         description="Shares of the window total of KnockIntCA whose crossing angles are the "
         "estimator's inputs, dimensionless, strictly increasing within (0, 1).",
     )
-    min_window_integral: PositiveReal = Field(
+    min_window_integral: Annotated[SignalIntegral, Field(gt=0)] = Field(
         description="Smallest window total of KnockIntCA (window_start_deg .. window_end_deg - 1) for "
         "which MFB75 is located, signal units × crank degrees; a quieter window has no combustion knock "
         "whose shape could be read (a misfire), and gets no MFB75."
     )
-    speed_scale_rpm: PositiveReal = Field(description="Speed difference counted as one distance unit, rpm.")
-    load_scale_bar: PositiveReal = Field(description="Load difference counted as one distance unit, bar.")
-    main_timing_scale_deg: PositiveReal = Field(
+    speed_scale_rpm: EngineSpeed = Field(description="Speed difference counted as one distance unit, rpm.")
+    load_scale_bar: Load = Field(description="Load difference counted as one distance unit, bar.")
+    main_timing_scale_deg: Annotated[PositiveReal, Field(le=MAX_TIMING_DEG)] = Field(
         description="Main-timing difference counted as one distance unit, crank degrees."
     )
-    pilot_pulse_scale_ms: PositiveReal = Field(
+    pilot_pulse_scale_ms: Annotated[PositiveReal, Field(le=MAX_PILOT_MS)] = Field(
         description="Pilot-pulse difference counted as one distance unit, ms."
     )
     points: tuple[CumulativePoint, ...] = Field(min_length=1, description="Reference operating points.")
@@ -291,12 +336,14 @@ class CumulativeMapSection(Section):
 class KnockSection(Section):
     """Knock-sensor signal processing of Chapter 4: band-pass, crank-degree integrals, MFB75, blend."""
 
-    sample_rate_hz: PositiveReal = Field(
+    sample_rate_hz: Annotated[PositiveReal, Field(le=10e6)] = Field(
         description="Knock-sensor sample rate the band-pass is designed for at start-up, Hz "
-        "(Section 4.2: 60000)."
+        "(Section 4.2: 60000); <= 10 MHz, far above any knock sensor's resonance, as the band edges."
     )
-    band_low_hz: PositiveReal = Field(description="Lower band-pass edge, Hz (Section 4.3: 3000).")
-    band_high_hz: PositiveReal = Field(
+    band_low_hz: Annotated[PositiveReal, Field(le=5e6)] = Field(
+        description="Lower band-pass edge, Hz (Section 4.3: 3000)."
+    )
+    band_high_hz: Annotated[PositiveReal, Field(le=5e6)] = Field(
         description="Upper band-pass edge, Hz (Section 4.3: 18000); must be < sample_rate_hz / 2."
     )
     filter_order: Count = Field(
@@ -306,24 +353,27 @@ class KnockSection(Section):
         "applied forward and backward (zero phase), so the attenuation in dB doubles.",
     )
     window_start_deg: Count = Field(
+        ge=-int(MAX_CRANK_DEG),
         description="First crank degree of the analysis window, whole degrees after firing TDC (negative: "
-        "before TDC); must be <= 0 because (4.5) and (4.9) start at TDC."
+        "before TDC); must be <= 0 because (4.5) and (4.9) start at TDC, and >= -720 (one cycle).",
     )
     window_end_deg: Count = Field(
+        le=int(MAX_CRANK_DEG),
         description="End of the analysis window (exclusive), whole degrees after firing TDC; KnockIntCA "
-        "is computed for the degrees window_start_deg .. window_end_deg - 1."
+        "is computed for the degrees window_start_deg .. window_end_deg - 1; <= 720 (one cycle).",
     )
-    knock_int_end_deg: PositiveReal = Field(
+    knock_int_end_deg: Annotated[PositiveReal, Field(le=MAX_CRANK_DEG)] = Field(
         description="End of the KnockInt integral (4.5) after TDC, crank degrees (20); "
-        "must be <= window_end_deg."
+        "must be <= window_end_deg (and <= 720, one cycle)."
     )
     threshold: ScalarOrTable = Field(
         description="KnockIntCA_Thresh of (4.7)-(4.8), signal units × crank degrees (0.7); a number or a "
-        "speed × load table; must be > 0. Used by mfb75_method 'rule'."
+        "speed × load table; must be > 0 (and <= 1e6). Used by mfb75_method 'rule'."
     )
-    ratio: PositiveReal = Field(
+    ratio: Annotated[PositiveReal, Field(le=100)] = Field(
         description="The paper's α of (4.9): KnockIntCA(i) must be at least ratio × the mean of "
-        "KnockIntCA(1..i), dimensionless (1.5). Not the fuel gain. Used by mfb75_method 'rule'."
+        "KnockIntCA(1..i), dimensionless (1.5), <= 100 (no knock rises a hundredfold in a degree). Not "
+        "the fuel gain. Used by mfb75_method 'rule'."
     )
     offset_deg: ScalarOrTable = Field(
         description="Added to the detected MFB75, crank degrees (the paper's offset map over speed and "
@@ -344,17 +394,17 @@ class KnockSection(Section):
     blend_map: BlendMapSection | None = Field(
         default=None, description="Blend references; without it no blend is estimated."
     )
-    load_imep_bar: PositiveReal = Field(
-        description="Load the engine runs at (IMEP), bar: the load axis of the threshold and offset "
+    load_imep_bar: Load = Field(
+        description="Load the engine runs at (IMEP), bar (<= 100): the load axis of the threshold and offset "
         "tables. The ECU commands it through its (external) injection map; Table 4-1: 5 bar."
     )
-    main_timing_deg_btdc: Real = Field(
-        description="Main injection timing the ECU commands, crank degrees before TDC (Table 4-2: 4-13); "
-        "an axis of the blend map."
+    main_timing_deg_btdc: InjectionTiming = Field(
+        description="Main injection timing the ECU commands, crank degrees before TDC (Table 4-2: 4-13; "
+        "within ±90, a quarter turn); an axis of the blend map."
     )
-    pilot_pulse_ms: NonNegativeReal = Field(
-        description="Pilot injection pulse the ECU commands, ms (0: no pilot; Table 4-2: 0.25-0.35); "
-        "an axis of the blend map."
+    pilot_pulse_ms: PilotPulse = Field(
+        description="Pilot injection pulse the ECU commands, ms (0: no pilot; Table 4-2: 0.25-0.35; "
+        "<= 10); an axis of the blend map."
     )
     mfb75_method: Mfb75Method = Field(
         default="rule",

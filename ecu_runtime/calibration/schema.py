@@ -54,7 +54,24 @@ STATE_DIM = 4
 SYMMETRY_RTOL = 1e-12
 """Q is symmetric if |Q - Qᵀ| <= SYMMETRY_RTOL * max(1, max|Q|) element-wise."""
 
-MatrixRow = Annotated[tuple[Real, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
+MAX_SPEED_RPM = 20_000.0
+"""No reciprocating engine turns faster: the bound of every engine speed of the calibration."""
+
+MAX_WEIGHT = 1e6
+"""Largest magnitude of an LQG weight: beyond it the Riccati solution loses float64 precision."""
+
+MAX_GAIN = 10.0
+"""Largest adaptation gain: a larger one moves α̂ across its whole range within one step."""
+
+MAX_PULSE_MS = 200.0
+"""A four-stroke cycle at 600 rpm lasts 200 ms: no injector pulse or delay is longer."""
+
+MAX_TIME_S = 600.0
+"""Longest timeout or time constant of mode management: ten minutes is an engine's whole warm-up."""
+
+Weight = Annotated[Real, Field(ge=-MAX_WEIGHT, le=MAX_WEIGHT)]
+Gain = Annotated[NonNegativeReal, Field(le=MAX_GAIN)]
+MatrixRow = Annotated[tuple[Weight, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
 Matrix = Annotated[tuple[MatrixRow, ...], Field(min_length=STATE_DIM, max_length=STATE_DIM)]
 AdaptationScheme = Literal["regular", "semi-active", "dual-gain", "scheduled"]
 
@@ -66,23 +83,39 @@ class PlantSection(Section):
     """
 
     tau1_s: Real = Field(
-        gt=0, description="Transport-delay time constant τ1 at reference_speed_rpm, s (Table 3-1: 0.08)."
+        gt=0,
+        le=10,
+        description="Transport-delay time constant τ1 at reference_speed_rpm, s (Table 3-1: 0.08); at "
+        "most 10 s, as τ2 and τ3: a longer lag is no exhaust's or sensor's.",
     )
     tau2_s: Real = Field(
-        gt=0, description="Exhaust-manifold filling time constant τ2 at reference_speed_rpm, s (Table 3-1)."
+        gt=0,
+        le=10,
+        description="Exhaust-manifold filling time constant τ2 at reference_speed_rpm, s (Table 3-1); "
+        "<= 10 s.",
     )
-    tau3_s: Real = Field(gt=0, description="Oxygen-sensor time constant τ3, s (Table 3-1).")
+    tau3_s: Real = Field(gt=0, le=10, description="Oxygen-sensor time constant τ3, s (Table 3-1); <= 10 s.")
     reference_speed_rpm: Real = Field(
         gt=0,
+        le=MAX_SPEED_RPM,
         description="Engine speed at which tau1_s and tau2_s are given, rpm; they scale as "
-        "τ·reference_speed/N (eqs 3.60-3.61). Must lie in [speed_min_rpm, speed_max_rpm].",
+        "τ·reference_speed/N (eqs 3.60-3.61). Must lie in [speed_min_rpm, speed_max_rpm]. Every speed "
+        "of the calibration is at most 20000 rpm, faster than any reciprocating engine turns.",
     )
-    sample_time_s: Real = Field(gt=0, description="Controller sample time used for discretisation, s.")
+    sample_time_s: Real = Field(
+        gt=0,
+        le=1,
+        description="Controller sample time used for discretisation, s; <= 1 s, the slowest period at "
+        "which a λ loop still follows the exhaust lags.",
+    )
     stoich_afr_base: Real = Field(
-        gt=0, description="σ_DS: stoichiometric air-fuel ratio of the petroleum fuel (gasoline), kg/kg."
+        gt=0,
+        le=50,
+        description="σ_DS: stoichiometric air-fuel ratio of the petroleum fuel (gasoline), kg/kg; <= 50, "
+        "as σ_BD (hydrogen's 34.3 is the highest of any fuel).",
     )
     stoich_afr_blend: Real = Field(
-        gt=0, description="σ_BD: stoichiometric air-fuel ratio of the heaviest blend (E85), kg/kg."
+        gt=0, le=50, description="σ_BD: stoichiometric air-fuel ratio of the heaviest blend (E85), kg/kg."
     )
     blend_ethanol_percent: Real = Field(
         gt=0,
@@ -90,13 +123,20 @@ class PlantSection(Section):
         description="Ethanol content of the heaviest blend, % (E85: 85); anchors the ethanol-content "
         "estimate, which is linear in α between gasoline (α = 1) and this blend.",
     )
-    cylinders: Count = Field(ge=1, description="Number of cylinders, dimensionless.")
-    speed_min_rpm: Real = Field(gt=0, description="Lowest engine speed of the operating range, rpm.")
+    cylinders: Count = Field(
+        ge=1, le=64, description="Number of cylinders, dimensionless; <= 64, more than any engine has."
+    )
+    speed_min_rpm: Real = Field(
+        gt=0, le=MAX_SPEED_RPM, description="Lowest engine speed of the operating range, rpm."
+    )
     speed_max_rpm: Real = Field(
-        gt=0, description="Highest engine speed of the operating range, rpm; must be > speed_min_rpm."
+        gt=0,
+        le=MAX_SPEED_RPM,
+        description="Highest engine speed of the operating range, rpm; must be > speed_min_rpm.",
     )
     speed_table_step_rpm: Real = Field(
         gt=0,
+        le=MAX_SPEED_RPM,
         description="Spacing of the gain-scheduling table over engine speed, rpm; "
         "must be <= speed_max_rpm - speed_min_rpm.",
     )
@@ -122,26 +162,40 @@ class LqgSection(Section):
     Q: Matrix = Field(
         description=f"{STATE_DIM}×{STATE_DIM} state weighting matrix of the augmented LQ-integral state, "
         "dimensionless (Table 3-2). Must be symmetric; deliberately allowed to be indefinite because "
-        "the paper's Q is."
+        "the paper's Q is. Entries within ±1e6, as R and W: beyond that the Riccati solution loses "
+        "float64 precision."
     )
-    R: Real = Field(gt=0, description="Control weighting on the Φ command, dimensionless (Table 3-2).")
+    R: Real = Field(
+        gt=0, le=MAX_WEIGHT, description="Control weighting on the Φ command, dimensionless (Table 3-2)."
+    )
     W: Real = Field(
-        gt=0, description="Process-noise intensity of the Kalman filter, dimensionless (Table 3-2)."
+        gt=0,
+        le=MAX_WEIGHT,
+        description="Process-noise intensity of the Kalman filter, dimensionless (Table 3-2).",
     )
     V: Real = Field(
-        gt=0, description="Measurement-noise variance of the λ sensor for the Kalman filter, λ² (Table 3-2)."
+        gt=0,
+        le=1,
+        description="Measurement-noise variance of the λ sensor for the Kalman filter, λ² (Table 3-2); "
+        "<= 1 λ², a noise of ±1 λ, beyond which the sensor measures nothing.",
     )
     Kr: Real = Field(
+        ge=-100,
+        le=100,
         description="Reference feed-forward gain, dimensionless. This is the paper's printed value; it "
-        "could not be reproduced from the paper's formula, so it is a calibration value, not derived."
+        "could not be reproduced from the paper's formula, so it is a calibration value, not derived. "
+        "Within ±100: the tracker's other gains are of order 1.",
     )
     u_min: Real = Field(
         gt=0,
+        le=5,
         description="Lower limit of the Φ (equivalence-ratio) command for saturation and anti-windup, "
-        "dimensionless; must be < u_max.",
+        "dimensionless; must be < u_max. Both at most 5: five times the stoichiometric fuel is past any "
+        "engine's rich limit.",
     )
     u_max: Real = Field(
         gt=0,
+        le=5,
         description="Upper limit of the Φ (equivalence-ratio) command for saturation and anti-windup, "
         "dimensionless.",
     )
@@ -188,38 +242,49 @@ class AdaptationSection(Section):
         description="Adaptation scheme: 'regular' (fixed gain), 'semi-active', 'dual-gain' or 'scheduled' "
         "(gain from the Table 3-3 schedule)."
     )
-    gain_regular: NonNegativeReal = Field(
-        description="Adaptation gain Γs in regular closed-loop operation, dimensionless (Section 3.5.3)."
+    gain_regular: Gain = Field(
+        description="Adaptation gain Γs in regular closed-loop operation, dimensionless (Section 3.5.3). "
+        "Every gain is at most 10: a larger one moves α̂ across its whole range within one step."
     )
-    gain_open_loop: NonNegativeReal = Field(
+    gain_open_loop: Gain = Field(
         description="Adaptation gain Γs during lean open-loop operation, dimensionless (Section 3.5.3)."
     )
-    gain_regen: NonNegativeReal = Field(
+    gain_regen: Gain = Field(
         description="Adaptation gain Γs during regeneration (stoichiometric) operation, dimensionless "
         "(Section 3.5.3)."
     )
-    schedule_lambda_error: tuple[NonNegativeReal, ...] = Field(
+    schedule_lambda_error: tuple[Annotated[NonNegativeReal, Field(le=3)], ...] = Field(
         min_length=1,
         description="Breakpoints of |λ error| for the scheduled gain, dimensionless, strictly increasing "
-        "(Table 3-3).",
+        "(Table 3-3); each <= 3, the largest λ reference, which no |λ error| of a working sensor exceeds.",
     )
-    schedule_gain: tuple[NonNegativeReal, ...] = Field(
+    schedule_gain: tuple[Gain, ...] = Field(
         min_length=2,
         description="Scheduled adaptation gains, dimensionless (Table 3-3); one more entry than "
         "schedule_lambda_error: entry i applies between breakpoints i-1 and i (piecewise constant).",
     )
     alpha_min: Real = Field(
-        gt=0, description="Lower bound of the α estimate, dimensionless; must be < alpha_max."
+        gt=0, le=5, description="Lower bound of the α estimate, dimensionless; must be < alpha_max."
     )
-    alpha_max: Real = Field(gt=0, description="Upper bound of the α estimate, dimensionless.")
+    alpha_max: Real = Field(
+        gt=0,
+        le=5,
+        description="Upper bound of the α estimate, dimensionless; <= 5, as every α: a fuel needing five "
+        "times gasoline's fuel mass per air mass does not exist.",
+    )
     alpha_initial: Real = Field(
-        description="Initial α estimate, dimensionless; 1.0 is gasoline. Must lie in [alpha_min, alpha_max]."
+        gt=0,
+        le=5,
+        description="Initial α estimate, dimensionless; 1.0 is gasoline. Must lie in [alpha_min, alpha_max].",
     )
     normalisation: NonNegativeReal = Field(
-        description="Constant c of the adaptive-law normalisation m_s² = 1 + c·zᵀz, dimensionless (0.01)."
+        le=100,
+        description="Constant c of the adaptive-law normalisation m_s² = 1 + c·zᵀz, dimensionless (0.01); "
+        "<= 100, beyond which the normalisation stops the adaptation.",
     )
     inhibit_after_transition_s: NonNegativeReal = Field(
-        description="Time adaptation stays frozen after an operating-mode transition, s."
+        le=MAX_TIME_S,
+        description="Time adaptation stays frozen after an operating-mode transition, s; <= 600 s.",
     )
 
     @field_validator("schedule_lambda_error")
@@ -266,12 +331,22 @@ class InjectorSection(Section):
     pulse_ms = dead_time_ms + fuel_mg / static_flow_g_per_s, because mg ÷ (g/s) = ms.
     """
 
-    static_flow_g_per_s: Real = Field(gt=0, description="Static fuel flow of the fully open injector, g/s.")
-    dead_time_ms: NonNegativeReal = Field(description="Opening delay added to every pulse, ms.")
-    min_pulse_ms: NonNegativeReal = Field(
-        description="Shortest commanded pulse (linear-region limit), ms; must be < max_pulse_ms."
+    static_flow_g_per_s: Real = Field(
+        gt=0,
+        le=1000,
+        description="Static fuel flow of the fully open injector, g/s; <= 1000 g/s, beyond the largest "
+        "marine diesel's.",
     )
-    max_pulse_ms: Real = Field(gt=0, description="Longest commanded pulse, ms.")
+    dead_time_ms: NonNegativeReal = Field(
+        le=MAX_PULSE_MS,
+        description="Opening delay added to every pulse, ms; every pulse time is at most 200 ms, the "
+        "length of a four-stroke cycle at 600 rpm.",
+    )
+    min_pulse_ms: NonNegativeReal = Field(
+        le=MAX_PULSE_MS,
+        description="Shortest commanded pulse (linear-region limit), ms; must be < max_pulse_ms.",
+    )
+    max_pulse_ms: Real = Field(gt=0, le=MAX_PULSE_MS, description="Longest commanded pulse, ms.")
 
     @model_validator(mode="after")
     def _check_pulse_limits(self) -> InjectorSection:
@@ -285,16 +360,20 @@ class ModesSection(Section):
 
     lambda_warmup_timeout_s: Real = Field(
         gt=0,
+        le=MAX_TIME_S,
         description="Longest time after start the λ sensor may stay not valid (warm-up) before the "
-        "task declares LIMP, s.",
+        "task declares LIMP, s; <= 600 s, as the ratio's time constant (ten minutes is a whole warm-up).",
     )
     nominal_air_g_per_s_per_krpm: Real = Field(
         gt=0,
+        le=1000,
         description="Speed-density air estimate used when MAF is invalid before any ratio was learned "
-        "from valid MAF and speed, g/s per 1000 rpm.",
+        "from valid MAF and speed, g/s per 1000 rpm; <= 1000, above any engine's breathing.",
     )
     air_ratio_time_constant_s: Real = Field(
-        gt=0, description="Time constant of the learned air-per-rpm ratio (speed-density fallback), s."
+        gt=0,
+        le=MAX_TIME_S,
+        description="Time constant of the learned air-per-rpm ratio (speed-density fallback), s.",
     )
 
 

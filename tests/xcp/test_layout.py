@@ -66,7 +66,7 @@ def test_limits_come_from_the_pydantic_constraints(layout):
     assert (ethanol.lower, ethanol.upper) == (0.0, 100.0)
     assert layout.by_path["plant.cylinders"].lower == 1
     assert layout.by_path["adaptation.schedule_gain"].lower == 0.0
-    assert layout.by_path["lqg.Kr"].lower == FLOAT64.minimum
+    assert (layout.by_path["lqg.Kr"].lower, layout.by_path["lqg.Kr"].upper) == (-100.0, 100.0)
 
 
 @pytest.mark.parametrize(
