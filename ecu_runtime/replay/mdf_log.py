@@ -24,10 +24,10 @@ from can.io.mf4 import STD_DTYPE
 from can.util import channel2int, len2dlc
 
 from ecu_runtime.can.contract import DEFAULT_DBC
+from ecu_runtime.replay.frame_table import HEAD_BYTES, FrameTable
 
 DATA_FRAME_GROUP = 0
 """python-can's writer's channel group of data frames (then error frames, then remote frames)."""
-DATA_BYTES = STD_DTYPE["CAN_DataFrame.DataBytes"].shape[0]
 
 
 class BlockMF4Writer(can.MF4Writer):
@@ -58,28 +58,39 @@ class BlockMF4Writer(can.MF4Writer):
     def write_block(self) -> None:
         """Append the data frames received since the last block to the measurement."""
         frames, self._pending = self._pending, []
-        if not frames:
+        if frames:
+            self.write_table(FrameTable.from_messages(frames))
+
+    def write_table(self, table: FrameTable) -> None:
+        """Append `table`'s frames (in time order) to the measurement, its data frames as one block."""
+        if not len(table):
             return
-        stamps = np.empty(len(frames))
-        for i, msg in enumerate(frames):  # python-can's rule: a missing stamp is the last one written
-            if msg.timestamp is None:
-                stamps[i] = self.last_timestamp
-            else:
-                self.last_timestamp = max(self.last_timestamp, msg.timestamp)
-                stamps[i] = msg.timestamp
-        block = np.zeros(len(frames), dtype=STD_DTYPE)
-        block["CAN_DataFrame.BusChannel"] = [channel2int(m.channel) or 0 for m in frames]
-        block["CAN_DataFrame.ID"] = [m.arbitration_id for m in frames]
-        block["CAN_DataFrame.IDE"] = [m.is_extended_id for m in frames]
-        block["CAN_DataFrame.Dir"] = [0 if m.is_rx else 1 for m in frames]
-        block["CAN_DataFrame.DataLength"] = [len(m.data) for m in frames]
-        block["CAN_DataFrame.DLC"] = [len2dlc(m.dlc) if m.is_fd else m.dlc for m in frames]
-        block["CAN_DataFrame.EDL"] = [m.is_fd for m in frames]
-        block["CAN_DataFrame.BRS"] = [m.is_fd and m.bitrate_switch for m in frames]
-        block["CAN_DataFrame.ESI"] = [m.is_fd and m.error_state_indicator for m in frames]
-        payload = b"".join(bytes(m.data).ljust(DATA_BYTES, b"\0") for m in frames)
-        block["CAN_DataFrame.DataBytes"] = np.frombuffer(payload, np.uint8).reshape(len(frames), DATA_BYTES)
-        self._mdf.extend(DATA_FRAME_GROUP, [(stamps - self._start_time, None), (block, None)])
+        if not self._started:
+            self._start_at(float(table.timestamp[0]))
+        other = table.is_error_frame | table.is_remote_frame
+        for i in np.flatnonzero(other).tolist():
+            super().on_message_received(table.message(i))
+        data = table.take(~other) if other.any() else table
+        if not len(data):
+            return
+        self.last_timestamp = max(self.last_timestamp, float(data.timestamp.max()))
+        block = np.zeros(len(data), dtype=STD_DTYPE)
+        channels = {c: channel2int(c) or 0 for c in set(data.channel.tolist())}
+        block["CAN_DataFrame.BusChannel"] = [channels[c] for c in data.channel.tolist()]
+        block["CAN_DataFrame.ID"] = data.arbitration_id
+        block["CAN_DataFrame.IDE"] = data.is_extended_id
+        block["CAN_DataFrame.Dir"] = ~data.is_rx
+        block["CAN_DataFrame.DataLength"] = data.length
+        block["CAN_DataFrame.DLC"] = data.dlc
+        block["CAN_DataFrame.EDL"] = data.is_fd
+        block["CAN_DataFrame.BRS"] = data.is_fd & data.bitrate_switch
+        block["CAN_DataFrame.ESI"] = data.is_fd & data.error_state_indicator
+        payload = block["CAN_DataFrame.DataBytes"]
+        payload[:, :HEAD_BYTES] = data.head
+        for i in np.flatnonzero(data.is_fd).tolist():  # MDF's DLC of CAN FD is the code, not the length
+            block["CAN_DataFrame.DLC"][i] = len2dlc(int(data.dlc[i]))
+            payload[i, : data.length[i]] = np.frombuffer(data.data[i], np.uint8)
+        self._mdf.extend(DATA_FRAME_GROUP, [(data.timestamp - self._start_time, None), (block, None)])
 
     def stop(self) -> None:
         self.write_block()
