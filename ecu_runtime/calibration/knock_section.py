@@ -354,13 +354,15 @@ class KnockSection(Section):
     )
     window_start_deg: Count = Field(
         ge=-int(MAX_CRANK_DEG),
+        le=int(MAX_CRANK_DEG),
         description="First crank degree of the analysis window, whole degrees after firing TDC (negative: "
-        "before TDC); must be <= 0 because (4.5) and (4.9) start at TDC, and >= -720 (one cycle).",
+        "before TDC); must be <= 0 because (4.5) and (4.9) start at TDC; within ±720 (one cycle).",
     )
     window_end_deg: Count = Field(
+        ge=-int(MAX_CRANK_DEG),
         le=int(MAX_CRANK_DEG),
         description="End of the analysis window (exclusive), whole degrees after firing TDC; KnockIntCA "
-        "is computed for the degrees window_start_deg .. window_end_deg - 1; <= 720 (one cycle).",
+        "is computed for the degrees window_start_deg .. window_end_deg - 1; within ±720 (one cycle).",
     )
     knock_int_end_deg: Annotated[PositiveReal, Field(le=MAX_CRANK_DEG)] = Field(
         description="End of the KnockInt integral (4.5) after TDC, crank degrees (20); "

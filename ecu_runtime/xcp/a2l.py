@@ -26,6 +26,11 @@ from ecu_runtime.xcp.memory import INFO_BASE
 from ecu_runtime.xcp.protocol import DEFAULT_EVENTS, EVENT_TIME_UNIT_1MS, EventChannel, SlaveIdentity
 
 ASAP2_VERSION = (1, 71)
+REAL_FORMAT = "%16.9"
+"""Width and precision (ASAP2 ``%w.p``) of a real: 9 decimals show a float64 calibration value such as
+the λ sensor's 5e-4 variance, 16 columns a speed in rpm with them."""
+CODE_FORMAT = "%3.0"
+"""A choice code (0..255) shown by a verbal table."""
 COMMAND_TIMEOUT_MS = 2000
 """T1/T2: a write that redesigns the gains is answered after the design (~50 ms) and the next poll."""
 
@@ -236,12 +241,17 @@ def _conversions(layout: CalibrationLayout, registry: MeasurementRegistry) -> li
         m.unit for m in registry.measurements if not m.choices})  # fmt: skip
     lines: list[str] = []
     for unit in units:
-        lines += _block("COMPU_METHOD", f'{_unit_id(unit)} "" IDENTICAL "%.9" "{ascii_text(unit)}"', [], 0)
+        lines += _block(
+            "COMPU_METHOD", f'{_unit_id(unit)} "" IDENTICAL "{REAL_FORMAT}" "{ascii_text(unit)}"', [], 0
+        )
     tables = [(p.path, p.choices) for p in layout.parameters if p.choices]
     tables += [(m.name, m.choices) for m in registry.measurements if m.choices]
     for name, choices in tables:
         lines += _block(
-            "COMPU_METHOD", f'CM_{name} "" TAB_VERB "%.0" ""', [f"COMPU_TAB_REF {_choices_id(name)}"], 0
+            "COMPU_METHOD",
+            f'CM_{name} "" TAB_VERB "{CODE_FORMAT}" ""',
+            [f"COMPU_TAB_REF {_choices_id(name)}"],
+            0,
         )
         pairs = " ".join(f'{code} "{ascii_text(str(value))}"' for code, value in enumerate(choices))
         lines += _block("COMPU_VTAB", f'{_choices_id(name)} "" TAB_VERB {len(choices)}', [pairs], 0)
