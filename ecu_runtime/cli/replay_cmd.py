@@ -40,6 +40,7 @@ FRAME_FORMATS = ("log", "asc", "blf")
 OUTPUTS = (
     "metrics.json",
     "afr.png",
+    "trace.mf4",
     *(f"replay.{f}" for f in FRAME_FORMATS),
     *(f"received.{f}" for f in FRAME_FORMATS),
 )
@@ -106,6 +107,7 @@ def _run_offline(args: argparse.Namespace) -> int:
     from ecu_runtime.replay.progress import ProgressBar
 
     if args.out is not None:
+        import ecu_runtime.simulation.mdf_trace  # the [mdf] extra: missing, say so before the run
         import ecu_runtime.simulation.plots  # noqa: F401 - the [sim] extra: missing, say so before the run
     retain_freed_memory()  # before the read's threads start
     cal = apply_overrides(load_calibration(args.calibration), args)
@@ -131,7 +133,12 @@ def _run_offline(args: argparse.Namespace) -> int:
             write_log(out.path(frames_name), result.output_frames.messages())
             title = f"replay of {args.log.name}, {summary['scheme']} scheme"
             plot_run(result.trace, title, out.path("afr.png"), live_ecu(result))
-            summary["outputs"] = {"frames": str(out.final(frames_name)), "plots": [str(out.final("afr.png"))]}
+            _write_trace(out.path("trace.mf4"), result, summary["scheme"], log)
+            summary["outputs"] = {
+                "frames": str(out.final(frames_name)),
+                "plots": [str(out.final("afr.png"))],
+                "trace": str(out.final("trace.mf4")),
+            }
             out.path("metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
     emit(summary, args.json, offline_table, written=[] if out is None else out.committed)
     if summary["not_reproduced"] is not None:
@@ -142,6 +149,13 @@ def _run_offline(args: argparse.Namespace) -> int:
         )
         return EXIT_NOT_REPRODUCED
     return 0
+
+
+def _write_trace(path: Path, result: ReplayResult, scheme: str, log: LogContents) -> None:
+    """The replay's trace.mf4: its step record beside the log's bus."""
+    from ecu_runtime.simulation.mdf_trace import write_trace_mdf
+
+    write_trace_mdf(path, result.trace, scheme, frames=log.table)
 
 
 def plot_run(trace: Trace, title: str, path: Path, live: LiveEcu | None) -> None:

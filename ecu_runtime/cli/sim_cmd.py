@@ -30,7 +30,7 @@ CALIBRATIONS = Path(__file__).resolve().parents[2] / "calibrations"
 DEFAULT_CALIBRATION = CALIBRATIONS / "lean_burn_e85.toml"
 DEFAULT_DIESEL_CALIBRATION = CALIBRATIONS / "diesel_biodiesel.toml"
 DEFAULT_SCENARIO = "fuel-switch-step"
-OUTPUTS = ("metrics.json", "afr.png", "knock.png", "knock-matrix.png")
+OUTPUTS = ("metrics.json", "afr.png", "knock.png", "knock-matrix.png", "trace.mf4")
 SENTENCE_END = re.compile(r"\.\s+(?=[A-Z])")
 """A full stop before a capital: `Fig. 3-6` does not end a sentence."""
 
@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     from ecu_runtime.simulation.lockstep import run_scenario
 
     if args.out is not None:
+        import ecu_runtime.simulation.mdf_trace  # the [mdf] extra: missing, say so before the run
         import ecu_runtime.simulation.plots  # noqa: F401 - the [sim] extra: missing, say so before the run
 
     scenario = hil_sim.load_scenario(args.scenario)
@@ -104,10 +105,20 @@ def run(args: argparse.Namespace) -> int:
             result = run_scenario(cal, scenario, transport=args.transport)
             summary, render = summary_of(result), as_table
             plotted = [] if out is None else _plot(result, scenario, cal.knock, summary, out)
+            if out is not None:
+                _write_trace(result, out)
         if out is not None:
             summary["outputs"] = {"plots": [str(out.final(name)) for name in plotted]}
+            if scenario.matrix is None:
+                summary["outputs"]["trace"] = str(out.final("trace.mf4"))
             out.path("metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
     return emit(summary, args.json, render, written=[] if out is None else out.committed)
+
+
+def _write_trace(result: SimulationResult, out: OutputDir) -> None:
+    from ecu_runtime.simulation.mdf_trace import write_trace_mdf
+
+    write_trace_mdf(out.path("trace.mf4"), result.trace, result.scheme, knock=result.knock)
 
 
 def fault_windows(scenario: hil_sim.Scenario) -> list[Window]:

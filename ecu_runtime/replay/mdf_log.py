@@ -17,7 +17,7 @@ import math
 from datetime import UTC, datetime
 from pathlib import Path
 
-import asammdf  # noqa: F401 - python-can's writer needs it; missing, the command names the extra
+import asammdf  # python-can's writer needs it: missing, the command names the extra
 import can
 import numpy as np
 from can.io.mf4 import STD_DTYPE
@@ -33,12 +33,24 @@ DATA_FRAME_GROUP = 0
 class BlockMF4Writer(can.MF4Writer):
     """python-can's MF4 writer that appends data frames to the file a block at a time."""
 
-    def __init__(self, path: str | Path, database: str | Path = DEFAULT_DBC) -> None:
-        super().__init__(path, database=database)
+    def __init__(
+        self, path: str | Path, database: str | Path = DEFAULT_DBC, compression_level: int = 2
+    ) -> None:
+        super().__init__(path, database=database, compression_level=compression_level)
         self._pending: list[can.Message] = []
         self._started = False
 
-    def _start_at(self, stamp: float) -> None:
+    @property
+    def mdf(self) -> asammdf.MDF:
+        """The measurement being written (a caller may add channel groups of its own)."""
+        return self._mdf
+
+    @property
+    def start_s(self) -> float:
+        """When the measurement starts, on the frames' clock: times in it count from here."""
+        return self._start_time
+
+    def start_at(self, stamp: float) -> None:
         """The measurement starts at the first frame's whole second: python-can's writer starts
         it when it was opened and stores times relative to it, which loses the microseconds of a
         frame stamped far from then (a simulated run's, from 0 s), in float64."""
@@ -49,7 +61,7 @@ class BlockMF4Writer(can.MF4Writer):
 
     def on_message_received(self, msg: can.Message) -> None:
         if not self._started and msg.timestamp is not None:
-            self._start_at(msg.timestamp)
+            self.start_at(msg.timestamp)
         if msg.is_error_frame or msg.is_remote_frame:
             super().on_message_received(msg)
         else:
@@ -66,7 +78,7 @@ class BlockMF4Writer(can.MF4Writer):
         if not len(table):
             return
         if not self._started:
-            self._start_at(float(table.timestamp[0]))
+            self.start_at(float(table.timestamp[0]))
         other = table.is_error_frame | table.is_remote_frame
         for i in np.flatnonzero(other).tolist():
             super().on_message_received(table.message(i))

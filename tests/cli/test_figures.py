@@ -56,9 +56,11 @@ def test_sim_shades_and_names_the_scenarios_fault_windows(tmp_path: Path, drawn:
     assert kinds == {"lambda_fault", "maf_silent", "lambda_bad_checksum"}
     assert kinds <= annotations(figure)
     assert "fault window (scenario)" in legend_labels(figure)
-    assert wrote(capsys.readouterr().out) == [str(tmp_path / "afr.png"), str(tmp_path / "metrics.json")]
+    written = [str(tmp_path / n) for n in ("afr.png", "trace.mf4", "metrics.json")]
+    assert wrote(capsys.readouterr().out) == written
     assert json.loads((tmp_path / "metrics.json").read_text())["outputs"] == {
-        "plots": [str(tmp_path / "afr.png")]
+        "plots": [str(tmp_path / "afr.png")],
+        "trace": str(tmp_path / "trace.mf4"),
     }
 
 
@@ -117,7 +119,9 @@ def test_a_replay_draws_the_logged_live_ecu_over_the_replayed_one(
     labels = legend_labels(figure)
     assert {"α̂ (live ECU)", "pulse (live ECU)", "α̂ (ECU)", "pulse (ECU)"} <= labels
     assert {"α true", "λ true (exhaust)"} <= labels  # the virtual engine's HIL_TRUTH is in this log
-    assert wrote(capsys.readouterr().out) == [str(out / n) for n in ("replay.log", "afr.png", "metrics.json")]
+    assert wrote(capsys.readouterr().out) == [
+        str(out / n) for n in ("replay.log", "afr.png", "trace.mf4", "metrics.json")
+    ]
 
 
 def test_a_rig_log_without_truth_draws_no_truth(live_log: Capture, tmp_path: Path, drawn: list[Figure]):

@@ -83,7 +83,7 @@ def test_sim_out_must_be_new_or_empty_and_force_leaves_no_stale_file(tmp_path, c
     assert len(err.splitlines()) == 1 and (out / "knock.png").read_bytes() == b"of an earlier diesel run"
     assert main([*argv, "--force"]) == 0
     names = {p.name for p in out.iterdir()}
-    assert names == {"afr.png", "metrics.json", "notes.txt", ".ecu-runtime-outputs.json"}
+    assert names == {"afr.png", "metrics.json", "trace.mf4", "notes.txt", ".ecu-runtime-outputs.json"}
 
 
 def test_sim_refuses_an_out_directory_holding_its_calibration_as_an_output_name(tmp_path, capsys):

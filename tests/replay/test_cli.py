@@ -286,7 +286,14 @@ def test_replay_out_must_be_new_or_empty_unless_force_then_nothing_stale_is_left
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert main(["replay", str(captured.path), "--out", str(out), "--force"]) == 0
     names = {p.name for p in out.iterdir()}
-    assert names == {"replay.log", "afr.png", "metrics.json", "notes.txt", ".ecu-runtime-outputs.json"}
+    assert names == {
+        "replay.log",
+        "afr.png",
+        "trace.mf4",
+        "metrics.json",
+        "notes.txt",
+        ".ecu-runtime-outputs.json",
+    }
 
 
 def test_a_replay_that_fails_while_writing_leaves_the_earlier_outputs(

@@ -1,0 +1,144 @@
+"""A run's `trace.mf4`: the runtime's step record, the engine's truth and the CAN traffic as one
+ASAM MDF4 measurement, for a calibration engineer's tools (asammdf, CANape, INCA).
+
+Channel groups: the ECU's 25 ms step (what it decided, with units, comments, and the mode and the
+adaptation scheme as value-to-text), the engine's truth where the run has one (the virtual engine
+of `sim`), the knock results per combustion cycle of a diesel run, and the bus as ASAM bus logging
+(`CAN_DataFrame`, `dbc/engine.dbc` attached) that `MDF.extract_bus_logging` decodes. Each group is
+appended as whole columns: asammdf's append per sample would cost a replay more than the replay.
+Times count from the measurement's start, the first frame's (or step's) whole second.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from asammdf import Signal
+
+from ecu_runtime.control.adaptation import Scheme
+from ecu_runtime.replay.frame_table import FrameTable
+from ecu_runtime.replay.mdf_log import BlockMF4Writer
+from ecu_runtime.runtime.modes import Mode
+from ecu_runtime.simulation.knock_record import KnockTrace
+from ecu_runtime.simulation.recorder import Trace
+
+STEP_GROUP = "ECU 25 ms step"
+TRUTH_GROUP = "virtual engine truth"
+KNOCK_GROUP = "knock per cycle"
+COMPRESSION = 1
+"""Deflate without transposition: the smallest file asammdf writes in a fraction of a replay's time."""
+
+
+class Column(NamedTuple):
+    field: str
+    """The `Trace` (or `KnockTrace`) attribute."""
+    name: str
+    unit: str
+    comment: str
+
+
+STEP_COLUMNS = (
+    Column("alpha_hat", "alpha_hat", "", "α̂: estimated fuel gain (1 gasoline, about 1.4 E85)"),
+    Column("lambda_reference", "lambda_reference", "", "λ reference of the tracker"),
+    Column("lambda_measured", "lambda_measured", "", "λ the ECU measured (NaN: no valid λ)"),
+    Column("phi_command", "phi_command", "", "Φ command: fuel-air equivalence ratio"),
+    Column("pulse_ms", "injector_pulse", "ms", "injector pulse width"),
+    Column("ecu_speed_rpm", "ecu_speed", "rpm", "engine speed the step used (measured, else held)"),
+    Column("ecu_air_g_per_s", "ecu_air_flow", "g/s", "air the step used (MAF, else speed-density)"),
+)
+TRUTH_COLUMNS = (
+    Column("alpha_true", "alpha_true", "", "the engine's true fuel gain α"),
+    Column("lambda_true", "lambda_true", "", "the engine's true exhaust λ"),
+    Column("speed_rpm", "engine_speed", "rpm", "the engine's speed"),
+    Column("regen_true", "regen_active", "", "LNT regeneration active in the engine (1/0)"),
+)
+KNOCK_COLUMNS = (
+    Column("mfb75_estimate_deg", "mfb75_estimate", "°CA ATDC", "MFB75 located from the knock sensor"),
+    Column("mfb75_true_deg", "mfb75_true", "°CA ATDC", "MFB75 from the cylinder pressure"),
+    Column("knock_int", "knock_int", "V·°", "knock sensor integral TDC..TDC+20°"),
+    Column("blend_estimate", "blend_estimate", "", "smoothed biodiesel fraction estimate"),
+    Column("blend_class", "blend_class", "", "smoothed blend class as a fraction (0, 0.5, 1)"),
+    Column("blend_true", "blend_true", "", "the engine's biodiesel fraction"),
+    Column("valid", "knock_valid", "", "the cycle's knock result is valid (1/0)"),
+    Column("speed_rpm", "knock_speed", "rpm", "engine speed of the cycle"),
+)
+MODE_TEXTS = {int(mode): mode.name for mode in Mode}
+SCHEME_TEXTS = dict(enumerate(scheme.value for scheme in Scheme))
+
+
+def value_to_text(texts: dict[int, str]) -> dict[str, object]:
+    """asammdf's value-to-text conversion of `texts`, as the dict its Signal takes."""
+    conversion: dict[str, object] = {}
+    for i, (value, text) in enumerate(texts.items()):
+        conversion[f"val_{i}"] = value
+        conversion[f"text_{i}"] = text.encode()
+    return conversion
+
+
+def has_truth(trace: Trace) -> bool:
+    """A virtual engine's run (a replay's trace holds NaN where the engine's truth would be)."""
+    return bool(np.isfinite(trace.alpha_true).any())
+
+
+def write_trace_mdf(
+    path: Path,
+    trace: Trace,
+    scheme: str,
+    frames: FrameTable | None = None,
+    knock: KnockTrace | None = None,
+) -> None:
+    """Write `trace.mf4` at `path`: the step record, the truth if any, `knock`, and `frames` (the
+    bus, in time order) as bus logging."""
+    writer = BlockMF4Writer(path, compression_level=COMPRESSION)
+    try:
+        firsts = [a[0] for a in (trace.t, () if frames is None else frames.timestamp) if len(a)]
+        if firsts:
+            writer.start_at(float(min(firsts)))
+        if frames is not None:
+            writer.write_table(frames)
+        step_t = trace.t - writer.start_s
+        mode = Signal(
+            trace.mode.astype(np.uint8),
+            step_t,
+            name="mode",
+            comment="ECU mode (the DBC's Mode value table)",
+            conversion=value_to_text(MODE_TEXTS),
+        )
+        scheme_code = next(code for code, text in SCHEME_TEXTS.items() if text == scheme)
+        scheme_signal = Signal(
+            np.full(len(step_t), scheme_code, np.uint8),
+            step_t,
+            name="adaptation_scheme",
+            comment="α adaptation scheme (Section 3.5.3)",
+            conversion=value_to_text(SCHEME_TEXTS),
+        )
+        _append(writer, STEP_GROUP, trace, STEP_COLUMNS, step_t, extra=[mode, scheme_signal])
+        if has_truth(trace):
+            _append(writer, TRUTH_GROUP, trace, TRUTH_COLUMNS, step_t)
+        if knock is not None and len(knock.t_s):
+            _append(writer, KNOCK_GROUP, knock, KNOCK_COLUMNS, knock.t_s - writer.start_s)
+    finally:
+        writer.stop()
+
+
+def _append(
+    writer: BlockMF4Writer,
+    group: str,
+    record: Trace | KnockTrace,
+    columns: tuple[Column, ...],
+    timestamps: np.ndarray,
+    extra: list[Signal] | None = None,
+) -> None:
+    signals = [
+        Signal(
+            np.asarray(getattr(record, c.field), dtype=np.float64),
+            timestamps,
+            unit=c.unit,
+            name=c.name,
+            comment=c.comment,
+        )
+        for c in columns
+    ]
+    writer.mdf.append([*signals, *(extra or [])], acq_name=group, comment=group)
