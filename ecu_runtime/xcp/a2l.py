@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from ecu_runtime.xcp.constants import MAX_BS, MAX_CHECKSUM_BLOCK, MAX_CTO, MAX_DTO
 from ecu_runtime.xcp.daq import MAX_DAQ_LISTS, MAX_ODT_ENTRY_SIZE
-from ecu_runtime.xcp.layout import CalibrationLayout, Parameter, ScalarType
+from ecu_runtime.xcp.layout import CalibrationLayout, Curve, Parameter, ScalarType
 from ecu_runtime.xcp.measurements import Measurement, MeasurementRegistry
 from ecu_runtime.xcp.memory import INFO_BASE
 from ecu_runtime.xcp.protocol import DEFAULT_EVENTS, EVENT_TIME_UNIT_1MS, EventChannel, SlaveIdentity
@@ -92,6 +92,10 @@ def _record_layout_id(dtype: ScalarType) -> str:
     return f"RL_{dtype.a2l_name}"
 
 
+def _axis_layout_id(dtype: ScalarType) -> str:
+    return f"RL_AXIS_{dtype.a2l_name}"
+
+
 def _choices_id(name: str) -> str:
     return f"VT_{name}"
 
@@ -119,8 +123,13 @@ def generate_a2l(
     body += _mod_par(layout, registry, identity)
     body += _record_layouts(layout, registry)
     body += _conversions(layout, registry)
+    curves = {curve.values.path: curve for curve in layout.curves}
+    axes = {curve.axis.path: curve for curve in layout.curves}
     for parameter in layout.parameters:
-        body += _characteristic(parameter)
+        if parameter.path in axes:
+            body += _axis_pts(axes[parameter.path])
+        else:
+            body += _characteristic(parameter, curves.get(parameter.path))
     for measurement in registry.measurements:
         body += _measurement(measurement)
     body += _groups(layout, registry)
@@ -233,6 +242,10 @@ def _record_layouts(layout: CalibrationLayout, registry: MeasurementRegistry) ->
         lines += _block(
             "RECORD_LAYOUT", f"{_record_layout_id(types[name])} FNC_VALUES 1 {name} ROW_DIR DIRECT", [], 0
         )
+    for dtype in sorted({c.axis.dtype for c in layout.curves}, key=lambda t: t.a2l_name):
+        lines += _block(
+            "RECORD_LAYOUT", _axis_layout_id(dtype), [f"AXIS_PTS_X 1 {dtype.a2l_name} INDEX_INCR DIRECT"], 0
+        )
     return lines
 
 
@@ -262,20 +275,51 @@ def _conversion_of(name: str, unit: str, choices: Sequence[object]) -> str:
     return f"CM_{name}" if choices else _unit_id(unit)
 
 
-def _characteristic(p: Parameter) -> list[str]:
-    kind = "VALUE" if not p.shape else "VAL_BLK"
+def _characteristic(p: Parameter, curve: Curve | None) -> list[str]:
+    kind = "CURVE" if curve else "VALUE" if not p.shape else "VAL_BLK"
+    description = p.description
+    if curve:
+        description += f" Over {curve.axis.path}: value i holds from axis point i up to point i + 1."
     header = (
-        f'{p.path} "{ascii_text(p.description)}" {kind} 0x{p.address:X} {_record_layout_id(p.dtype)} 0 '
+        f'{p.path} "{ascii_text(description)}" {kind} 0x{p.address:X} {_record_layout_id(p.dtype)} 0 '
         f"{_conversion_of(p.path, p.unit, p.choices)} {_number(p.lower)} {_number(p.upper)}"
     )
     extra = []
-    if p.shape:
+    if curve:
+        axis = curve.axis
+        extra += _block(
+            "AXIS_DESCR",
+            f"COM_AXIS NO_INPUT_QUANTITY {_unit_id(axis.unit)} {curve.points} "
+            f"{_number(_axis_lower(curve))} {_number(axis.upper)}",
+            [f"AXIS_PTS_REF {axis.path}"],
+            0,
+        )
+    elif p.shape:
         extra.append("MATRIX_DIM " + " ".join(str(n) for n in p.shape))
     if p.unit and not p.choices:
         extra.append(f'PHYS_UNIT "{ascii_text(p.unit)}"')
     if p.read_only_reason:
         extra.append("READ_ONLY")
     return _block("CHARACTERISTIC", header, extra, 0)
+
+
+def _axis_lower(curve: Curve) -> float:
+    """An axis from the implied 0 has 0 among its points, whatever the schema's bound on the others."""
+    return min(curve.axis.lower, 0.0) if curve.axis_address < curve.axis.address else curve.axis.lower
+
+
+def _axis_pts(curve: Curve) -> list[str]:
+    axis = curve.axis
+    description = axis.description
+    if curve.axis_address < axis.address:
+        description += " The first point is the implied 0 and takes no other value."
+    header = (
+        f'{axis.path} "{ascii_text(description)}" 0x{curve.axis_address:X} NO_INPUT_QUANTITY '
+        f"{_axis_layout_id(axis.dtype)} 0 {_unit_id(axis.unit)} {curve.points} "
+        f"{_number(_axis_lower(curve))} {_number(axis.upper)}"
+    )
+    extra = [f'PHYS_UNIT "{ascii_text(axis.unit)}"'] if axis.unit else []
+    return _block("AXIS_PTS", header, extra, 0)
 
 
 def _measurement(m: Measurement) -> list[str]:

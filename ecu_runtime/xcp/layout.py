@@ -18,6 +18,10 @@ the A2L and the validation all come from it. Layout rules:
   calibration file for that reason. A write can change values, never the shape.
 - Bytes that belong to no parameter (alignment padding, unused strides) read as 0 and may only be
   written with 0.
+- A curve (:data:`CURVES`) is its values and its axis, each a parameter; an axis whose first point
+  the schema does not store (the Table 3-3 schedule starts at |λ error| = 0) gets one empty element
+  before it, which reads as that 0 and takes no other value, so the axis in memory has as many
+  points as the curve has values and a tool reads both as they are.
 
 Limits come from the pydantic constraints (``gt``/``ge``/``lt``/``le``; an exclusive bound is
 reported as the bound itself, the calibration model enforces the strict rule). Units come from the
@@ -55,6 +59,12 @@ READ_ONLY = {
     "plant.sample_time_s": "the executive's period is fixed when the runtime starts",
 }
 """Parameters a calibration write may not change, with the reason (reported in the A2L and the log)."""
+
+CURVES = {"adaptation.schedule_gain": "adaptation.schedule_lambda_error"}
+"""Curve values → their axis. The schedule's gain i holds from axis point i up to point i + 1."""
+
+AXES_FROM_ZERO = frozenset({"adaptation.schedule_lambda_error"})
+"""Axes whose first point, 0, is implied: the first gain of Table 3-3 applies below the first breakpoint."""
 
 _SUFFIX_UNITS = (
     ("_g_per_s_per_krpm", "g/s/krpm"),
@@ -172,6 +182,20 @@ class Parameter:
         return self.choices[raw]
 
 
+@dataclass(frozen=True, slots=True)
+class Curve:
+    """A curve in memory: ``values`` over ``axis``, whose points start at ``axis_address`` (the axis's
+    own address, or one element before it when its first point is the implied 0)."""
+
+    values: Parameter
+    axis: Parameter
+    axis_address: int
+
+    @property
+    def points(self) -> int:
+        return (self.axis.end - self.axis_address) // self.axis.dtype.size
+
+
 @dataclass(frozen=True)
 class _Leaf:
     """A parameter before it has an address."""
@@ -212,6 +236,8 @@ class CalibrationLayout:
             base = max(CAL_BASE + index * SECTION_STRIDE, _round_up(next_free, SECTION_STRIDE))
             offset = base
             for leaf in _leaves(name, name, (), field.annotation, value, field, None, updatable=True):
+                if leaf.path in AXES_FROM_ZERO:
+                    offset += SLOT_ALIGN
                 parameter = _parameter(leaf, offset)
                 parameters.append(parameter)
                 offset += _round_up(parameter.size, SLOT_ALIGN)
@@ -222,6 +248,17 @@ class CalibrationLayout:
     @property
     def end(self) -> int:
         return self.base + self.size
+
+    @property
+    def curves(self) -> list[Curve]:
+        """The curves of this layout, each with its values, its axis and where the axis starts."""
+        return [
+            Curve(
+                self.by_path[values], axis, axis.address - (SLOT_ALIGN if axis.path in AXES_FROM_ZERO else 0)
+            )
+            for values, axis_path in CURVES.items()
+            if values in self.by_path and (axis := self.by_path[axis_path]).count
+        ]
 
     def contains(self, address: int, length: int) -> bool:
         return self.base <= address and address + length <= self.end

@@ -23,15 +23,22 @@ def generated(parsed_a2l: ParsedA2l):
 
 
 def test_every_parameter_is_a_characteristic_at_its_address(generated):
+    """Every parameter but the axis of a curve, which is an AXIS_PTS (tests/xcp/test_a2l_curves.py)."""
     layout, _, _, session = generated
     found = {c.name: c for c in session.query(model.Characteristic).all()}
-    assert set(found) == set(layout.by_path)
+    axes = {a.name for a in session.query(model.AxisPts).all()}
+    assert axes == {"adaptation.schedule_lambda_error"}
+    assert set(found) == set(layout.by_path) - axes
     for p in layout.parameters:
+        if p.path in axes:
+            continue
         c = found[p.path]
         assert c.address == p.address
         assert c.deposit == f"RL_{p.dtype.a2l_name}"
         assert (c.lowerLimit, c.upperLimit) == (pytest.approx(p.lower), pytest.approx(p.upper))
-        assert c.type == ("VAL_BLK" if p.shape else "VALUE")
+        assert c.type == (
+            "CURVE" if p.path == "adaptation.schedule_gain" else "VAL_BLK" if p.shape else "VALUE"
+        )
 
 
 def test_limits_and_units_of_named_parameters(generated):
@@ -51,7 +58,7 @@ def test_matrices_and_lists_carry_their_dimensions(generated):
     q = session.query(model.Characteristic).filter_by(name="lqg.Q").one()
     assert list(q.matrix_dim.numbers) == [4, 4]
     gains = session.query(model.Characteristic).filter_by(name="adaptation.schedule_gain").one()
-    assert list(gains.matrix_dim.numbers) == [6]
+    assert gains.type == "CURVE" and gains.axis_descr[0].maxAxisPoints == 6
 
 
 def test_string_choices_are_a_verbal_table(generated):
@@ -129,6 +136,7 @@ def test_nested_parameter_names_parse(calibration, tmp_path):
     path.write_text(generate_a2l(layout, registry, identity), encoding="ascii")
     session = parse_a2l(path)
     names = {c.name for c in session.query(model.Characteristic).all()}
+    names |= {a.name for a in session.query(model.AxisPts).all()}
     assert names == set(layout.by_path)
     point = session.query(model.Characteristic).filter_by(name="knock.blend_map.points[1].knock_int").one()
     assert point.address == layout.by_path["knock.blend_map.points[1].knock_int"].address
