@@ -15,11 +15,14 @@ import numpy as np
 import pytest
 from asammdf import MDF
 
+from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.contract import DEFAULT_DBC, load_contract
 from ecu_runtime.cli.main import main
 from ecu_runtime.replay.log_reader import read_log
+from ecu_runtime.replay.offline import LiveInputs, replay_offline
 from ecu_runtime.simulation.capture import Capture
 from tests.replay.test_stamps import recorded
+from tests.simulation.test_mdf_trace import assert_trace_read_back
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +57,8 @@ def test_an_mf4_recording_replays_as_its_candump_twin(recordings: tuple[Path, Pa
     assert replayed[0] == replayed[1]
 
 
-def test_asammdf_decodes_the_recorded_bus_with_the_attached_contract(recordings: tuple[Path, Path]):
-    log, mf4 = recordings
+def assert_bus_decodes_as(mf4: Path, log: Path) -> None:
+    """asammdf decodes the bus logging in `mf4` with its attached DBC to the signals of `log`."""
     with MDF(mf4) as mdf:
         (attachment,) = mdf.attachments
         assert attachment.file_name.endswith("engine.dbc")
@@ -75,6 +78,20 @@ def test_asammdf_decodes_the_recorded_bus_with_the_attached_contract(recordings:
         np.testing.assert_allclose(channel.samples.astype(float), expected)
         checked += 1
     assert checked >= 3
+
+
+def test_asammdf_decodes_the_recorded_bus_with_the_attached_contract(recordings: tuple[Path, Path]):
+    log, mf4 = recordings
+    assert_bus_decodes_as(mf4, log)
+
+
+def test_replay_out_writes_the_replays_trace_and_the_logs_bus_to_mdf4(
+    captured: Capture, calibration: Calibration, tmp_path: Path
+):
+    assert main(["replay", str(captured.path), "--out", str(tmp_path), "--live-inputs", "latched"]) == 0
+    result = replay_offline(calibration, read_log(captured.path), load_contract(), live=LiveInputs.LATCHED)
+    assert_trace_read_back(tmp_path / "trace.mf4", result.trace, str(calibration.adaptation.scheme))
+    assert_bus_decodes_as(tmp_path / "trace.mf4", captured.path)
 
 
 def test_record_to_mf4_from_the_command_line(tmp_path: Path, capsys):
