@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from ecu_runtime.xcp.constants import MAX_BS, MAX_CHECKSUM_BLOCK, MAX_CTO, MAX_DTO
 from ecu_runtime.xcp.daq import MAX_DAQ_LISTS, MAX_ODT_ENTRY_SIZE
-from ecu_runtime.xcp.layout import CalibrationLayout, Curve, Parameter, ScalarType
+from ecu_runtime.xcp.layout import Axis, CalibrationLayout, Parameter, PointField, ScalarType
 from ecu_runtime.xcp.measurements import Measurement, MeasurementRegistry
 from ecu_runtime.xcp.memory import INFO_BASE
 from ecu_runtime.xcp.protocol import DEFAULT_EVENTS, EVENT_TIME_UNIT_1MS, EventChannel, SlaveIdentity
@@ -46,6 +46,7 @@ class CanSettings:
 
 _SPELLED = {
     "MULTIPLICATION SIGN": "x",
+    "PLUS-MINUS SIGN": "+/-",
     "SUPERSCRIPT TWO": "^2",
     "COMBINING CIRCUMFLEX ACCENT": "_hat",
     "EN DASH": "-",
@@ -123,13 +124,7 @@ def generate_a2l(
     body += _mod_par(layout, registry, identity)
     body += _record_layouts(layout, registry)
     body += _conversions(layout, registry)
-    curves = {curve.values.path: curve for curve in layout.curves}
-    axes = {curve.axis.path: curve for curve in layout.curves}
-    for parameter in layout.parameters:
-        if parameter.path in axes:
-            body += _axis_pts(axes[parameter.path])
-        else:
-            body += _characteristic(parameter, curves.get(parameter.path))
+    body += _characteristics(layout)
     for measurement in registry.measurements:
         body += _measurement(measurement)
     body += _groups(layout, registry)
@@ -242,7 +237,7 @@ def _record_layouts(layout: CalibrationLayout, registry: MeasurementRegistry) ->
         lines += _block(
             "RECORD_LAYOUT", f"{_record_layout_id(types[name])} FNC_VALUES 1 {name} ROW_DIR DIRECT", [], 0
         )
-    for dtype in sorted({c.axis.dtype for c in layout.curves}, key=lambda t: t.a2l_name):
+    for dtype in sorted({a.parameter.dtype for a in layout.axes.values()}, key=lambda t: t.a2l_name):
         lines += _block(
             "RECORD_LAYOUT", _axis_layout_id(dtype), [f"AXIS_PTS_X 1 {dtype.a2l_name} INDEX_INCR DIRECT"], 0
         )
@@ -275,26 +270,42 @@ def _conversion_of(name: str, unit: str, choices: Sequence[object]) -> str:
     return f"CM_{name}" if choices else _unit_id(unit)
 
 
-def _characteristic(p: Parameter, curve: Curve | None) -> list[str]:
-    kind = "CURVE" if curve else "VALUE" if not p.shape else "VAL_BLK"
-    description = p.description
-    if curve:
-        description += f" Over {curve.axis.path}: value i holds from axis point i up to point i + 1."
+def _characteristics(layout: CalibrationLayout) -> list[str]:
+    """Every parameter as a VALUE, VAL_BLK or CURVE, or as the AXIS_PTS it is; every field of a list
+    of reference points as one CURVE or MAP over the point index."""
+    curves = {curve.values.path: curve for curve in layout.curves}
+    axes = layout.axes
+    point_fields = {f.first.path: f for f in layout.point_fields}
+    members = {p.path for f in point_fields.values() for p in f.members}
+    lines: list[str] = []
+    for p in layout.parameters:
+        if p.path in axes:
+            lines += _axis_pts(axes[p.path])
+        elif p.path in point_fields:
+            lines += _point_field(point_fields[p.path])
+        elif p.path not in members:
+            curve = curves.get(p.path)
+            if curve is None:
+                lines += _characteristic(p.path, p, "VAL_BLK" if p.shape else "VALUE", p.description, [])
+                continue
+            note = f" Over {curve.axis.parameter.path}: value i holds from axis point i up to point i + 1."
+            lines += _characteristic(p.path, p, "CURVE", p.description + note, _com_axis(curve.axis))
+    return lines
+
+
+def object_names(layout: CalibrationLayout) -> list[str]:
+    """The A2L object of each parameter, in layout order, once each (a point field names all its points)."""
+    grouped = {p.path: f.name for f in layout.point_fields for p in f.members}
+    return list(dict.fromkeys(grouped.get(p.path, p.path) for p in layout.parameters))
+
+
+def _characteristic(name: str, p: Parameter, kind: str, description: str, axes: list[str]) -> list[str]:
     header = (
-        f'{p.path} "{ascii_text(description)}" {kind} 0x{p.address:X} {_record_layout_id(p.dtype)} 0 '
+        f'{name} "{ascii_text(description)}" {kind} 0x{p.address:X} {_record_layout_id(p.dtype)} 0 '
         f"{_conversion_of(p.path, p.unit, p.choices)} {_number(p.lower)} {_number(p.upper)}"
     )
-    extra = []
-    if curve:
-        axis = curve.axis
-        extra += _block(
-            "AXIS_DESCR",
-            f"COM_AXIS NO_INPUT_QUANTITY {_unit_id(axis.unit)} {curve.points} "
-            f"{_number(_axis_lower(curve))} {_number(axis.upper)}",
-            [f"AXIS_PTS_REF {axis.path}"],
-            0,
-        )
-    elif p.shape:
+    extra = list(axes)
+    if kind == "VAL_BLK":
         extra.append("MATRIX_DIM " + " ".join(str(n) for n in p.shape))
     if p.unit and not p.choices:
         extra.append(f'PHYS_UNIT "{ascii_text(p.unit)}"')
@@ -303,22 +314,49 @@ def _characteristic(p: Parameter, curve: Curve | None) -> list[str]:
     return _block("CHARACTERISTIC", header, extra, 0)
 
 
-def _axis_lower(curve: Curve) -> float:
+def _point_field(field: PointField) -> list[str]:
+    """A CURVE over the point index, or a MAP over the field's axis (x, stored fastest) and the point."""
+    first = field.first
+    points = len(field.members)
+    by_point = _block(
+        "AXIS_DESCR",
+        f"FIX_AXIS NO_INPUT_QUANTITY NO_COMPU_METHOD {points} 0 {points - 1}",
+        [f"FIX_AXIS_PAR_DIST 0 1 {points}"],
+        0,
+    )
+    description = f"{first.description} One entry per reference point ({field.name.rsplit('.', 1)[0]}[i])."
+    if field.axis is None:
+        return _characteristic(field.name, first, "CURVE", description, by_point)
+    return _characteristic(field.name, first, "MAP", description, _com_axis(field.axis) + by_point)
+
+
+def _com_axis(axis: Axis) -> list[str]:
+    p = axis.parameter
+    return _block(
+        "AXIS_DESCR",
+        f"COM_AXIS NO_INPUT_QUANTITY {_unit_id(p.unit)} {axis.points} {_number(_axis_lower(axis))} "
+        f"{_number(p.upper)}",
+        [f"AXIS_PTS_REF {p.path}"],
+        0,
+    )
+
+
+def _axis_lower(axis: Axis) -> float:
     """An axis from the implied 0 has 0 among its points, whatever the schema's bound on the others."""
-    return min(curve.axis.lower, 0.0) if curve.axis_address < curve.axis.address else curve.axis.lower
+    return min(axis.parameter.lower, 0.0) if axis.from_zero else axis.parameter.lower
 
 
-def _axis_pts(curve: Curve) -> list[str]:
-    axis = curve.axis
-    description = axis.description
-    if curve.axis_address < axis.address:
+def _axis_pts(axis: Axis) -> list[str]:
+    p = axis.parameter
+    description = p.description
+    if axis.from_zero:
         description += " The first point is the implied 0 and takes no other value."
     header = (
-        f'{axis.path} "{ascii_text(description)}" 0x{curve.axis_address:X} NO_INPUT_QUANTITY '
-        f"{_axis_layout_id(axis.dtype)} 0 {_unit_id(axis.unit)} {curve.points} "
-        f"{_number(_axis_lower(curve))} {_number(axis.upper)}"
+        f'{p.path} "{ascii_text(description)}" 0x{axis.address:X} NO_INPUT_QUANTITY '
+        f"{_axis_layout_id(p.dtype)} 0 {_unit_id(p.unit)} {axis.points} "
+        f"{_number(_axis_lower(axis))} {_number(p.upper)}"
     )
-    extra = [f'PHYS_UNIT "{ascii_text(axis.unit)}"'] if axis.unit else []
+    extra = [f'PHYS_UNIT "{ascii_text(p.unit)}"'] if p.unit else []
     return _block("AXIS_PTS", header, extra, 0)
 
 
@@ -338,8 +376,8 @@ def _measurement(m: Measurement) -> list[str]:
 def _groups(layout: CalibrationLayout, registry: MeasurementRegistry) -> list[str]:
     lines: list[str] = []
     sections: dict[str, list[str]] = {}
-    for p in layout.parameters:
-        sections.setdefault(p.path.split(".")[0], []).append(p.path)
+    for name in object_names(layout):
+        sections.setdefault(name.split(".")[0], []).append(name)
     for section, paths in sections.items():
         lines += _block("GROUP", f'{section} "Calibration section [{section}]"',
                         _block("REF_CHARACTERISTIC", "", paths, 0), 0)  # fmt: skip

@@ -16,6 +16,9 @@ the A2L and the validation all come from it. Layout rules:
 - The shape of the image (list lengths, whether a number-or-table field is a table, which optional
   sections exist) is that of the calibration it is built from; the A2L is generated from a
   calibration file for that reason. A write can change values, never the shape.
+- A list of reference points is laid out field by field: each field of every point follows the
+  same field of the point before, so it is one array (a curve over the point index, or a map over
+  the point index and the field's own axis, :data:`POINT_AXES`).
 - Bytes that belong to no parameter (alignment padding, unused strides) read as 0 and may only be
   written with 0.
 - A curve (:data:`CURVES`) is its values and its axis, each a parameter; an axis whose first point
@@ -38,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import struct
 import types
 import typing
@@ -65,6 +69,14 @@ CURVES = {"adaptation.schedule_gain": "adaptation.schedule_lambda_error"}
 
 AXES_FROM_ZERO = frozenset({"adaptation.schedule_lambda_error"})
 """Axes whose first point, 0, is implied: the first gain of Table 3-3 applies below the first breakpoint."""
+
+POINT_AXES = {
+    "knock.blend_map.points": "knock.blend_map.classes",
+    "knock.cumulative.points": "knock.cumulative.fractions",
+}
+"""Lists of reference points → the axis of their per-entry fields (knock_int per class, ...)."""
+
+_POINT_PATH = re.compile(r"(?P<points>.+\.points)\[\d+\]\.(?P<field>\w+)")
 
 _SUFFIX_UNITS = (
     ("_g_per_s_per_krpm", "g/s/krpm"),
@@ -183,17 +195,44 @@ class Parameter:
 
 
 @dataclass(frozen=True, slots=True)
-class Curve:
-    """A curve in memory: ``values`` over ``axis``, whose points start at ``axis_address`` (the axis's
-    own address, or one element before it when its first point is the implied 0)."""
+class Axis:
+    """An axis in memory: ``parameter``'s points, starting at ``address`` (the parameter's own, or one
+    element before it when its first point is the implied 0)."""
 
-    values: Parameter
-    axis: Parameter
-    axis_address: int
+    parameter: Parameter
+    address: int
 
     @property
     def points(self) -> int:
-        return (self.axis.end - self.axis_address) // self.axis.dtype.size
+        return (self.parameter.end - self.address) // self.parameter.dtype.size
+
+    @property
+    def from_zero(self) -> bool:
+        return self.address < self.parameter.address
+
+
+@dataclass(frozen=True, slots=True)
+class Curve:
+    """A curve in memory: ``values`` over ``axis``."""
+
+    values: Parameter
+    axis: Axis
+
+
+@dataclass(frozen=True, slots=True)
+class PointField:
+    """One field of every point of a list of reference points, contiguous in memory: a curve over the
+    point index, or, for a field with one entry per class or fraction, a map over that ``axis``
+    (x, the entries of a point) and the point index (y)."""
+
+    name: str
+    """The field's path without the point index: ``knock.blend_map.points.knock_int``."""
+    members: tuple[Parameter, ...]
+    axis: Axis | None
+
+    @property
+    def first(self) -> Parameter:
+        return self.members[0]
 
 
 @dataclass(frozen=True)
@@ -251,14 +290,37 @@ class CalibrationLayout:
 
     @property
     def curves(self) -> list[Curve]:
-        """The curves of this layout, each with its values, its axis and where the axis starts."""
+        """The curves of this layout, each with its values and its axis."""
         return [
-            Curve(
-                self.by_path[values], axis, axis.address - (SLOT_ALIGN if axis.path in AXES_FROM_ZERO else 0)
-            )
+            Curve(self.by_path[values], self._axis(axis_path))
             for values, axis_path in CURVES.items()
-            if values in self.by_path and (axis := self.by_path[axis_path]).count
+            if values in self.by_path
         ]
+
+    @property
+    def point_fields(self) -> list[PointField]:
+        """Every field of every list of reference points, in layout order."""
+        groups: dict[str, list[Parameter]] = {}
+        for p in self.parameters:
+            match = _POINT_PATH.fullmatch(p.path)
+            if match:
+                groups.setdefault(f"{match['points']}.{match['field']}", []).append(p)
+        fields = []
+        for name, members in groups.items():
+            axis_path = POINT_AXES.get(name.rsplit(".", 1)[0])
+            has_axis = members[0].shape and axis_path in self.by_path
+            fields.append(PointField(name, tuple(members), self._axis(axis_path) if has_axis else None))
+        return fields
+
+    @property
+    def axes(self) -> dict[str, Axis]:
+        """Every parameter that is the axis of a curve or a map, by path."""
+        axes = [c.axis for c in self.curves] + [f.axis for f in self.point_fields if f.axis]
+        return {axis.parameter.path: axis for axis in axes}
+
+    def _axis(self, path: str) -> Axis:
+        axis = self.by_path[path]
+        return Axis(axis, axis.address - (SLOT_ALIGN if path in AXES_FROM_ZERO else 0))
 
     def contains(self, address: int, length: int) -> bool:
         return self.base <= address and address + length <= self.end
@@ -388,11 +450,17 @@ def _leaves(
             )
         return
     if isinstance(value, tuple) and value and isinstance(value[0], BaseModel):
-        # A list of models (reference points): with_updates takes the list as a whole.
-        for index, element in enumerate(value):
-            yield from _leaves(
-                f"{path}[{index}]", update_path, (*location, index), None, element, None, None, False
+        # A list of models (reference points): with_updates takes the list as a whole. Laid out
+        # field by field (every point's speed, then every point's timing, ...), so each field of all
+        # points is one array in memory: a curve or a map over the point index (``point_fields``).
+        per_point = [
+            list(
+                _leaves(f"{path}[{index}]", update_path, (*location, index), None, element, None, None, False)
             )
+            for index, element in enumerate(value)
+        ]
+        for same_field in zip(*per_point, strict=True):
+            yield from same_field
         return
     yield _Leaf(
         path, update_path, location, _branch(annotation, value), metadata, description, inherited_unit, value

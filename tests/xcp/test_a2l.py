@@ -7,7 +7,7 @@ import pytest
 from pya2l import model
 
 from ecu_runtime.calibration import with_updates
-from ecu_runtime.xcp.a2l import ascii_text, generate_a2l
+from ecu_runtime.xcp.a2l import ascii_text, generate_a2l, object_names
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.memory import INFO_BASE
 from ecu_runtime.xcp.protocol import slave_identity
@@ -137,7 +137,8 @@ def test_nested_parameter_names_parse(calibration, tmp_path):
     session = parse_a2l(path)
     names = {c.name for c in session.query(model.Characteristic).all()}
     names |= {a.name for a in session.query(model.AxisPts).all()}
-    assert names == set(layout.by_path)
-    point = session.query(model.Characteristic).filter_by(name="knock.blend_map.points[1].knock_int").one()
-    assert point.address == layout.by_path["knock.blend_map.points[1].knock_int"].address
-    assert list(point.matrix_dim.numbers) == [3]
+    assert names == set(object_names(layout))
+    knock_int = session.query(model.Characteristic).filter_by(name="knock.blend_map.points.knock_int").one()
+    assert knock_int.type == "MAP"
+    assert knock_int.address == layout.by_path["knock.blend_map.points[0].knock_int"].address
+    assert layout.by_path["knock.blend_map.points[1].knock_int"].address == knock_int.address + 3 * 8

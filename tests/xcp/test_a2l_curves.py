@@ -1,16 +1,30 @@
-"""The Table 3-3 schedule as a CURVE over an AXIS_PTS of |λ error|, read by pya2ldb and tuned by pyxcp
-at the A2L's addresses on a running slave: the axis has as many points as the curve has values (its
-first, the implied 0, is memory that reads 0 and takes no other value)."""
+"""Curves and maps, read by pya2ldb and tuned by pyxcp at the A2L's addresses on a running slave: the
+Table 3-3 schedule as a CURVE over an AXIS_PTS of |λ error| (its first point, the implied 0, is memory
+that reads 0 and takes no other value), the knock maps' fields as CURVEs and MAPs over the reference
+point and the blend classes or cumulative fractions; every axis as long as its data."""
 
 from __future__ import annotations
 
+import itertools
+import math
+import re
 import struct
+from pathlib import Path
 
 import pytest
 from pya2l import model
 from pyxcp.types import XcpResponseError
 
-from .helpers import master, served, unique_channel
+from ecu_runtime.calibration import load_calibration
+from ecu_runtime.xcp.a2l import generate_a2l
+from ecu_runtime.xcp.layout import CalibrationLayout
+from ecu_runtime.xcp.protocol import slave_identity
+
+from .conftest import parse_a2l
+from .helpers import DB, make_stack, master, measurement_registry, served, unique_channel
+
+DIESEL = Path(__file__).resolve().parents[2] / "calibrations" / "diesel_biodiesel.toml"
+KNOCK_INT = "knock.blend_map.points.knock_int"
 
 GAIN = "adaptation.schedule_gain"
 AXIS = "adaptation.schedule_lambda_error"
@@ -67,3 +81,56 @@ def test_pyxcp_tunes_one_point_of_the_schedule_at_the_a2l_addresses(stack, curve
                 x.push(address, 0, struct.pack("<d", value))
         assert _read(x, axis.address, 6) == (0.0, 0.01, 0.025, 0.03, 0.04, 0.05)
         assert stack.mailbox.take_pending() is None
+
+
+@pytest.fixture(scope="module")
+def diesel(tmp_path_factory):
+    cal = load_calibration(DIESEL)
+    layout = CalibrationLayout.from_calibration(cal)
+    registry = measurement_registry(layout, DB)
+    path = tmp_path_factory.mktemp("a2l") / "diesel.a2l"
+    path.write_text(generate_a2l(layout, registry, slave_identity(layout, registry)), encoding="ascii")
+    return cal, layout, parse_a2l(path)
+
+
+def test_every_axis_of_the_diesel_a2l_is_as_long_as_its_data(diesel):
+    _, layout, session = diesel
+    axes = {a.name: a for a in session.query(model.AxisPts).all()}
+    shaped = [c for c in session.query(model.Characteristic).all() if c.type in ("CURVE", "MAP")]
+    assert {c.type for c in shaped} == {"CURVE", "MAP"}
+    for c in shaped:
+        lengths = []
+        for descr in c.axis_descr:
+            if descr.attribute == "COM_AXIS":
+                assert axes[descr.axis_pts_ref.axisPoints].maxAxisPoints == descr.maxAxisPoints, c.name
+            lengths.append(descr.maxAxisPoints)
+        assert len(lengths) == (1 if c.type == "CURVE" else 2), c.name
+        data = [p for p in layout.parameters if re.sub(r"\[\d+\]", "", p.path) == c.name]
+        assert data[0].address == c.address, c.name
+        assert all(b.address == a.end for a, b in itertools.pairwise(data)), c.name
+        assert sum(p.count for p in data) == math.prod(lengths), c.name
+
+
+def test_pyxcp_tunes_one_element_of_the_blend_map_at_the_a2l_address(diesel, tmp_path):
+    cal, _, session = diesel
+    knock_int = session.query(model.Characteristic).filter_by(name=KNOCK_INT).one()
+    classes = len(cal.knock.blend_map.classes)
+    point, blend = 2, 1  # y: the reference point, x: the class (stored fastest)
+    address = knock_int.address + 8 * (point * classes + blend)
+    shipped = cal.knock.blend_map.points[point].knock_int
+    stack = make_stack(cal, tmp_path)
+    channel = unique_channel()
+    try:
+        with served(stack.slave, channel), master(channel) as x:
+            x.connect()
+            x.getCommModeInfo()
+            x.cond_unlock()
+            assert _read(x, address, 1) == (shipped[blend],)
+            x.push(address, 0, struct.pack("<d", 14.25))
+            tuned = stack.mailbox.take_pending().calibration.knock.blend_map.points[point].knock_int
+            assert tuned == (shipped[0], 14.25, shipped[2])
+            with pytest.raises(XcpResponseError):  # validated as any write: KnockInt is >= 0
+                x.push(address, 0, struct.pack("<d", -1.0))
+            assert _read(x, address, 1) == (14.25,)
+    finally:
+        stack.service.close()

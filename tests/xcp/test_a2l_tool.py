@@ -12,7 +12,7 @@ import pytest
 from pya2l import model
 
 from ecu_runtime.calibration import CalibrationError, load_calibration, with_updates
-from ecu_runtime.xcp.a2l import generate_a2l
+from ecu_runtime.xcp.a2l import generate_a2l, object_names
 from ecu_runtime.xcp.layout import FLOAT64, CalibrationLayout, Parameter
 from ecu_runtime.xcp.protocol import slave_identity
 
@@ -40,7 +40,7 @@ def _objects(session):
 def test_every_limit_is_finite_and_holds_the_shipped_value(shipped):
     cal, layout, session = shipped
     objects = _objects(session)
-    assert {o.name for o in objects} >= set(layout.by_path)
+    assert sorted(o.name for o in objects) == sorted(object_names(layout))
     for o in objects:
         assert math.isfinite(o.lowerLimit) and math.isfinite(o.upperLimit), o.name
         assert abs(o.lowerLimit) <= 1e7 and abs(o.upperLimit) <= 1e7, (o.name, o.lowerLimit, o.upperLimit)
