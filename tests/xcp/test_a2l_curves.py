@@ -9,19 +9,15 @@ import itertools
 import math
 import re
 import struct
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 from pya2l import model
 from pyxcp.types import XcpResponseError
 
-from ecu_runtime.calibration import load_calibration
-from ecu_runtime.xcp.a2l import generate_a2l
-from ecu_runtime.xcp.layout import CalibrationLayout
-from ecu_runtime.xcp.protocol import slave_identity
-
-from .conftest import parse_a2l
-from .helpers import DB, make_stack, master, measurement_registry, served, unique_channel
+from .helpers import make_stack, master, served, unique_channel
+from .test_a2l_tool import a2l_of
 
 DIESEL = Path(__file__).resolve().parents[2] / "calibrations" / "diesel_biodiesel.toml"
 KNOCK_INT = "knock.blend_map.points.knock_int"
@@ -51,6 +47,17 @@ def test_every_curve_has_an_axis_as_long_as_its_values(parsed_a2l, curve):
     assert deposits["RL_AXIS_FLOAT64_IEEE"].axis_pts_x.datatype == "FLOAT64_IEEE"
 
 
+@contextmanager
+def unlocked_master(slave):
+    """pyxcp connected to ``slave`` over an in-process virtual bus, calibration unlocked."""
+    channel = unique_channel()
+    with served(slave, channel), master(channel) as x:
+        x.connect()
+        x.getCommModeInfo()
+        x.cond_unlock()
+        yield x
+
+
 def _read(x, address: int, count: int) -> tuple[float, ...]:
     x.setMta(address)
     return struct.unpack(f"<{count}d", x.upload(8 * count))
@@ -59,11 +66,7 @@ def _read(x, address: int, count: int) -> tuple[float, ...]:
 def test_pyxcp_tunes_one_point_of_the_schedule_at_the_a2l_addresses(stack, curve):
     values, axes = curve
     axis = axes[AXIS]
-    channel = unique_channel()
-    with served(stack.slave, channel), master(channel) as x:
-        x.connect()
-        x.getCommModeInfo()
-        x.cond_unlock()
+    with unlocked_master(stack.slave) as x:
         assert _read(x, axis.address, 6) == (0.0, 0.01, 0.02, 0.03, 0.04, 0.05)
         assert _read(x, values.address, 6) == (1e-4, 2.5e-4, 5e-4, 6.2e-3, 0.0125, 0.0125)
 
@@ -85,12 +88,7 @@ def test_pyxcp_tunes_one_point_of_the_schedule_at_the_a2l_addresses(stack, curve
 
 @pytest.fixture(scope="module")
 def diesel(tmp_path_factory):
-    cal = load_calibration(DIESEL)
-    layout = CalibrationLayout.from_calibration(cal)
-    registry = measurement_registry(layout, DB)
-    path = tmp_path_factory.mktemp("a2l") / "diesel.a2l"
-    path.write_text(generate_a2l(layout, registry, slave_identity(layout, registry)), encoding="ascii")
-    return cal, layout, parse_a2l(path)
+    return a2l_of(DIESEL, tmp_path_factory.mktemp("a2l"))
 
 
 def test_every_axis_of_the_diesel_a2l_is_as_long_as_its_data(diesel):
@@ -119,12 +117,8 @@ def test_pyxcp_tunes_one_element_of_the_blend_map_at_the_a2l_address(diesel, tmp
     address = knock_int.address + 8 * (point * classes + blend)
     shipped = cal.knock.blend_map.points[point].knock_int
     stack = make_stack(cal, tmp_path)
-    channel = unique_channel()
     try:
-        with served(stack.slave, channel), master(channel) as x:
-            x.connect()
-            x.getCommModeInfo()
-            x.cond_unlock()
+        with unlocked_master(stack.slave) as x:
             assert _read(x, address, 1) == (shipped[blend],)
             x.push(address, 0, struct.pack("<d", 14.25))
             tuned = stack.mailbox.take_pending().calibration.knock.blend_map.points[point].knock_int

@@ -23,14 +23,19 @@ CALIBRATIONS = sorted((Path(__file__).resolve().parents[2] / "calibrations").glo
 FORMAT = re.compile(r"%\d+\.\d+")
 
 
-@pytest.fixture(scope="module", params=CALIBRATIONS, ids=lambda path: path.stem)
-def shipped(request, tmp_path_factory):
-    cal = load_calibration(request.param)
+def a2l_of(source: Path, directory: Path):
+    """The calibration in ``source``, its layout and its A2L as pya2ldb reads it."""
+    cal = load_calibration(source)
     layout = CalibrationLayout.from_calibration(cal)
     registry = measurement_registry(layout, DB)
-    path = tmp_path_factory.mktemp("a2l") / "ecu.a2l"
+    path = directory / "ecu.a2l"
     path.write_text(generate_a2l(layout, registry, slave_identity(layout, registry)), encoding="ascii")
     return cal, layout, parse_a2l(path)
+
+
+@pytest.fixture(scope="module", params=CALIBRATIONS, ids=lambda path: path.stem)
+def shipped(request, tmp_path_factory):
+    return a2l_of(request.param, tmp_path_factory.mktemp("a2l"))
 
 
 def _objects(session):
