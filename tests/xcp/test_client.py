@@ -94,6 +94,11 @@ def test_a2l_command_never_overwrites_a_file_unless_forced(tmp_path, capsys):
     assert output.read_text().startswith("ASAP2_VERSION") and not (tmp_path / "ecu.partial.a2l").exists()
 
 
+def error_lines(capsys) -> list[str]:
+    """What the command printed on stderr (not a log record another test's handler may add there)."""
+    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("ecu-runtime cal:")]
+
+
 @pytest.fixture
 def key_file(tmp_path):
     path = tmp_path / "xcp.key"
@@ -150,7 +155,7 @@ def test_cal_set_refuses_on_the_host_with_the_models_line_and_writes_nothing(ecu
     stack, bus = ecu
     argv = ["cal", "set", "references.open_loop_lambda=9", "adaptation.alpha_initial=1.4"]
     assert cli([*argv, "--key-file", str(key_file), *bus]) == 2
-    assert capsys.readouterr().err.splitlines() == [
+    assert error_lines(capsys) == [
         "ecu-runtime cal: error: adaptation.alpha_initial = 1.4: "
         "must be within [alpha_min, alpha_max] = [0.6, 1.1]",
         "ecu-runtime cal: error: references.open_loop_lambda = 9: must be < 3",
@@ -187,15 +192,15 @@ def test_cal_set_prints_the_ecus_own_reason_for_a_refusal_the_model_cannot_fores
     negative = "[[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, -1.0, 0], [0, 0, 0, -1.0]]"  # the model allows it
     options = ["--timeout", "10", "--key-file", str(key_file), *bus]
     assert cli(["cal", "set", f"lqg.Q={negative}", *options]) == 2
-    assert capsys.readouterr().err == (
+    assert error_lines(capsys) == [
         "ecu-runtime cal: error: lqg.Q: ERR_OUT_OF_RANGE: gain design refused: "
-        "LQ-integral loop is not stable: spectral radius 1.1050 ≥ 1\n"
-    )
+        "LQ-integral loop is not stable: spectral radius 1.1050 ≥ 1"
+    ]
     assert cli(["cal", "set", "plant.sample_time_s=0.02", *options]) == 2
-    assert capsys.readouterr().err == (
+    assert error_lines(capsys) == [
         "ecu-runtime cal: error: plant.sample_time_s: ERR_WRITE_PROTECTED: plant.sample_time_s is read-only: "
-        "the executive's period is fixed when the runtime starts\n"
-    )
+        "the executive's period is fixed when the runtime starts"
+    ]
     assert stack.service.working.lqg.Q == stack.service.reference.lqg.Q
     assert stack.service.working.plant.sample_time_s == 0.025
     assert [entry["outcome"] for entry in stack.audit.entries()] == ["refused"]
