@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ecu_runtime.calibration import load_calibration
     from ecu_runtime.can.contract import load_contract
-    from ecu_runtime.xcp.a2l import CanSettings, generate_a2l
+    from ecu_runtime.xcp.a2l import CanSettings, generate_a2l, object_names
     from ecu_runtime.xcp.layout import CalibrationLayout
     from ecu_runtime.xcp.measurements import measurement_registry
     from ecu_runtime.xcp.protocol import slave_identity
@@ -55,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
     )
     target.partial.write_text(text, encoding="ascii")
     target.commit()
-    print(f"{output}: {len(layout.parameters)} characteristics, {len(registry.measurements)} measurements")
+    axes = len(layout.axes)
+    characteristics = len(object_names(layout)) - axes
+    measurements = len(registry.measurements)
+    print(f"{output}: {characteristics} characteristics, {axes} AXIS_PTS, {measurements} measurements")
     print(f"ASAM MC2 name (GET_ID 1, EPK): {identity.mc2_name}")
     if output.stem != identity.mc2_name:
         print(f"note: masters that look the A2L up by GET_ID expect it as {identity.mc2_name}.a2l")
