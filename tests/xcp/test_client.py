@@ -75,9 +75,12 @@ def test_a2l_command_writes_a_file_the_parser_reads(tmp_path, capsys, layout):
     output = tmp_path / "ecu.a2l"
     assert cli(["a2l", "-o", str(output), "--can-id-master", "0x600", "--can-id-slave", "0x601"]) == 0
     printed = capsys.readouterr().out
-    assert f"{len(layout.parameters)} characteristics" in printed
     assert "expect it as ecu_runtime_" in printed
     session = parse_a2l(output)
+    characteristics = session.query(model.Characteristic).count()
+    axes = session.query(model.AxisPts).count()
+    assert f"{characteristics} characteristics, {axes} AXIS_PTS" in printed  # as the parser counts them
+    assert characteristics + axes == len(layout.parameters)
     module = session.query(model.Module).one()
     (parsed,) = session.parse_ifdata(module.if_data)
     assert parsed["XCP"][1]["XCP_ON_CAN"][1]["CAN_ID_MASTER"] == 0x600
