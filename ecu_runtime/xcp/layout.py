@@ -307,9 +307,9 @@ class CalibrationLayout:
                 groups.setdefault(f"{match['points']}.{match['field']}", []).append(p)
         fields = []
         for name, members in groups.items():
-            axis_path = POINT_AXES.get(name.rsplit(".", 1)[0])
-            has_axis = members[0].shape and axis_path in self.by_path
-            fields.append(PointField(name, tuple(members), self._axis(axis_path) if has_axis else None))
+            axis_path = POINT_AXES.get(name.rsplit(".", 1)[0], "")
+            axis = self._axis(axis_path) if members[0].shape and axis_path in self.by_path else None
+            fields.append(PointField(name, tuple(members), axis))
         return fields
 
     @property
