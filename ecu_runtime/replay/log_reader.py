@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import importlib.util
 import io
 import logging
 import struct
@@ -245,8 +246,17 @@ def _open_reader(raw: LogBytes, reader_type: type[MessageReader], file: io.IOBas
         raise LogFileError(
             raw.path, f"reading {raw.format_name} needs a package not installed: {exc}"
         ) from None
-    except (*PARSE_ERRORS, OSError) as exc:
+    except (*PARSE_ERRORS, *_mdf_errors(raw), OSError) as exc:
         raise LogFileError(raw.path, f"not a {raw.format_name} log: {type(exc).__name__}: {exc}") from None
+
+
+def _mdf_errors(raw: LogBytes) -> tuple[type[Exception], ...]:
+    """asammdf's own exception, which it raises for a file that is no MDF (where it is installed)."""
+    if raw.suffix != ".mf4" or importlib.util.find_spec("asammdf") is None:
+        return ()
+    from asammdf.blocks.utils import MdfException  # noqa: PLC0415 - asammdf: 0.5 s to import
+
+    return (MdfException,)
 
 
 @contextlib.contextmanager
