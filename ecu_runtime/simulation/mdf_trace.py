@@ -43,10 +43,17 @@ STEP_COLUMNS = (
     Column("alpha_hat", "alpha_hat", "", "α̂: estimated fuel gain (1 gasoline, about 1.4 E85)"),
     Column("lambda_reference", "lambda_reference", "", "λ reference of the tracker"),
     Column("lambda_measured", "lambda_measured", "", "λ the ECU measured (NaN: no valid λ)"),
+    Column("lambda_estimate", "lambda_estimate", "", "Kalman estimate of the sensor's λ"),
+    Column("ethanol_percent", "ethanol", "%", "ethanol content of the fuel from α̂"),
     Column("phi_command", "phi_command", "", "Φ command: fuel-air equivalence ratio"),
     Column("pulse_ms", "injector_pulse", "ms", "injector pulse width"),
+    Column("fuel_mg", "fuel_mass", "mg", "commanded fuel mass per injection"),
     Column("ecu_speed_rpm", "ecu_speed", "rpm", "engine speed the step used (measured, else held)"),
     Column("ecu_air_g_per_s", "ecu_air_flow", "g/s", "air the step used (MAF, else speed-density)"),
+    Column("speed_valid", "speed_valid", "", "the step's engine speed input was valid (1/0)"),
+    Column("maf_valid", "maf_valid", "", "the step's MAF input was valid (1/0)"),
+    Column("lambda_valid", "lambda_valid", "", "the step's λ input was valid (1/0)"),
+    Column("adaptation_active", "adaptation_active", "", "α̂ adapted in the step (1/0)"),
 )
 TRUTH_COLUMNS = (
     Column("alpha_true", "alpha_true", "", "the engine's true fuel gain α"),

@@ -29,6 +29,13 @@ FIELDS = (
     "regen_true",
     "ecu_speed_rpm",
     "ecu_air_g_per_s",
+    "lambda_estimate",
+    "ethanol_percent",
+    "fuel_mg",
+    "speed_valid",
+    "maf_valid",
+    "lambda_valid",
+    "adaptation_active",
 )
 
 
@@ -63,6 +70,13 @@ class Trace:
     regen_true: np.ndarray
     ecu_speed_rpm: np.ndarray  # the speed the ECU's step used (measured, else held)
     ecu_air_g_per_s: np.ndarray  # the air it used (MAF, else its speed-density estimate)
+    lambda_estimate: np.ndarray  # the Kalman estimate of the sensor's λ
+    ethanol_percent: np.ndarray  # the fuel's ethanol content from α̂
+    fuel_mg: np.ndarray  # the commanded fuel mass per injection
+    speed_valid: np.ndarray  # 1 where the step's input was valid, else 0
+    maf_valid: np.ndarray
+    lambda_valid: np.ndarray
+    adaptation_active: np.ndarray  # 1 where α̂ adapted in the step
 
 
 _ROW = struct.Struct(f"<{len(FIELDS)}d")
@@ -71,8 +85,8 @@ _ROW = struct.Struct(f"<{len(FIELDS)}d")
 
 class Recorder:
     """A step task (after the AFR task) that packs one row of doubles per step into a buffer sized
-    for the run at the start; `trace` reads the buffer as an array. A Python tuple of thirteen
-    float objects a step (about 0.5 KB) would take a 10-minute replay 10 MB, and the arrays twice
+    for the run at the start; `trace` reads the buffer as an array. A Python tuple of twenty
+    float objects a step (about 0.8 KB) would take a 10-minute replay 10 MB, and the arrays twice
     the time to build from them (a numpy row assignment would cost ≈ 1.5 µs a step)."""
 
     period_steps = 1
@@ -115,6 +129,13 @@ class Recorder:
             float(truth.regen_active),
             s.speed_rpm,
             s.air_g_per_s,
+            s.lambda_estimate,
+            s.ethanol_percent,
+            s.fuel_mg,
+            float(s.speed_valid),
+            float(s.maf_valid),
+            float(s.lambda_valid),
+            float(s.adaptation_active),
         )
         self._count += 1
 

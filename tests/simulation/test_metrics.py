@@ -28,6 +28,13 @@ def trace(n: int, **columns: np.ndarray) -> Trace:
         "regen_true": np.zeros(n),
         "ecu_speed_rpm": np.full(n, 1500.0),
         "ecu_air_g_per_s": np.full(n, 5.0),
+        "lambda_estimate": np.full(n, 1.3),
+        "ethanol_percent": np.zeros(n),
+        "fuel_mg": np.full(n, 10.0),
+        "speed_valid": np.ones(n),
+        "maf_valid": np.ones(n),
+        "lambda_valid": np.ones(n),
+        "adaptation_active": np.zeros(n),
     }
     base.update(columns)
     return Trace(period_s=T, **base)
