@@ -64,6 +64,8 @@ def main() -> None:
         print(f"{name:<26} median {median:6.2f} s   max {worst:6.2f} s   (n={len(samples)})")
     ratio = float(np.median(with_mdf) / np.median(without))
     print(f"trace.mf4 ({size_mb:.1f} MB) adds {100 * (ratio - 1):.1f} % to the replay (target <= 20 %)")
+    share = float(np.median(mdf_only) / np.median(without))  # steadier on a shared machine
+    print(f"writing trace.mf4 alone takes {100 * share:.1f} % of the replay's median without it")
 
 
 if __name__ == "__main__":

@@ -27,8 +27,9 @@ from ecu_runtime.simulation.recorder import Trace
 STEP_GROUP = "ECU 25 ms step"
 TRUTH_GROUP = "virtual engine truth"
 KNOCK_GROUP = "knock per cycle"
-COMPRESSION = 1
-"""Deflate without transposition: the smallest file asammdf writes in a fraction of a replay's time."""
+COMPRESSION = 0
+"""Uncompressed, as CANape writes by default: deflate (asammdf's level 1) makes a 10-minute replay's
+file 6x smaller (3.8 MB) but takes 0.1 s more, which alone is 10 % of that replay's time."""
 
 
 class Column(NamedTuple):
