@@ -274,6 +274,7 @@ def _characteristics(layout: CalibrationLayout) -> list[str]:
     """Every parameter as a VALUE, VAL_BLK or CURVE, or as the AXIS_PTS it is; every field of a list
     of reference points as one CURVE or MAP over the point index."""
     curves = {curve.values.path: curve for curve in layout.curves}
+    maps = {m.values.path: m for m in layout.maps}
     axes = layout.axes
     point_fields = {f.first.path: f for f in layout.point_fields}
     members = {p.path for f in point_fields.values() for p in f.members}
@@ -283,6 +284,9 @@ def _characteristics(layout: CalibrationLayout) -> list[str]:
             lines += _axis_pts(axes[p.path])
         elif p.path in point_fields:
             lines += _point_field(point_fields[p.path])
+        elif p.path in maps:
+            axes_descr = _com_axis(maps[p.path].x) + _com_axis(maps[p.path].y)
+            lines += _characteristic(p.path, p, "MAP", p.description, axes_descr)
         elif p.path not in members:
             curve = curves.get(p.path)
             if curve is None:

@@ -220,6 +220,16 @@ class Curve:
 
 
 @dataclass(frozen=True, slots=True)
+class Map:
+    """A speed × load table in memory: ``values`` (row-major, a row per speed) over ``x`` (load,
+    stored fastest) and ``y`` (speed)."""
+
+    values: Parameter
+    x: Axis
+    y: Axis
+
+
+@dataclass(frozen=True, slots=True)
 class PointField:
     """One field of every point of a list of reference points, contiguous in memory: a curve over the
     point index, or, for a field with one entry per class or fraction, a map over that ``axis``
@@ -298,6 +308,16 @@ class CalibrationLayout:
         ]
 
     @property
+    def maps(self) -> list[Map]:
+        """The speed × load tables of this layout (a number-or-table field that holds a table)."""
+        tables = [p.path.removesuffix(".values") for p in self.parameters if p.path.endswith(".values")]
+        return [
+            Map(self.by_path[f"{t}.values"], self._axis(f"{t}.load_imep_bar"), self._axis(f"{t}.speed_rpm"))
+            for t in tables
+            if f"{t}.speed_rpm" in self.by_path and f"{t}.load_imep_bar" in self.by_path
+        ]
+
+    @property
     def point_fields(self) -> list[PointField]:
         """Every field of every list of reference points, in layout order."""
         groups: dict[str, list[Parameter]] = {}
@@ -316,6 +336,7 @@ class CalibrationLayout:
     def axes(self) -> dict[str, Axis]:
         """Every parameter that is the axis of a curve or a map, by path."""
         axes = [c.axis for c in self.curves] + [f.axis for f in self.point_fields if f.axis]
+        axes += [axis for m in self.maps for axis in (m.x, m.y)]
         return {axis.parameter.path: axis for axis in axes}
 
     def _axis(self, path: str) -> Axis:

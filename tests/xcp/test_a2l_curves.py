@@ -16,8 +16,11 @@ import pytest
 from pya2l import model
 from pyxcp.types import XcpResponseError
 
+from ecu_runtime.calibration import load_calibration, with_updates
+
 from .helpers import make_stack, master, served, unique_channel
 from .test_a2l_tool import a2l_of
+from .test_layout import KNOCK
 
 DIESEL = Path(__file__).resolve().parents[2] / "calibrations" / "diesel_biodiesel.toml"
 KNOCK_INT = "knock.blend_map.points.knock_int"
@@ -88,14 +91,29 @@ def test_pyxcp_tunes_one_point_of_the_schedule_at_the_a2l_addresses(stack, curve
 
 @pytest.fixture(scope="module")
 def diesel(tmp_path_factory):
-    return a2l_of(DIESEL, tmp_path_factory.mktemp("a2l"))
+    return a2l_of(load_calibration(DIESEL), tmp_path_factory.mktemp("a2l"))
 
 
 def test_every_axis_of_the_diesel_a2l_is_as_long_as_its_data(diesel):
     _, layout, session = diesel
+    assert _shaped_objects_match_memory(layout, session) == {"CURVE", "MAP"}
+
+
+def test_a_speed_load_table_is_a_map_over_its_two_breakpoint_axes(calibration, tmp_path):
+    _, layout, session = a2l_of(with_updates(calibration, {"knock": KNOCK}), tmp_path)
+    assert _shaped_objects_match_memory(layout, session) == {"CURVE", "MAP"}
+    threshold = session.query(model.Characteristic).filter_by(name="knock.threshold.values").one()
+    x, y = threshold.axis_descr
+    assert (threshold.type, x.axis_pts_ref.axisPoints, y.axis_pts_ref.axisPoints) == (
+        "MAP", "knock.threshold.load_imep_bar", "knock.threshold.speed_rpm")  # fmt: skip
+    assert (x.maxAxisPoints, y.maxAxisPoints) == (3, 2)
+
+
+def _shaped_objects_match_memory(layout, session) -> set[str]:
+    """Every CURVE and MAP: its axes as long as their AXIS_PTS, its data that long and contiguous at
+    its address; the kinds of objects found."""
     axes = {a.name: a for a in session.query(model.AxisPts).all()}
     shaped = [c for c in session.query(model.Characteristic).all() if c.type in ("CURVE", "MAP")]
-    assert {c.type for c in shaped} == {"CURVE", "MAP"}
     for c in shaped:
         lengths = []
         for descr in c.axis_descr:
@@ -107,6 +125,7 @@ def test_every_axis_of_the_diesel_a2l_is_as_long_as_its_data(diesel):
         assert data[0].address == c.address, c.name
         assert all(b.address == a.end for a, b in itertools.pairwise(data)), c.name
         assert sum(p.count for p in data) == math.prod(lengths), c.name
+    return {c.type for c in shaped}
 
 
 def test_pyxcp_tunes_one_element_of_the_blend_map_at_the_a2l_address(diesel, tmp_path):

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from pya2l import model
 
-from ecu_runtime.calibration import CalibrationError, load_calibration, with_updates
+from ecu_runtime.calibration import Calibration, CalibrationError, load_calibration, with_updates
 from ecu_runtime.xcp.a2l import generate_a2l, object_names
 from ecu_runtime.xcp.layout import FLOAT64, CalibrationLayout, Parameter
 from ecu_runtime.xcp.protocol import slave_identity
@@ -23,9 +23,8 @@ CALIBRATIONS = sorted((Path(__file__).resolve().parents[2] / "calibrations").glo
 FORMAT = re.compile(r"%\d+\.\d+")
 
 
-def a2l_of(source: Path, directory: Path):
-    """The calibration in ``source``, its layout and its A2L as pya2ldb reads it."""
-    cal = load_calibration(source)
+def a2l_of(cal: Calibration, directory: Path):
+    """The calibration, its layout and its A2L as pya2ldb reads it."""
     layout = CalibrationLayout.from_calibration(cal)
     registry = measurement_registry(layout, DB)
     path = directory / "ecu.a2l"
@@ -35,7 +34,7 @@ def a2l_of(source: Path, directory: Path):
 
 @pytest.fixture(scope="module", params=CALIBRATIONS, ids=lambda path: path.stem)
 def shipped(request, tmp_path_factory):
-    return a2l_of(request.param, tmp_path_factory.mktemp("a2l"))
+    return a2l_of(load_calibration(request.param), tmp_path_factory.mktemp("a2l"))
 
 
 def _objects(session):
