@@ -242,9 +242,9 @@ def _open_reader(raw: LogBytes, reader_type: type[MessageReader], file: io.IOBas
     """python-can's reader of the format on `file`; LogFileError if its preamble is refused."""
     try:
         return reader_type(file=file)
-    except NotImplementedError as exc:  # python-can's MF4 reader without asammdf
+    except NotImplementedError:  # python-can's MF4 reader without asammdf
         raise LogFileError(
-            raw.path, f"reading {raw.format_name} needs a package not installed: {exc}"
+            raw.path, f"reading {raw.format_name} needs asammdf: pip install 'ecu-runtime[mdf]'"
         ) from None
     except (*PARSE_ERRORS, *_mdf_errors(raw), OSError) as exc:
         raise LogFileError(raw.path, f"not a {raw.format_name} log: {type(exc).__name__}: {exc}") from None

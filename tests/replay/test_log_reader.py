@@ -5,11 +5,11 @@ from __future__ import annotations
 import contextlib
 import gc
 import gzip
-import importlib.util
 import threading
 from pathlib import Path
 
 import can
+import can.io.mf4
 import pytest
 
 from ecu_runtime.can.contract import ContractError, load_contract
@@ -272,15 +272,19 @@ def test_a_log_that_ends_with_a_whole_record_is_not_truncated(tmp_path: Path):
         assert read_log(gzipped(path)).truncated is None
 
 
-def test_mf4_without_its_reader_package_is_a_one_line_error(tmp_path: Path):
-    if importlib.util.find_spec("asammdf") is None:
-        (tmp_path / "x.mf4").write_bytes(b"MDF     4.10    ")
-        with pytest.raises(LogFileError, match=r"x\.mf4: reading ASAM MDF4 needs a package"):
-            read_log(tmp_path / "x.mf4")
-    else:
-        (tmp_path / "x.mf4").write_bytes(b"not an mdf file at all")
-        with pytest.raises(LogFileError, match=r"x\.mf4: not a ASAM MDF4 log"):
-            read_log(tmp_path / "x.mf4")
+def test_mf4_without_its_reader_package_names_the_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setattr(can.io.mf4, "asammdf", None)  # what python-can's reader sees without it
+    (tmp_path / "x.mf4").write_bytes(b"MDF     4.10    ")
+    with pytest.raises(
+        LogFileError, match=r"x\.mf4: reading ASAM MDF4 needs asammdf: pip install 'ecu-runtime\[mdf\]'"
+    ):
+        read_log(tmp_path / "x.mf4")
+
+
+def test_an_mf4_that_is_no_mdf_is_a_one_line_error(tmp_path: Path):
+    (tmp_path / "x.mf4").write_bytes(b"not an mdf file at all")
+    with pytest.raises(LogFileError, match=r"x\.mf4: not a ASAM MDF4 log: MdfException"):
+        read_log(tmp_path / "x.mf4")
 
 
 @pytest.mark.parametrize("suffix", TEXT_SUFFIXES)
