@@ -107,21 +107,10 @@ def write_trace_mdf(
         if frames is not None:
             writer.write_table(frames)
         step_t = trace.t - writer.start_s
-        mode = Signal(
-            trace.mode.astype(np.uint8),
-            step_t,
-            name="mode",
-            comment="ECU mode (the DBC's Mode value table)",
-            conversion=value_to_text(MODE_TEXTS),
-        )
+        mode = _coded("mode", "ECU mode (the DBC's Mode value table)", trace.mode, step_t, MODE_TEXTS)
         scheme_code = next(code for code, text in SCHEME_TEXTS.items() if text == scheme)
-        scheme_signal = Signal(
-            np.full(len(step_t), scheme_code, np.uint8),
-            step_t,
-            name="adaptation_scheme",
-            comment="α adaptation scheme (Section 3.5.3)",
-            conversion=value_to_text(SCHEME_TEXTS),
-        )
+        schemes = np.full(len(step_t), scheme_code)
+        scheme_signal = _coded("adaptation_scheme", "α adaptation scheme", schemes, step_t, SCHEME_TEXTS)
         _append(writer, STEP_GROUP, trace, STEP_COLUMNS, step_t, extra=[mode, scheme_signal])
         if has_truth(trace):
             _append(writer, TRUTH_GROUP, trace, TRUTH_COLUMNS, step_t)
@@ -129,6 +118,11 @@ def write_trace_mdf(
             _append(writer, KNOCK_GROUP, knock, KNOCK_COLUMNS, knock.t_s - writer.start_s)
     finally:
         writer.stop()
+
+
+def _coded(name: str, comment: str, codes: np.ndarray, t: np.ndarray, texts: dict[int, str]) -> Signal:
+    """A channel of codes that tools show as their texts."""
+    return Signal(codes.astype(np.uint8), t, name=name, comment=comment, conversion=value_to_text(texts))
 
 
 def _append(
