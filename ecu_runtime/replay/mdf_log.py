@@ -1,8 +1,9 @@
 """Recording CAN to ASAM MDF4 (`.mf4`): python-can's MF4 writer, with the contract attached and the
 data frames written in blocks.
 
-python-can's writer hands asammdf one sample per frame, about 190 µs each (measured: 20 000
-frames in 3.8 s), a fifth of a core on a bus of 1000 frames/s. Here data frames are kept and
+python-can's writer hands asammdf one sample per frame: 20 000 frames took it 1.90 s (95 µs a
+frame, a tenth of a core on a bus of 1000 frames/s), and this writer 0.05 s in blocks of 500 (3 µs
+a frame), measured in the same run, saving included. Here data frames are kept and
 written as one block of samples at each `write_block` (the recorder's flush, every 0.5 s) and at
 the end; error and remote frames, rare, go through python-can's writer one by one. asammdf keeps
 the samples in a temporary file of its own and writes the MDF only when the recording stops, so a
