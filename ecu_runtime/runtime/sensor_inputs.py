@@ -75,11 +75,12 @@ class SensorReader:
     `SensorInputs`."""
 
     def __init__(self, monitors: Mapping[str, RxMessageMonitor]) -> None:
-        self.monitors = {field: monitors[source.message] for field, source in INPUTS.items()}
+        self.sources = {field: (monitors[source.message], source.signal) for field, source in INPUTS.items()}
 
     def valid(self, field: str) -> float | None:
         """The input's value if its signal is valid now, else None."""
-        return self.monitors[field].valid_value(INPUTS[field].signal)
+        monitor, signal = self.sources[field]
+        return monitor.valid_value(signal)
 
     def read(self) -> SensorInputs:
         valid = self.valid
