@@ -5,16 +5,18 @@ A writer process starts as `ecu-runtime run` does (the persisted working calibra
 `.prev`, else the shipped one) and writes one validated, persisted, audited change after another
 until it is killed; the next writer is the restart. Beyond what a SIGKILL does, a power cut's
 effects are injected at random: an audit line cut short (`--torn`), a damaged working file, now
-and then both files (`--damage`). After every restart the calibration must be the old or the new
-value, never corrupt, never silently the shipped one; the audit log must parse, every write in
-force must have its accepted line (at the time, or resolved at start when the kill fell between
-its pending and outcome lines) and none that never took effect may have one.
+and then both files (`--damage`). A share of the kills (`--aimed`) falls exactly just before or
+just after a write's rename, whatever the machine's fsync time. After every restart the
+calibration must be the old or the new value, never corrupt, never silently the shipped one; the
+audit log must parse, every write in force must have its accepted line (at the time, or resolved
+at start when the kill fell between its pending and outcome lines) and none that never took
+effect may have one.
 
 With `--ecu-run` the victims are real `ecu-runtime run` processes on `--interface`/`--channel`
 (SocketCAN: the VM suite's vcan0, or a vcan box), each taking XCP writes from a master on the bus
 and killed with its process group during one (campaigns/power_loss/ecu_processes.py).
 
-Run: python bench/power_loss.py [--kills 200] [--seed 1] [--torn 0.1] [--damage 0.05] [--json]
+Run: python bench/power_loss.py [--kills 200] [--seed 1] [--torn 0.1] [--damage 0.05] [--aimed 0.1] [--json]
      python bench/power_loss.py --ecu-run [--kills 20] [--interface socketcan] [--channel vcan0]
 Exit status 1 if any invariant was violated.
 """
@@ -40,7 +42,7 @@ OUTCOMES = ("old", "new", "refused-with-message", "corrupt", "default")
 
 
 def summary(report: PowerLossReport, victim: str) -> dict[str, object]:
-    writes_ms = np.asarray(report.write_times_s) * 1e3
+    writes_ms = np.asarray(report.write_times_s or [np.nan]) * 1e3
     return {
         "victim": victim,
         "kills": report.kills,
@@ -52,7 +54,7 @@ def summary(report: PowerLossReport, victim: str) -> dict[str, object]:
             "median": round(float(np.median(writes_ms)), 2),
             "p99": round(float(np.percentile(writes_ms, 99)), 2),
             "max": round(float(writes_ms.max()), 2),
-            "n": len(writes_ms),
+            "n": len(report.write_times_s),
         },
         "audit_lines_parsed": report.audit_lines,
         "audit_lines_skipped": report.audit_skipped,
@@ -97,6 +99,12 @@ def main() -> int:
     parser.add_argument("--torn", type=float, default=0.1, help="share of kills that leave an audit fragment")
     parser.add_argument("--damage", type=float, default=0.05, help="share of kills that damage the file")
     parser.add_argument(
+        "--aimed",
+        type=float,
+        default=0.1,
+        help="share of kills aimed at one side of a rename (not with --ecu-run)",
+    )
+    parser.add_argument(
         "--dir", type=Path, help="keep the writers' files here (default: a temporary directory)"
     )
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
@@ -118,7 +126,7 @@ def main() -> int:
             )
         else:
             kills, victim = args.kills or 200, "a writer process"
-            report = power_loss_campaign(args.calibration, kills, args.seed, directory, injection)
+            report = power_loss_campaign(args.calibration, kills, args.seed, directory, injection, args.aimed)
     figures = summary(report, victim)
     if args.json:
         print(json.dumps(figures))

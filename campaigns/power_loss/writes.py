@@ -6,7 +6,10 @@ calibration, each refusal said), then one validated, persisted and audited chang
 through `CalibrationService` (each writes `references.open_loop_lambda` and `regen_lambda`
 together, values never written before). The campaign kills it with SIGKILL at a random moment,
 mostly inside a write (the window follows the measured write time), and starts the next writer
-on the same directory: that start is the restart judged. Writers are forked from the campaign's
+on the same directory: that start is the restart judged. A share of the kills is aimed (``aimed``):
+the writer stops itself just before or just after its first write renames the new file into
+place and is killed stopped, so that both sides of the rename are hit in every campaign, however
+fast or slow the machine's fsync makes the rest of a write. Writers are forked from the campaign's
 process (call it from a process without other threads, as `bench/power_loss.py` is), so a kill
 and restart cost milliseconds, not an interpreter start.
 
@@ -62,6 +65,8 @@ few writes of each writer, at any point of them."""
 START_TIMEOUT_S = 60.0
 FILE_IN_PLACE = ("file renamed, outcome line not written", "outcome line written, not answered")
 """The kill points at which the write in flight had its new file in place."""
+AIMS = ("before the rename", "after the rename")
+"""Where an aimed kill falls: the new file written and fsynced, or renamed into place."""
 
 Values = tuple[float, ...]
 
@@ -83,10 +88,36 @@ def emit(events: Path, **event: object) -> None:
         os.close(fd)
 
 
-def writer(calibration_file: Path, state_dir: Path, events: Path, first: int, table: GainTable) -> None:
-    """Start as the ECU does, then write values_of(first), values_of(first + 1), ... until killed."""
+def stop_at_the_rename(working: Path, after: bool) -> None:
+    """This process stops itself (SIGSTOP) just before or after a rename onto ``working``: the
+    campaign then kills it at exactly that point. Only in a forked writer, which dies stopped."""
+    rename = os.replace
+
+    def replace(source: str | os.PathLike[str], target: str | os.PathLike[str]) -> None:
+        onto_working = Path(target) == working
+        if onto_working and not after:
+            os.kill(os.getpid(), signal.SIGSTOP)
+        rename(source, target)
+        if onto_working and after:
+            os.kill(os.getpid(), signal.SIGSTOP)
+
+    os.replace = replace
+
+
+def writer(
+    calibration_file: Path,
+    state_dir: Path,
+    events: Path,
+    first: int,
+    table: GainTable,
+    aim: str | None = None,
+) -> None:
+    """Start as the ECU does, then write values_of(first), values_of(first + 1), ... until killed;
+    ``aim`` (one of AIMS) stops it at that side of its first write's rename."""
     reference = load_calibration(calibration_file)
     state = XcpState.open(reference, calibration_file, state_dir)
+    if aim is not None:
+        stop_at_the_rename(state.store.path, after=aim == AIMS[1])
     emit(events, loaded=[state.working.references.open_loop_lambda, state.working.references.regen_lambda],
          messages=state.messages)  # fmt: skip
     service = CalibrationService(
@@ -138,6 +169,8 @@ class PowerLossReport:
     kill_points: Counter[str] = field(default_factory=Counter)
     injected: Counter[str] = field(default_factory=Counter)
     write_times_s: list[float] = field(default_factory=list)
+    longest_unfinished_s: float = 0.0
+    """The longest a killed write had run: a lower bound of the write time while none finished."""
     audit_lines: int = 0
     audit_skipped: int = 0
     audit_cut_by_kills: int = 0
@@ -339,8 +372,10 @@ def power_loss_campaign(
     seed: int,
     directory: Path,
     injection: Injection | None = None,
+    aimed: float = 0.1,
 ) -> PowerLossReport:
-    """``kills`` writers killed at random points of their writes, each restart judged."""
+    """``kills`` writers killed at random points of their writes (``aimed`` of them at one side of
+    a rename), each restart judged."""
     injection = injection if injection is not None else Injection()
     rng = random.Random(seed)
     reference = load_calibration(calibration_file)
@@ -355,18 +390,21 @@ def power_loss_campaign(
     for number in range(kills + 1):
         events = directory / f"writer-{number}.jsonl"
         found = {path: sha256_of(path) for path in (state.store.path, state.store.previous)}
-        pid = start_writer(calibration_file, state_dir, events, next_k, table)
+        aim = rng.choice(AIMS) if number < kills and rng.random() < aimed else None
+        pid = start_writer(calibration_file, state_dir, events, next_k, table, aim)
         try:
             loaded = wait_for_line(events, pid)
             if number:  # every writer but the first starts after a kill: a restart
                 judge_restart(tuple(loaded["loaded"]), loaded["messages"], found, history, report)
-            if number < kills:
+            if aim is not None:
+                wait_until_stopped(pid)
+            elif number < kills:
                 time.sleep(rng.uniform(0.0, kill_window(report)))
         finally:
             with contextlib.suppress(ProcessLookupError, ChildProcessError):  # unless it died by itself
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
-        next_k = max(next_k, follow(read_events(events), history, report) + 1)
+        next_k = max(next_k, follow(read_events(events), time.monotonic(), history, report) + 1)
         point = note_kill(state, history, pid, report)
         if number < kills:  # the last writer is killed only to end the campaign once its start is judged
             report.kills += 1
@@ -378,24 +416,45 @@ def power_loss_campaign(
     return report
 
 
-def start_writer(calibration_file: Path, state_dir: Path, events: Path, first: int, table: GainTable) -> int:
+def start_writer(
+    calibration_file: Path, state_dir: Path, events: Path, first: int, table: GainTable, aim: str | None
+) -> int:
     """A writer forked from this process (which must have no other threads); its pid."""
     pid = os.fork()
     if pid:
         return pid
     try:
-        writer(calibration_file, state_dir, events, first, table)  # returns only by an exception
+        writer(calibration_file, state_dir, events, first, table, aim)  # returns only by an exception
     finally:
         os._exit(1)
 
 
+def wait_until_stopped(pid: int) -> None:
+    """Until an aimed writer has stopped itself at the rename; an error if it exited instead."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        waited, status = os.waitpid(pid, os.WNOHANG | os.WUNTRACED)
+        if waited and os.WIFSTOPPED(status):
+            return
+        if waited:
+            raise RuntimeError("an aimed writer exited before its rename")
+        time.sleep(0.001)
+    raise RuntimeError(f"an aimed writer did not reach its rename within {START_TIMEOUT_S} s")
+
+
 def kill_window(report: PowerLossReport) -> float:
+    """A few median write times; while no write has finished (a disk whose fsync is slower than
+    the shortest window), twice the longest a killed one had run, so that the window grows until
+    kills fall after renames too."""
     times = report.write_times_s[-50:]
-    return max(SHORTEST_WINDOW_S, WINDOW_WRITES * statistics.median(times) if times else 0.0)
+    if not times:
+        return max(SHORTEST_WINDOW_S, 2.0 * report.longest_unfinished_s)
+    return max(SHORTEST_WINDOW_S, WINDOW_WRITES * statistics.median(times))
 
 
-def follow(events: list[dict], history: History, report: PowerLossReport) -> int:
-    """The killed writer's record into the history; the last write number it began."""
+def follow(events: list[dict], killed_at: float, history: History, report: PowerLossReport) -> int:
+    """The killed writer's record into the history (``killed_at`` on the writer's clock); the last
+    write number it began."""
     last = -1
     began: dict[int, float] = {}
     for event in events:
@@ -410,6 +469,8 @@ def follow(events: list[dict], history: History, report: PowerLossReport) -> int
                 history.current = values_of(event["done"])
                 history.acknowledged.append(history.current)
             history.in_flight = None
+    if history.in_flight is not None and last in began:
+        report.longest_unfinished_s = max(report.longest_unfinished_s, killed_at - began[last])
     return last
 
 

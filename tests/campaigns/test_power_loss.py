@@ -18,8 +18,10 @@ from campaigns.power_loss.writes import (
     History,
     PowerLossReport,
     classify,
+    follow,
     judge_audit,
     judge_restart,
+    kill_window,
     note_kill,
     values_of,
 )
@@ -35,7 +37,7 @@ SHIPPED_VALUES = (1.3, 1.0)
 def test_the_campaign_command_holds_every_invariant():
     done = subprocess.run(
         [sys.executable, "bench/power_loss.py", "--kills", "40", "--seed", "3",
-         "--torn", "0.3", "--damage", "0.3", "--json"],
+         "--torn", "0.3", "--damage", "0.3", "--aimed", "0.25", "--json"],
         cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:] + done.stdout[-2000:]
@@ -46,12 +48,25 @@ def test_the_campaign_command_holds_every_invariant():
     assert outcomes["corrupt"] == outcomes["default"] == 0
     assert sum(outcomes.values()) == 40
     assert outcomes["old"] > 0 and outcomes["new"] > 0  # kills before and after the rename
+    points = figures["kill_points"]  # the aimed kills hit both sides of it on any machine
+    assert points["temporary file written, not renamed"] > 0
+    assert points["file renamed, outcome line not written"] > 0
     assert outcomes["refused-with-message"] > 0 and figures["injected"]["damaged working.toml"] > 0
     injected = figures["injected"]["audit line cut short"]
     assert figures["audit_lines_skipped"] == injected + figures["audit_lines_cut_by_kills"] and injected > 0
     assert len(figures["kill_points"]) >= 3
     resolved = figures["audit_outcomes"]  # kills between a pending line and its outcome, resolved
     assert resolved.get("accepted at start", 0) + resolved.get("lost at start", 0) > 0
+
+
+def test_the_kill_window_grows_while_no_write_finishes():
+    """A disk whose fsync outlasts the shortest window: kills must still reach past the rename."""
+    h, report = History(SHIPPED_VALUES, SHIPPED_VALUES), PowerLossReport()
+    shortest = kill_window(report)
+    follow([{"t": 10.0, "begin": 0}], 10.0 + 2 * shortest, h, report)  # killed in its first write
+    assert h.in_flight == values_of(0) and kill_window(report) == pytest.approx(4 * shortest)
+    follow([{"t": 20.0, "begin": 1}, {"t": 20.5, "done": 1, "accepted": True}], 21.0, h, report)
+    assert kill_window(report) == pytest.approx(3 * 0.5)  # then a few measured write times
 
 
 def history(**kwargs: object) -> History:
