@@ -1,15 +1,20 @@
-"""`ecu-runtime cal list|get|set`: read and write calibration parameters of a running ECU over XCP.
+"""`ecu-runtime cal list|get|set|measure`: calibration parameters and measurements of a running ECU
+over XCP.
 
 A thin client on pyxcp (``client.py``). The image is the one of ``--calibration`` (the file the
 ECU was started with and the A2L generated from); GET_ID must agree. ``set`` needs ``--key-file``
 and checks the change on this host first, with the ECU's own model on the values the ECU runs (read
 from its working page): a change the model refuses prints the model's lines and is never sent.
+``measure`` records A2L measurements by DAQ into an MDF4 file (``measure.py``); it needs the key
+too, since DAQ is locked like calibration.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ecu_runtime.console.commands import add_command_parser
@@ -18,6 +23,8 @@ from ecu_runtime.xcp.a2l_cmd import DEFAULT_CALIBRATION, add_can_id_arguments
 
 if TYPE_CHECKING:
     from ecu_runtime.xcp.layout import CalibrationLayout
+    from ecu_runtime.xcp.measurements import MeasurementRegistry
+    from ecu_runtime.xcp.protocol import SlaveIdentity
 
 EXIT_ERROR = 2
 
@@ -32,7 +39,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     put.add_argument(
         "assignments", nargs="+", metavar="PATH=VALUE", help="e.g. references.open_loop_lambda=1.25"
     )
-    for action in (listing, get, put):
+    measure = actions.add_parser("measure", help="record measurements by DAQ into an MDF4 file")
+    measure.add_argument(
+        "--signals",
+        required=True,
+        type=lambda text: [name.strip() for name in text.split(",") if name.strip()],
+        metavar="NAME,...",
+        help="A2L measurement names, e.g. afr.alpha_hat,afr.lambda_estimate",
+    )
+    measure.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: on SIGINT)"
+    )
+    measure.add_argument("-o", "--output", required=True, type=Path, help="the MDF4 file to write (.mf4)")
+    measure.add_argument("--force", action="store_true", help="replace the output file if it exists")
+    for action in (listing, get, put, measure):
         action.add_argument(
             "--interface", required=True, help="python-can interface: socketcan, virtual, ..."
         )
@@ -61,7 +81,10 @@ def run(args: argparse.Namespace) -> int:
 
     cal = load_calibration(args.calibration)
     layout = CalibrationLayout.from_calibration(cal)
-    identity = slave_identity(layout, measurement_registry(layout, load_contract()))
+    registry = measurement_registry(layout, load_contract())
+    identity = slave_identity(layout, registry)
+    if args.action == "measure":
+        return _measure(args, layout, registry, identity)
     updates = dict(parse_assignment(text) for text in args.assignments) if args.action == "set" else {}
     if args.action == "set" and args.key_file is None:
         return _fail("set needs --key-file (calibration is locked after CONNECT)")
@@ -95,6 +118,88 @@ def run(args: argparse.Namespace) -> int:
     except ClientError as exc:
         return _fail(str(exc))
     return emit(values, args.json, lambda s: _render(layout, s))
+
+
+def _measure(
+    args: argparse.Namespace,
+    layout: CalibrationLayout,
+    registry: MeasurementRegistry,
+    identity: SlaveIdentity,
+) -> int:
+    """Record until --duration or SIGINT; the file is complete either way. If the ECU stops
+    sending or answering, what arrived is kept in the partial file, named in the error."""
+    from datetime import UTC, datetime
+
+    from ecu_runtime.console.outputs import OutputFile
+    from ecu_runtime.service.signals import StopRequest, stop_on_signals
+    from ecu_runtime.xcp.can_transport import XcpCanIds
+    from ecu_runtime.xcp.client import CalibrationClient, ClientError
+    from ecu_runtime.xcp.measure import (
+        DaqRecorder,
+        MeasureError,
+        event_groups,
+        resolve_signals,
+        wait_while_streaming,
+        write_measurement,
+    )
+    from ecu_runtime.xcp.security import load_secret
+
+    if args.duration is not None and args.duration <= 0:
+        return _fail("--duration must be > 0")
+    groups = event_groups(resolve_signals(registry, args.signals))
+    output = OutputFile(args.output, args.force)
+    if args.key_file is None:
+        return _fail("measure needs --key-file (DAQ is locked after CONNECT)")
+    recorder = DaqRecorder(groups)
+    ids = XcpCanIds(args.can_id_master, args.can_id_slave)
+    secret = load_secret(args.key_file)
+    client = CalibrationClient(
+        layout, identity, args.interface, args.channel, ids, secret, args.timeout, args.bitrate, recorder
+    )
+    started = datetime.now(UTC)
+    stop = StopRequest()
+    try:
+        with client, stop_on_signals(stop):
+            with client._errors("DAQ setup"):
+                recorder.setup()
+                recorder.start()
+            try:
+                wait_while_streaming(recorder, stop, args.duration, args.timeout)
+            except MeasureError:
+                with contextlib.suppress(ClientError), client._errors("DAQ stop"):
+                    recorder.stop()  # the ECU is silent: its silence is the error to report
+                raise
+            with client._errors("DAQ stop"):
+                recorder.stop()
+    except (ClientError, MeasureError) as exc:
+        if not recorder.samples:
+            return _fail(str(exc))
+        write_measurement(output.partial, recorder, started)
+        return _fail(f"{exc}; the {recorder.samples} samples received are in {output.partial}")
+    try:
+        summaries = write_measurement(output.partial, recorder, started)
+    except BaseException:
+        output.discard()
+        raise
+    output.commit()
+    result = {
+        "output": str(args.output),
+        "groups": [vars(s) for s in summaries],
+        "interrupted": stop.reason is not None,
+    }
+    return emit(result, args.json, _measure_text)
+
+
+def _measure_text(result: dict[str, Any]) -> str:
+    parts = []
+    for g in result["groups"]:
+        text = f"{g['event']}: {g['samples']} samples of {g['signals']} signals"
+        if g["gaps"]:
+            text += f", {g['gaps']} gaps ({g['lost']} samples lost)"
+        elif g["gaps"] is not None:
+            text += ", no gap"
+        parts.append(text)
+    return f"measured to {result['output']}: " + "; ".join(parts)
 
 
 def _render(layout: CalibrationLayout, values: dict[str, Any]) -> str:

@@ -31,6 +31,10 @@ log = logging.getLogger(__name__)
 
 MEAS_BASE = 0x0002_0000
 MEAS_STRIDE_MAX = 0x1000
+STEP_EVENT = "task_25ms"
+KNOCK_EVENT = "knock_cycle"
+"""The DAQ event channels (A2L EVENT names, ``protocol.DEFAULT_EVENTS``) after which a signal is new:
+a master measures a signal at its own event, so each sample is the one its task just computed."""
 
 Getter = Callable[[], float | int | bool | None]
 
@@ -47,6 +51,8 @@ class Measurement:
     getter: Getter
     choices: tuple[str, ...] = ()
     """For an enumeration: the names of the codes 0, 1, ..."""
+    event: str = STEP_EVENT
+    """The DAQ event channel whose task computes the value (``STEP_EVENT`` or ``KNOCK_EVENT``)."""
 
 
 class MeasurementRegistry:
@@ -75,6 +81,7 @@ class MeasurementRegistry:
         upper: float,
         description: str,
         choices: tuple[str, ...] = (),
+        event: str = STEP_EVENT,
     ) -> Measurement:
         if any(m.name == name for m in self.measurements):
             raise ValueError(f"measurement {name!r} is already registered")
@@ -83,7 +90,9 @@ class MeasurementRegistry:
         address = -(-self._end // dtype.size) * dtype.size
         if address + dtype.size > self.base + MEAS_STRIDE_MAX:
             raise ValueError(f"measurement {name!r}: no room left in the {MEAS_STRIDE_MAX}-byte range")
-        measurement = Measurement(name, address, dtype, unit, lower, upper, description, getter, choices)
+        measurement = Measurement(
+            name, address, dtype, unit, lower, upper, description, getter, choices, event
+        )
         self.measurements.append(measurement)
         self._end = address + dtype.size
         return measurement
@@ -216,7 +225,9 @@ def add_knock_measurements(
         ("blend_percent", FLOAT32, "%", "BlendEstimate", "Smoothed blend estimate, NaN before the first"),
     ):
         lower, upper = _signal_range(db, "ECU_KNOCK", signal)
-        registry.add(f"knock_result.{name}", result(name), dtype, unit, lower, upper, description)
+        registry.add(
+            f"knock_result.{name}", result(name), dtype, unit, lower, upper, description, event=KNOCK_EVENT
+        )
     registry.add(
         "knock_result.valid",
         result("valid"),
@@ -226,6 +237,7 @@ def add_knock_measurements(
         1,
         "Last cycle's window complete and processed",
         choices=("false", "true"),
+        event=KNOCK_EVENT,
     )
 
 
