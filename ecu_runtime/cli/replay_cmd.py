@@ -152,10 +152,10 @@ def _run_offline(args: argparse.Namespace) -> int:
 
 
 def _write_trace(path: Path, result: ReplayResult, scheme: str, log: LogContents) -> None:
-    """The replay's trace.mf4: its step record beside the log's bus."""
+    """The replay's trace.mf4: its step record and its own ECU_STATUS beside the log's bus."""
     from ecu_runtime.simulation.mdf_trace import write_trace_mdf
 
-    write_trace_mdf(path, result.trace, scheme, frames=log.table)
+    write_trace_mdf(path, result.trace, scheme, frames=log.table, sent=result.output_frames)
 
 
 def plot_run(trace: Trace, title: str, path: Path, live: LiveEcu | None) -> None:

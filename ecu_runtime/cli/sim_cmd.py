@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
             render = matrix_table
             plotted = [] if out is None else _plot_matrix(summary, out)
         else:
-            result = run_scenario(cal, scenario, transport=args.transport)
+            result = run_scenario(cal, scenario, transport=args.transport, frames=out is not None)
             summary, render = summary_of(result), as_table
             plotted = [] if out is None else _plot(result, scenario, cal.knock, summary, out)
             if out is not None:
@@ -118,7 +118,10 @@ def run(args: argparse.Namespace) -> int:
 def _write_trace(result: SimulationResult, out: OutputDir) -> None:
     from ecu_runtime.simulation.mdf_trace import write_trace_mdf
 
-    write_trace_mdf(out.path("trace.mf4"), result.trace, result.scheme, knock=result.knock)
+    trace, frames = result.trace, result.frames
+    write_trace_mdf(
+        out.path("trace.mf4"), trace, result.scheme, frames=frames, knock=result.knock, sent=frames
+    )
 
 
 def fault_windows(scenario: hil_sim.Scenario) -> list[Window]:

@@ -2,11 +2,8 @@
 frame written to a log: the reference run a replay must reproduce, and the benchmark's input.
 
 The world `sim` runs (`lockstep_world`: the same buses, clock, engine and recorder), plus a third
-node on the channel that listens to everything, like `candump -l` on vcan0. The engine's frames carry
-their simulated send time; the runtime's carry none (python-can stamps 0), so the listener stamps
-its copies with the release that sent them (its wake-up time, see `wake_lateness_s`): it drains
-before the engine advances to the next release. Its stamps are truncated to the microsecond, as
-candump's are.
+node on the channel that listens to everything (`FrameTap`), which stamps the runtime's frames with
+the release that sent them: its wake-up time, see `wake_lateness_s`.
 """
 
 from __future__ import annotations
@@ -15,18 +12,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import can
-
 import hil_sim
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.replay.log_writer import write_log
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid, microsecond_stamp
-from ecu_runtime.simulation.lockstep_world import lockstep_world
+from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S, BusClockGrid
+from ecu_runtime.simulation.lockstep_world import FrameTap, lockstep_world
 from ecu_runtime.simulation.recorder import Trace
-
-LOG_CHANNEL = "vcan0"
 
 
 @dataclass(frozen=True)
@@ -72,23 +64,15 @@ def capture_scenario(
         raise ValueError(f"delivery delay {delivery_delay_s} s: needs 0 <= delay < one period")
     period = cal.plant.sample_time_s
     grid = BusClockGrid.of_period(period, guard_s=guard_s) if latched else None
-    frames: list[can.Message] = []
     with lockstep_world(cal, scenario, seed, transport, grid, listeners=1) as world:
-        (tap,) = world.listeners
-        ecu_ids = set(ecu_messages(world.db))
+        tap = FrameTap(world.listeners[0], world.db)
         engine = world.engine
-        sent = [0.0]
-
-        def listen() -> None:
-            while (msg := tap.recv(timeout=0.0)) is not None:
-                stamp = sent[0] if msg.arbitration_id in ecu_ids else msg.timestamp
-                frames.append(_copy(msg, microsecond_stamp(stamp)))
 
         def advance(t_s: float) -> None:
-            listen()
+            tap.drain()
             k = round(t_s / period)
             woke = t_s + (0.0 if wake_lateness_s is None else wake_lateness_s(k))
-            sent[0] = woke + (0.0 if send_delay_s is None else send_delay_s(k))
+            tap.ecu_stamp_s = woke + (0.0 if send_delay_s is None else send_delay_s(k))
             engine.advance_to(max(woke - delivery_delay_s, engine.now_s))
 
         world.clock.on_advance = advance
@@ -97,10 +81,10 @@ def capture_scenario(
         if stalls:
             runtime.executive.tasks.append(StepTime(world.clock, lambda k: max(f(k) for f in stalls), period))
         world.run()
-        listen()
+        tap.drain()
     path = Path(path)
     late = runtime.latch.late_frames if runtime.latch is not None else 0
-    return Capture(path, write_log(path, frames), world.recorder.trace(), late)
+    return Capture(path, write_log(path, tap.frames), world.recorder.trace(), late)
 
 
 class StepTime:
@@ -113,19 +97,3 @@ class StepTime:
 
     def on_step(self, now_s: float) -> None:
         self._clock.elapse_to(now_s + self._step_time_s(round(now_s / self._period)))
-
-
-def _copy(msg: can.Message, timestamp: float) -> can.Message:
-    """The log's own frame (the in-process bus shares frames with their other receivers)."""
-    return can.Message(
-        timestamp=timestamp,
-        arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id,
-        is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame,
-        dlc=msg.dlc,
-        data=bytes(msg.data),
-        is_fd=msg.is_fd,
-        bitrate_switch=msg.bitrate_switch,
-        channel=LOG_CHANNEL,
-    )

@@ -11,16 +11,17 @@ recorder only.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 
 import hil_sim
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.knock import KnockResult
+from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.runtime.app import Runtime
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.knock_record import CYCLE_MODULUS, KnockRecorder, KnockTrace, join
-from ecu_runtime.simulation.lockstep_world import lockstep_world
+from ecu_runtime.simulation.lockstep_world import FrameTap, lockstep_world
 from ecu_runtime.simulation.metrics import Metrics, compute_metrics
 from ecu_runtime.simulation.recorder import Trace
 
@@ -41,6 +42,8 @@ class SimulationResult:
     """Cycle-by-cycle knock results against the truth, for a diesel scenario with a knock calibration."""
     knock_examples: tuple[KnockExample, ...] = ()
     """The last few cycles in full (sensor samples, MFB curve, KnockIntCA), for the Fig. 4-4/4-5 plot."""
+    frames: FrameTable | None = None
+    """Every frame on the bus, the runtime's stamped with their release (`FrameTap`), if asked for."""
 
 
 @dataclass(frozen=True)
@@ -54,19 +57,26 @@ def run_scenario(
     scenario_name: str | hil_sim.Scenario,
     seed: int | None = None,
     transport: str = "lockstep",
+    frames: bool = False,
 ) -> SimulationResult:
-    """Run one scenario (a name, a file, or a `Scenario`) to its end: trace, metrics, timing."""
+    """Run one scenario (a name, a file, or a `Scenario`) to its end: trace, metrics, timing, and
+    with `frames` the bus traffic (a listener on the channel: its draining counts in the wall time)."""
     scenario = (
         scenario_name if isinstance(scenario_name, hil_sim.Scenario) else hil_sim.load_scenario(scenario_name)
     )
-    with lockstep_world(cal, scenario, seed=seed, transport=transport) as world:
+    with lockstep_world(cal, scenario, seed=seed, transport=transport, listeners=int(frames)) as world:
         runtime, engine = world.runtime, world.engine
+        tap = FrameTap(world.listeners[0], world.db) if frames else None
+        if tap is not None:
+            world.clock.on_advance = tapped(tap, engine)
         knock = KnockRecorder() if runtime.knock is not None and engine.diesel is not None else None
         if knock is not None:
             runtime.knock.on_result = knock.on_result
         started = time.perf_counter()
         timing = world.run()
         wall = time.perf_counter() - started
+        if tap is not None:
+            tap.drain()
     trace = world.recorder.trace()
     speed_x = scenario.duration_s / wall if wall > 0 else None
     return SimulationResult(
@@ -82,7 +92,20 @@ def run_scenario(
         rx_counters=rx_counters(runtime),
         knock=None if knock is None else join(knock.results, engine.diesel.truths),
         knock_examples=() if knock is None else knock_examples(knock.results, engine.diesel.recent),
+        frames=None if tap is None else FrameTable.from_messages(tap.frames),
     )
+
+
+def tapped(tap: FrameTap, engine: hil_sim.VirtualEngine) -> Callable[[float], None]:
+    """The clock's hand-over to the engine before each release, the tap drained first: what the
+    runtime sent in the release before is stamped with that release's time."""
+
+    def advance(t_s: float) -> None:
+        tap.drain()
+        tap.ecu_stamp_s = t_s
+        engine.advance_to(t_s)
+
+    return advance
 
 
 def knock_examples(

@@ -23,9 +23,10 @@ import hil_sim
 from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import BusConfig, open_bus
 from ecu_runtime.can.contract import load_contract
+from ecu_runtime.replay.frames import ecu_messages
 from ecu_runtime.runtime.app import Runtime, build_runtime, receive_ids
 from ecu_runtime.runtime.clock import SimulatedClock
-from ecu_runtime.runtime.input_latch import BusClockGrid
+from ecu_runtime.runtime.input_latch import BusClockGrid, microsecond_stamp
 from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.simulation.recorder import Recorder, TruthSample
 from ecu_runtime.simulation.transports import TRANSPORTS
@@ -85,6 +86,41 @@ def lockstep_world(
         recorder = Recorder(runtime.afr, engine_truth(engine), steps, period)
         runtime.executive.tasks.append(recorder)
         yield LockstepWorld(scenario, engine, clock, runtime, recorder, taps, db)
+
+
+class FrameTap:
+    """A listener node's copy of every frame, like `candump -l` on vcan0. The engine's frames carry
+    their simulated send time; the runtime's carry none (python-can stamps 0), so their copies get
+    `ecu_stamp_s`, the release that sent them: drain before the engine advances to the next one.
+    Stamps are truncated to the microsecond, as candump's are."""
+
+    channel = "vcan0"
+
+    def __init__(self, bus: can.BusABC, db: cantools.database.Database) -> None:
+        self._bus = bus
+        self._ecu_ids = set(ecu_messages(db))
+        self.frames: list[can.Message] = []
+        self.ecu_stamp_s = 0.0
+
+    def drain(self) -> None:
+        while (msg := self._bus.recv(timeout=0.0)) is not None:
+            stamp = self.ecu_stamp_s if msg.arbitration_id in self._ecu_ids else msg.timestamp
+            self.frames.append(self._copy(msg, microsecond_stamp(stamp)))
+
+    def _copy(self, msg: can.Message, timestamp: float) -> can.Message:
+        """The tap's own frame (the in-process bus shares frames with their other receivers)."""
+        return can.Message(
+            timestamp=timestamp,
+            arbitration_id=msg.arbitration_id,
+            is_extended_id=msg.is_extended_id,
+            is_remote_frame=msg.is_remote_frame,
+            is_error_frame=msg.is_error_frame,
+            dlc=msg.dlc,
+            data=bytes(msg.data),
+            is_fd=msg.is_fd,
+            bitrate_switch=msg.bitrate_switch,
+            channel=self.channel,
+        )
 
 
 def engine_truth(engine: hil_sim.VirtualEngine) -> Callable[[], TruthSample]:

@@ -2,29 +2,36 @@
 ASAM MDF4 measurement, for a calibration engineer's tools (asammdf, CANape, INCA).
 
 Channel groups: the ECU's 25 ms step (what it decided, with units, comments, and the mode and the
-adaptation scheme as value-to-text), the engine's truth where the run has one (the virtual engine
-of `sim`), the knock results per combustion cycle of a diesel run, and the bus as ASAM bus logging
-(`CAN_DataFrame`, `dbc/engine.dbc` attached) that `MDF.extract_bus_logging` decodes. Each group is
+adaptation scheme as value-to-text), its 100 ms raster (the ECU_STATUS it sent, decoded as the DBC
+says, with the DBC's names, units and value tables), the engine's truth where the run has one (the
+virtual engine of `sim`), the knock results per combustion cycle of a diesel run, and the bus as
+ASAM bus logging (`CAN_DataFrame`, `dbc/engine.dbc` attached) that `MDF.extract_bus_logging`
+decodes. Each group is
 appended as whole columns: asammdf's append per sample would cost a replay more than the replay.
 Times count from the measurement's start, the first frame's (or step's) whole second.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from asammdf import Signal
 
+from ecu_runtime.can.contract import load_contract
 from ecu_runtime.control.adaptation import Scheme
 from ecu_runtime.replay.frame_table import FrameTable
+from ecu_runtime.replay.frames import decode_columns
 from ecu_runtime.replay.mdf_log import BlockMF4Writer
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.simulation.knock_record import KnockTrace
 from ecu_runtime.simulation.recorder import Trace
 
 STEP_GROUP = "ECU 25 ms step"
+STATUS_GROUP = "ECU 100 ms status"
+STATUS_MESSAGE = "ECU_STATUS"
 TRUTH_GROUP = "virtual engine truth"
 KNOCK_GROUP = "knock per cycle"
 COMPRESSION = 0
@@ -96,9 +103,11 @@ def write_trace_mdf(
     scheme: str,
     frames: FrameTable | None = None,
     knock: KnockTrace | None = None,
+    sent: FrameTable | None = None,
 ) -> None:
-    """Write `trace.mf4` at `path`: the step record, the truth if any, `knock`, and `frames` (the
-    bus, in time order) as bus logging."""
+    """Write `trace.mf4` at `path`: the step record, the ECU_STATUS of `sent` (the runtime's own
+    frames, on the trace's time base) as the 100 ms raster, the truth if any, `knock`, and `frames`
+    (the bus, in time order) as bus logging."""
     writer = BlockMF4Writer(path, compression_level=COMPRESSION)
     try:
         firsts = [a[0] for a in (trace.t, () if frames is None else frames.timestamp) if len(a)]
@@ -112,12 +121,47 @@ def write_trace_mdf(
         schemes = np.full(len(step_t), scheme_code)
         scheme_signal = _coded("adaptation_scheme", "α adaptation scheme", schemes, step_t, SCHEME_TEXTS)
         _append(writer, STEP_GROUP, trace, STEP_COLUMNS, step_t, extra=[mode, scheme_signal])
+        if sent is not None:
+            status = status_signals(sent, writer.start_s)
+            if status:
+                writer.mdf.append(status, acq_name=STATUS_GROUP, comment=STATUS_GROUP)
         if has_truth(trace):
             _append(writer, TRUTH_GROUP, trace, TRUTH_COLUMNS, step_t)
         if knock is not None and len(knock.t_s):
             _append(writer, KNOCK_GROUP, knock, KNOCK_COLUMNS, knock.t_s - writer.start_s)
     finally:
         writer.stop()
+
+
+def status_channel(signal: str) -> str:
+    """`status_<signal in snake case>`: asammdf's names of the bus it decodes on loading (`Mode`,
+    `ECU_STATUS.Mode`) and of the step group (`mode`) are taken."""
+    return "status_" + re.sub(r"(?<!^)(?=[A-Z])", "_", signal).lower()
+
+
+def status_signals(sent: FrameTable, origin_s: float) -> list[Signal]:
+    """The ECU_STATUS frames of `sent`, each signal a channel (`status_channel`) scaled as the DBC
+    says; a signal whose value table names its whole range (Mode, Scheme) is read as its texts."""
+    message = load_contract().get_message_by_name(STATUS_MESSAGE)
+    columns = decode_columns(message, sent.take(sent.arbitration_id == message.frame_id), origin_s)
+    if not len(columns.t):
+        return []
+    signals = []
+    for signal in message.signals:
+        if signal.name not in columns.values:
+            continue  # the E2E fields
+        values, name = columns.values[signal.name], status_channel(signal.name)
+        comment, unit = str(signal.comment or ""), "" if signal.unit in (None, "-") else str(signal.unit)
+        texts = {int(code): str(text) for code, text in (signal.choices or {}).items()}
+        if (
+            signal.minimum is not None
+            and signal.maximum is not None
+            and set(texts) == set(range(int(signal.minimum), int(signal.maximum) + 1))
+        ):
+            signals.append(_coded(name, comment, values, columns.t, texts))
+        else:
+            signals.append(Signal(values, columns.t, unit=unit, name=name, comment=comment))
+    return signals
 
 
 def _coded(name: str, comment: str, codes: np.ndarray, t: np.ndarray, texts: dict[int, str]) -> Signal:

@@ -13,16 +13,19 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from asammdf import MDF
 
 from ecu_runtime.calibration import Calibration
-from ecu_runtime.can.contract import DEFAULT_DBC, load_contract
+from ecu_runtime.can.contract import load_contract
 from ecu_runtime.cli.main import main
 from ecu_runtime.replay.log_reader import read_log
 from ecu_runtime.replay.offline import LiveInputs, replay_offline
 from ecu_runtime.simulation.capture import Capture
 from tests.replay.test_stamps import recorded
-from tests.simulation.test_mdf_trace import assert_trace_read_back
+from tests.simulation.test_mdf_trace import (
+    assert_bus_decodes_as,
+    assert_status_read_back,
+    assert_trace_read_back,
+)
 
 
 @pytest.fixture(scope="module")
@@ -57,32 +60,9 @@ def test_an_mf4_recording_replays_as_its_candump_twin(recordings: tuple[Path, Pa
     assert replayed[0] == replayed[1]
 
 
-def assert_bus_decodes_as(mf4: Path, log: Path) -> None:
-    """asammdf decodes the bus logging in `mf4` with its attached DBC to the signals of `log`."""
-    with MDF(mf4) as mdf:
-        (attachment,) = mdf.attachments
-        assert attachment.file_name.endswith("engine.dbc")
-        decoded = mdf.extract_bus_logging({"CAN": [(str(DEFAULT_DBC), 0)]})
-    db = load_contract()
-    frames = read_log(log).frames
-    checked = 0
-    for message in db.messages:
-        payloads = [m.data for m in frames if m.arbitration_id == message.frame_id]
-        if not payloads:
-            continue
-        signal = message.signals[-1]
-        expected = np.array([message.decode(p, decode_choices=False)[signal.name] for p in payloads], float)
-        if signal.minimum is not None and signal.maximum is not None:  # asammdf: NaN out of the range
-            expected[(expected < signal.minimum) | (expected > signal.maximum)] = np.nan
-        channel = decoded.get(f"{message.name}.{signal.name}")
-        np.testing.assert_allclose(channel.samples.astype(float), expected)
-        checked += 1
-    assert checked >= 3
-
-
 def test_asammdf_decodes_the_recorded_bus_with_the_attached_contract(recordings: tuple[Path, Path]):
     log, mf4 = recordings
-    assert_bus_decodes_as(mf4, log)
+    assert_bus_decodes_as(mf4, read_log(log).frames)
 
 
 def test_replay_out_writes_the_replays_trace_and_the_logs_bus_to_mdf4(
@@ -91,7 +71,8 @@ def test_replay_out_writes_the_replays_trace_and_the_logs_bus_to_mdf4(
     assert main(["replay", str(captured.path), "--out", str(tmp_path), "--live-inputs", "latched"]) == 0
     result = replay_offline(calibration, read_log(captured.path), load_contract(), live=LiveInputs.LATCHED)
     assert_trace_read_back(tmp_path / "trace.mf4", result.trace, str(calibration.adaptation.scheme))
-    assert_bus_decodes_as(tmp_path / "trace.mf4", captured.path)
+    assert_status_read_back(tmp_path / "trace.mf4", result.output_frames.messages())  # the replay's own
+    assert_bus_decodes_as(tmp_path / "trace.mf4", read_log(captured.path).frames)
 
 
 def test_record_to_mf4_from_the_command_line(tmp_path: Path, capsys):
