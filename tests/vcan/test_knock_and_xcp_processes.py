@@ -6,7 +6,8 @@ in code), the A2L is the one `ecu-runtime a2l` writes, the addresses are read fr
 one ECU_KNOCK per combustion cycle, valid; XCP connect, GET_ID, locked until unlocked, a
 parameter read at its A2L address, a write that changes the running loop (open-loop λ 2.9 → 2.5
 makes PhiCommand 0.4), an out-of-range write refused with the value unchanged, BUILD_CHECKSUM,
-a DAQ list streaming α̂ at the 25 ms event (set up with pyxcp, its DTOs read off the bus), and
+a DAQ list streaming α̂ at the 25 ms event (set up with pyxcp, its DTOs read off the bus),
+`ecu-runtime cal measure` recording step and knock signals to MDF4 as a process of its own, and
 after a restart of the ECU the persisted value.
 """
 
@@ -29,6 +30,7 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from asammdf import MDF
 from pyxcp.master import Master
 from pyxcp.types import XcpResponseError
 
@@ -168,6 +170,39 @@ def daq_session(a2l: str) -> dict[str, object]:
     return {"daq_start": started, "daq_stop": stopped}
 
 
+MEASURED = ("afr.alpha_hat", "afr.mode", "knock_result.cycle", "knock_result.mfb75_deg")
+MEASURE_S = 3.0
+
+
+def measure_process(work: Path, calibration: Path, key: Path) -> dict[str, object]:
+    """`ecu-runtime cal measure` for MEASURE_S, the file it wrote read back with asammdf."""
+    output = work / "meas.mf4"
+    started = time.time()
+    done = subprocess.run(
+        [sys.executable, "-m", "ecu_runtime.cli.main", "cal", "measure", "--interface", "socketcan",
+         "--channel", CHANNEL, "--calibration", str(calibration), "--key-file", str(key),
+         "--timeout", "5", "--signals", ",".join(MEASURED), "--duration", str(MEASURE_S),
+         "-o", str(output), "--json"],
+        check=False, cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    result: dict[str, object] = {"returncode": done.returncode, "stderr": done.stderr[-2000:]}
+    result.update(started=started, stopped=time.time())
+    if done.returncode != 0:
+        return result
+    result["summary"] = json.loads(done.stdout)
+    with MDF(output) as mdf:
+        result["groups"] = [g.channel_group.acq_name for g in mdf.groups]
+        for name in MEASURED:
+            signal = mdf.get(name, raw=True)
+            result[name] = {
+                "unit": signal.unit,
+                "t": signal.timestamps.tolist(),
+                "values": signal.samples.tolist(),
+                "texts": [bytes(t).decode() for t in mdf.get(name).samples] if name == "afr.mode" else [],
+            }
+    return result
+
+
 def read_after_restart(a2l: str) -> dict[str, object]:
     with vcan_master() as x:
         x.connect()
@@ -243,6 +278,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
         session.marks["write"] = float(session.results["write_at"])  # type: ignore[arg-type]
         session.marks["write_acked"] = float(session.results["write_acked"])  # type: ignore[arg-type]
         session.results.update(as_master("daq", a2l_path))
+        session.results["measure"] = measure_process(work, calibration, key)
         time.sleep(2.0)
         session.marks["restart"] = time.time()
         ecu.send_signal(signal.SIGTERM)
@@ -362,6 +398,37 @@ def test_a_daq_list_streams_alpha_at_the_25_ms_event(run: Session, report_figure
     # the mode streamed is the one the same release sent in INJECTOR_CMD just before its DAQ event
     sent_before = [INJECTOR_CMD.decode(d, decode_choices=False)["Mode"] for _, d in before]
     assert [d[5] for _, d in dtos] == sent_before
+
+
+def test_cal_measure_records_step_and_knock_signals_on_the_ecus_clock(run: Session, report_figure) -> None:
+    measured: dict = run.results["measure"]  # type: ignore[assignment]
+    assert measured["returncode"] == 0, measured["stderr"]
+    assert measured["groups"] == ["task_25ms", "knock_cycle"]
+    alpha, mode, cycle, mfb75 = (measured[name] for name in MEASURED)
+    assert (alpha["unit"], mfb75["unit"]) == ("-", "deg")
+    steps_ms = [1e3 * (b - a) for a, b in itertools.pairwise(alpha["t"])]
+    report_figure(
+        f"cal measure: {len(alpha['t'])} step samples, {len(cycle['t'])} knock samples in {MEASURE_S} s;"
+        f" {sum(1 for s in steps_ms if s > 37.5)} gaps on the ECU's clock"
+    )
+    # the ECU's clock: a release every 25 ms, one skipped now and then in the emulated guest
+    assert len(steps_ms) >= 40 and all(s > 0 for s in steps_ms)
+    assert all(abs(s - 25 * round(s / 25)) < 0.002 for s in steps_ms), steps_ms
+    assert sorted(steps_ms)[len(steps_ms) // 2] == pytest.approx(25.0, abs=0.002)
+    assert set(mode["texts"]) == {"OPEN_LOOP"} and set(mode["values"]) == {OPEN_LOOP}
+    # each knock sample is the result the ECU sent in ECU_KNOCK for the same combustion cycle
+    since, until = float(measured["started"]), float(measured["stopped"])
+    sent = {v["CycleCounter"]: (t, v) for t, v in run.of("ECU_KNOCK", since, until)}
+    assert len(cycle["values"]) >= 3 and cycle["values"] == sorted(set(cycle["values"]))
+    for number, angle in zip(cycle["values"], mfb75["values"], strict=True):
+        _, result = sent[number % 4096]
+        if result["Mfb75Detected"]:
+            assert angle == pytest.approx(result["Mfb75Angle"], abs=0.05)
+    # the α̂ of the ECU_STATUS frames sent while it measured (from the first knock sample's ECU_KNOCK
+    # to the last's) is the α̂ recorded
+    first, last = sent[cycle["values"][0] % 4096][0], sent[cycle["values"][-1] % 4096][0]
+    reported = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", first, last)]
+    assert reported and all(min(abs(r - a) for a in alpha["values"]) <= ALPHA_HAT_LSB for r in reported)
 
 
 def test_the_accepted_value_is_persisted_across_a_restart(run: Session) -> None:
