@@ -53,10 +53,12 @@ class LmiResult:
     status: str  # cvxpy status; "optimal_inaccurate" can still be feasible if it verifies
     margin: float  # solver's t*; nan when it returned no point
     verified_margin: float  # numpy, balanced coordinates: min eig(blocks, P_i) / max λ_max(P_i)
+    weakest_block: str  # `block_name` of the block that sets verified_margin ("" when no point)
     rate_bound: float
     n_lmis: int  # M of (3.55) plus M(M−1)/2 of (3.56)
     P: tuple[np.ndarray, ...] | None  # P_i in the caller's coordinates, when feasible
     Omega: tuple[np.ndarray, ...] | None  # Ω_i in the caller's coordinates, when feasible
+    certificate: tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None  # (P_i, Ω_i) found, any verdict
     transform: np.ndarray  # T of the balanced coordinates x → T x used for the search
     solve_time_s: float
 
@@ -101,6 +103,22 @@ def lmi_blocks(
     return blocks
 
 
+def block_margins(
+    vertices: Sequence[np.ndarray],
+    polytope: RatePolytope,
+    P: Sequence[np.ndarray],
+    Omega: Sequence[np.ndarray],
+) -> np.ndarray:
+    """Smallest eigenvalue of each (3.55)/(3.56) block, then of each P_i, over max λ_max(P_i), by numpy.
+
+    In the order of `lmi_blocks` then P_1..P_N, so `block_name` says which one an index is.
+    """
+    blocks = lmi_blocks(vertices, polytope, P, Omega, np.block) + list(P)
+    smallest = np.array([float(np.linalg.eigvalsh((X + X.T) / 2).min()) for X in blocks])
+    scale = max(float(np.linalg.eigvalsh(p).max()) for p in P)
+    return smallest / scale if scale > 0.0 else np.full(len(blocks), np.nan)
+
+
 def verified_margin(
     vertices: Sequence[np.ndarray],
     polytope: RatePolytope,
@@ -108,10 +126,19 @@ def verified_margin(
     Omega: Sequence[np.ndarray],
 ) -> float:
     """Smallest eigenvalue over all (3.55)/(3.56) blocks and the P_i over max λ_max(P_i), by numpy."""
-    blocks = lmi_blocks(vertices, polytope, P, Omega, np.block) + list(P)
-    smallest = min(float(np.linalg.eigvalsh((X + X.T) / 2).min()) for X in blocks)
-    scale = max(float(np.linalg.eigvalsh(p).max()) for p in P)
-    return smallest / scale if scale > 0.0 else float("nan")
+    return float(block_margins(vertices, polytope, P, Omega).min())
+
+
+def block_name(polytope: RatePolytope, index: int) -> str:
+    """Which LMI the `block_margins` entry `index` is, with the Ψ_b vertices g^j numbered from 1."""
+    m = polytope.n_vertices
+    if index < m:
+        return f"LMI (3.55) of vertex {index + 1}"
+    pairs = list(combinations(range(m), 2))
+    if index < m + len(pairs):
+        j, k = pairs[index - m]
+        return f"LMI (3.56) of vertices {j + 1},{k + 1}"
+    return f"P_{index - m - len(pairs) + 1} > 0"
 
 
 def _validated(vertices: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -138,22 +165,93 @@ def balancing_transform(vertices: Sequence[np.ndarray]) -> np.ndarray:
     return (vectors / np.sqrt(eigenvalues)).T
 
 
-def _solve(
-    vertices: list[np.ndarray], polytope: RatePolytope
-) -> tuple[cp.Problem, list[cp.Variable], list[cp.Variable], cp.Variable]:
-    """Maximise the margin t of (3.55)–(3.56) and P_i ≻ 0 subject to P_i ⪯ I, with Clarabel."""
-    n = vertices[0].shape[0]
-    P = [cp.Variable((n, n), symmetric=True) for _ in vertices]
-    Omega = [cp.Variable((n, n)) for _ in vertices]
-    t = cp.Variable()
-    eye_n, eye_2n = np.eye(n), np.eye(2 * n)
-    constraints = [(X + X.T) / 2 >> t * eye_2n for X in lmi_blocks(vertices, polytope, P, Omega, cp.bmat)]
-    constraints += [p >> t * eye_n for p in P] + [p << eye_n for p in P]
-    problem = cp.Problem(cp.Maximize(t), constraints)
-    with warnings.catch_warnings():  # an inaccurate solve is judged by the verification instead
-        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-        problem.solve(solver=cp.CLARABEL)
-    return problem, P, Omega, t
+class LmiProblem:
+    """A margin search for N vertices of size n, compiled once by cvxpy: (3.55)–(3.56) at the Ψ_b of
+    `polytope`, or with `polytope` None the common quadratic Lyapunov function of `common_certificate`.
+
+    The vertices are cvxpy Parameters (the problem is DPP: every product is a vertex times a
+    variable), so a series of tests on the same polytope shape, such as one per speed breakpoint,
+    pays cvxpy's compilation once and then only Clarabel's solve.
+    """
+
+    def __init__(self, n_states: int, n_vertices: int, polytope: RatePolytope | None) -> None:
+        n = n_states
+        self.n_states = n
+        self.polytope = polytope
+        self._A = [cp.Parameter((n, n)) for _ in range(n_vertices)]
+        self._t = cp.Variable()
+        if polytope is None:
+            common = cp.Variable((n, n), symmetric=True)
+            self._P = self._Omega = [common] * n_vertices
+            blocks = [cp.bmat([[common, A @ common], [(A @ common).T, common]]) for A in self._A]
+            distinct = [common]
+        else:
+            self._P = [cp.Variable((n, n), symmetric=True) for _ in self._A]
+            self._Omega = [cp.Variable((n, n)) for _ in self._A]
+            blocks = lmi_blocks(self._A, polytope, self._P, self._Omega, cp.bmat)
+            distinct = self._P
+        eye_n, eye_2n = np.eye(n), np.eye(2 * n)
+        constraints = [(X + X.T) / 2 >> self._t * eye_2n for X in blocks]
+        constraints += [p >> self._t * eye_n for p in distinct] + [p << eye_n for p in distinct]
+        self._problem = cp.Problem(cp.Maximize(self._t), constraints)
+
+    def fits(self, vertices: Sequence[np.ndarray], polytope: RatePolytope | None) -> bool:
+        """Whether this problem is the one for these vertices' size and count (and this Ψ_b)."""
+        same_kind = (self.polytope is None) == (polytope is None)
+        return (
+            same_kind
+            and len(vertices) == len(self._A)
+            and vertices[0].shape[0] == self.n_states
+            and (polytope is None or self.polytope is None or self.polytope.rate_bound == polytope.rate_bound)
+        )
+
+    def search(
+        self, vertices: Sequence[np.ndarray]
+    ) -> tuple[str, float, list[np.ndarray] | None, list[np.ndarray] | None]:
+        """Maximise the margin t subject to P_i ⪯ I with Clarabel: (status, t*, P_i, Ω_i), the last three
+        nan/None when the solver returned no point."""
+        for parameter, A in zip(self._A, vertices, strict=True):
+            parameter.value = A
+        with warnings.catch_warnings():  # an inaccurate solve is judged by the verification instead
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            self._problem.solve(solver=cp.CLARABEL)
+        status = str(self._problem.status)
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self._t.value is None:
+            return status, float("nan"), None, None
+        return status, float(self._t.value), [p.value for p in self._P], [o.value for o in self._Omega]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The numpy decision on one certificate (P_i, Ω_i, caller's coordinates) for one polytope."""
+
+    feasible: bool
+    margin: float  # verified margin in the balanced coordinates of `transform`
+    weakest: str  # `block_name` of the block with the smallest margin
+    transform: np.ndarray
+
+
+def verify(
+    vertices: Sequence[np.ndarray],
+    polytope: RatePolytope,
+    P: Sequence[np.ndarray],
+    Omega: Sequence[np.ndarray],
+    min_margin: float = DEFAULT_MIN_MARGIN,
+    transform: np.ndarray | None = None,
+) -> Verdict:
+    """Feasible iff the verified margin in balanced coordinates exceeds `min_margin` and every block is
+    positive definite in the caller's coordinates too (module docstring); `transform` defaults to
+    `balancing_transform` of the vertices. Any certificate can be judged, also one found for other
+    vertices (a neighbouring speed's)."""
+    mats = _validated(vertices)
+    T = balancing_transform(mats) if transform is None else transform
+    T_inv = np.linalg.inv(T)
+    scaled = [T @ A @ T_inv for A in mats]
+    margins = block_margins(scaled, polytope, [T @ p @ T.T for p in P], [T @ o @ T.T for o in Omega])
+    weakest = int(np.nanargmin(margins)) if np.isfinite(margins).any() else 0
+    checked = float(margins[weakest])
+    feasible = checked > min_margin and verified_margin(mats, polytope, P, Omega) > 0.0
+    return Verdict(bool(feasible), checked, block_name(polytope, weakest), T)
 
 
 def check(
@@ -161,37 +259,66 @@ def check(
     rate_bound: float,
     min_margin: float = DEFAULT_MIN_MARGIN,
     balance: bool = True,
+    problem: LmiProblem | None = None,
 ) -> LmiResult:
-    """The LMI test (3.55)–(3.56), P_i ≻ 0 at rate bound b; see module docstring."""
+    """The LMI test (3.55)–(3.56), P_i ≻ 0 at rate bound b; see module docstring.
+
+    `problem` reuses a compiled `LmiProblem` of the same shape and b (see `LmiProblem.fits`).
+    """
     mats = _validated(vertices)
     polytope = rate_polytope(len(mats), rate_bound)
+    if problem is None or not problem.fits(mats, polytope):
+        problem = LmiProblem(mats[0].shape[0], len(mats), polytope)
     T = balancing_transform(mats) if balance else np.eye(mats[0].shape[0])
     T_inv = np.linalg.inv(T)
-    scaled = [T @ A @ T_inv for A in mats]
     start = time.perf_counter()
-    problem, P, Omega, t = _solve(scaled, polytope)
+    status, t, P, Omega = problem.search([T @ A @ T_inv for A in mats])
     elapsed = time.perf_counter() - start
-    returned = problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and t.value is not None
-    feasible, checked = False, float("nan")
+    verdict = Verdict(False, float("nan"), "", T)
     P_back: tuple[np.ndarray, ...] = ()
     O_back: tuple[np.ndarray, ...] = ()
-    if returned:
-        checked = verified_margin(scaled, polytope, [p.value for p in P], [o.value for o in Omega])
-        P_back = tuple(T_inv @ p.value @ T_inv.T for p in P)
-        O_back = tuple(T_inv @ o.value @ T_inv.T for o in Omega)
-        feasible = checked > min_margin and verified_margin(mats, polytope, P_back, O_back) > 0.0
+    if P is not None and Omega is not None:
+        P_back = tuple(T_inv @ p @ T_inv.T for p in P)
+        O_back = tuple(T_inv @ o @ T_inv.T for o in Omega)
+        verdict = verify(mats, polytope, P_back, O_back, min_margin, T)
     return LmiResult(
-        feasible=bool(feasible),
-        status=str(problem.status),
-        margin=float(t.value) if returned else float("nan"),
-        verified_margin=checked,
+        feasible=verdict.feasible,
+        status=status,
+        margin=t,
+        verified_margin=verdict.margin,
+        weakest_block=verdict.weakest,
         rate_bound=float(rate_bound),
         n_lmis=polytope.n_vertices * (polytope.n_vertices + 1) // 2,
-        P=P_back if feasible else None,
-        Omega=O_back if feasible else None,
+        P=P_back if verdict.feasible else None,
+        Omega=O_back if verdict.feasible else None,
+        certificate=(P_back, O_back) if P is not None else None,
         transform=T,
         solve_time_s=elapsed,
     )
+
+
+def common_certificate(
+    vertices: Sequence[np.ndarray], problem: LmiProblem | None = None
+) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] | None:
+    """(P_i, Ω_i) = (P, P) for one P with A_i P A_iᵀ ≺ P at every vertex, or None if none was found.
+
+    Such a quadratic Lyapunov function satisfies (3.55)–(3.56) at every b: with P_i = Ω_i = P each
+    (3.55) block is [[P, A_j P], [P A_jᵀ, P]], affine in A_j, so a convex combination of the
+    vertices' blocks, and each (3.56) block is the sum of two of them. It takes N LMIs of size 2n
+    instead of 10–21 and a fraction of the time, so it is worth trying first; like any certificate it
+    is judged by `verify`, and it is more conservative than (3.55)–(3.56). `problem` reuses a
+    compiled common problem (`LmiProblem` with no polytope) of the same shape.
+    """
+    mats = _validated(vertices)
+    if problem is None or not problem.fits(mats, None):
+        problem = LmiProblem(mats[0].shape[0], len(mats), None)
+    T = balancing_transform(mats)
+    T_inv = np.linalg.inv(T)
+    _, t, P, _ = problem.search([T @ A @ T_inv for A in mats])
+    if P is None or not t > 0.0:
+        return None
+    back = T_inv @ P[0] @ T_inv.T
+    return (back,) * len(mats), (back,) * len(mats)
 
 
 def max_rate_bound(

@@ -286,6 +286,14 @@ class AdaptationSection(Section):
         le=MAX_TIME_S,
         description="Time adaptation stays frozen after an operating-mode transition, s; <= 600 s.",
     )
+    rate_bound: NonNegativeReal = Field(
+        default=1.0,
+        le=1,
+        description="Rate bound b at which a calibration write must pass the robust-stability "
+        "certificate (LMIs 3.55-3.56, docs/robust-stability.md), dimensionless: the largest change of "
+        "the fuel-gain error δ between two samples as a fraction of its range; 1 (the default, the "
+        "paper's eq 3.59 case) allows any variation, 0 proves only the frozen loops.",
+    )
 
     @field_validator("schedule_lambda_error")
     @classmethod
