@@ -34,7 +34,8 @@ def timed_replay(cal_path: Path, log_path: Path, mdf: Path | None) -> tuple[floa
     mdf_s = 0.0
     if mdf is not None:
         mdf_started = time.perf_counter()
-        write_trace_mdf(mdf, result.trace, str(cal.adaptation.scheme), frames=log.table)
+        scheme = str(cal.adaptation.scheme)  # as `replay --out` writes it
+        write_trace_mdf(mdf, result.trace, scheme, frames=log.table, sent=result.output_frames, db=db)
         mdf_s = time.perf_counter() - mdf_started
     return time.perf_counter() - started, mdf_s
 

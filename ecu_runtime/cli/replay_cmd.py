@@ -29,6 +29,7 @@ from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
 
 if TYPE_CHECKING:
     import can
+    import cantools
 
     from ecu_runtime.replay.auto_inputs import InputsChoice
     from ecu_runtime.replay.log_reader import LogContents
@@ -133,7 +134,7 @@ def _run_offline(args: argparse.Namespace) -> int:
             write_log(out.path(frames_name), result.output_frames.messages())
             title = f"replay of {args.log.name}, {summary['scheme']} scheme"
             plot_run(result.trace, title, out.path("afr.png"), live_ecu(result))
-            _write_trace(out.path("trace.mf4"), result, summary["scheme"], log)
+            _write_trace(out.path("trace.mf4"), result, summary["scheme"], log, db)
             summary["outputs"] = {
                 "frames": str(out.final(frames_name)),
                 "plots": [str(out.final("afr.png"))],
@@ -151,11 +152,13 @@ def _run_offline(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_trace(path: Path, result: ReplayResult, scheme: str, log: LogContents) -> None:
+def _write_trace(
+    path: Path, result: ReplayResult, scheme: str, log: LogContents, db: cantools.database.Database
+) -> None:
     """The replay's trace.mf4: its step record and its own ECU_STATUS beside the log's bus."""
     from ecu_runtime.simulation.mdf_trace import write_trace_mdf
 
-    write_trace_mdf(path, result.trace, scheme, frames=log.table, sent=result.output_frames)
+    write_trace_mdf(path, result.trace, scheme, frames=log.table, sent=result.output_frames, db=db)
 
 
 def plot_run(trace: Trace, title: str, path: Path, live: LiveEcu | None) -> None:

@@ -17,6 +17,7 @@ import re
 from pathlib import Path
 from typing import NamedTuple
 
+import cantools
 import numpy as np
 from asammdf import Signal
 
@@ -104,10 +105,12 @@ def write_trace_mdf(
     frames: FrameTable | None = None,
     knock: KnockTrace | None = None,
     sent: FrameTable | None = None,
+    db: cantools.database.Database | None = None,
 ) -> None:
     """Write `trace.mf4` at `path`: the step record, the ECU_STATUS of `sent` (the runtime's own
     frames, on the trace's time base) as the 100 ms raster, the truth if any, `knock`, and `frames`
-    (the bus, in time order) as bus logging."""
+    (the bus, in time order) as bus logging. `db`: the contract they were sent on, if the caller
+    has it parsed (else the shipped DBC is)."""
     writer = BlockMF4Writer(path, compression_level=COMPRESSION)
     try:
         firsts = [a[0] for a in (trace.t, () if frames is None else frames.timestamp) if len(a)]
@@ -122,7 +125,7 @@ def write_trace_mdf(
         scheme_signal = _coded("adaptation_scheme", "α adaptation scheme", schemes, step_t, SCHEME_TEXTS)
         _append(writer, STEP_GROUP, trace, STEP_COLUMNS, step_t, extra=[mode, scheme_signal])
         if sent is not None:
-            status = status_signals(sent, writer.start_s)
+            status = status_signals(sent, writer.start_s, db if db is not None else load_contract())
             if status:
                 writer.mdf.append(status, acq_name=STATUS_GROUP, comment=STATUS_GROUP)
         if has_truth(trace):
@@ -139,10 +142,10 @@ def status_channel(signal: str) -> str:
     return "status_" + re.sub(r"(?<!^)(?=[A-Z])", "_", signal).lower()
 
 
-def status_signals(sent: FrameTable, origin_s: float) -> list[Signal]:
+def status_signals(sent: FrameTable, origin_s: float, db: cantools.database.Database) -> list[Signal]:
     """The ECU_STATUS frames of `sent`, each signal a channel (`status_channel`) scaled as the DBC
     says; a signal whose value table names its whole range (Mode, Scheme) is read as its texts."""
-    message = load_contract().get_message_by_name(STATUS_MESSAGE)
+    message = db.get_message_by_name(STATUS_MESSAGE)
     columns = decode_columns(message, sent.take(sent.arbitration_id == message.frame_id), origin_s)
     if not len(columns.t):
         return []
