@@ -150,21 +150,19 @@ def diesel_stack(tmp_path: Path) -> Iterator[Stack]:
     stack.service.close()
 
 
-def test_step_and_knock_signals_are_two_groups_on_one_axis_across_the_timestamp_wrap(
+def test_all_step_and_knock_signals_are_two_groups_on_one_axis_across_the_timestamp_wrap(
     diesel_stack, tmp_path, key
 ):
     output = tmp_path / "meas.mf4"
     start_s = WRAP_S - 0.3  # the ECU's 32-bit µs timestamp wraps after 12 steps
+    every = [m.name for m in diesel_stack.registry.measurements]
     with firing(diesel_stack, start_s) as (channel, events):
-        names = "afr.alpha_hat,knock_result.cycle,knock_result.valid,afr.mode"
-        assert measure(channel, DIESEL, key, output, "--signals", names, "--duration", "0.6") == 0
+        assert measure(channel, DIESEL, key, output, "--signals", ",".join(every), "--duration", "0.6") == 0
     with MDF(output) as mdf:
         assert [g.channel_group.acq_name for g in mdf.groups] == [STEP_EVENT, KNOCK_EVENT]
-        assert {c.name for c in mdf.groups[1].channels} == {
-            "time",
-            "knock_result.cycle",
-            "knock_result.valid",
-        }
+        knock = [name for name in every if name.startswith("knock_result.")]
+        assert [c.name for c in mdf.groups[1].channels] == ["time", *knock]
+        assert len(mdf.groups[0].channels) == 1 + len(every) - len(knock)
         assert mdf.get("knock_result.valid", raw=False).samples.tolist()[:1] == [b"false"]  # no result yet
         assert mdf.get("afr.mode", raw=False).samples.tolist()[:1] == [b"REGEN"]
     t, alpha = samples(output, "afr.alpha_hat")
