@@ -161,8 +161,7 @@ def _measure(
     try:
         with client, stop_on_signals(stop):
             with client._errors("DAQ setup"):
-                recorder.setup()
-                recorder.start()
+                recorder.arm()
             try:
                 wait_while_streaming(recorder, stop, args.duration, args.timeout)
             except MeasureError:

@@ -114,11 +114,13 @@ class DaqRecorder(DaqOnlinePolicy):
         self._list_of_pid: dict[int, int] = {}
         self._stamp: dict[int, int] = {}
 
-    def setup(self, *args: object, **kwargs: object) -> None:
-        super().setup(*args, **kwargs)
+    def arm(self) -> None:
+        """Configure the lists on the ECU (pyxcp's setup), learn how pyxcp laid them out, start them."""
+        self.setup()
         for group, daq_list in zip(self.groups, self.daq_lists, strict=True):
             group.order = [name for name, *_ in daq_list.headers]  # pyxcp packs ODTs in its own order
         self._list_of_pid = {pid: index for index, pid in enumerate(self.first_pids())}
+        self.start()
 
     def feed(self, frame_cat: int, counter: int, timestamp: int, payload: bytes) -> None:
         if int(frame_cat) == int(FrameCategory.DAQ) and payload and payload[0] in self._list_of_pid:
