@@ -65,10 +65,9 @@ class Group:
     number: int
     event: EventChannel
     signals: list[Measurement]
-    stamps: list[int] = field(default_factory=list)
-    """The DAQ timestamp of each sample as the ECU sent it, ticks (wrapping)."""
-    rows: list[list[float | int]] = field(default_factory=list)
-    """Values in pyxcp's order of the list's entries (``order``)."""
+    samples: list[tuple[int, list[float | int]]] = field(default_factory=list)
+    """Each sample's DAQ timestamp as the ECU sent it (ticks, wrapping) and its values in pyxcp's
+    order of the list's entries (``order``); one append each, so a reader never sees half of one."""
     order: list[str] = field(default_factory=list)
 
     def daq_list(self) -> DaqList:
@@ -132,26 +131,20 @@ class DaqRecorder(DaqOnlinePolicy):
         stamp = self._stamp[daq_list]
         if self.origin is None:
             self.origin = stamp
-        group = self.groups[daq_list]
-        group.stamps.append(stamp)
-        group.rows.append(payload)
+        self.groups[daq_list].samples.append((stamp, payload))
         self.last_arrival = time.monotonic()
 
     @property
     def samples(self) -> int:
-        return sum(len(g.stamps) for g in self.groups)
+        return sum(len(g.samples) for g in self.groups)
 
 
-def unwrapped_ticks(groups: Sequence[Group], origin: int) -> list[np.ndarray]:
-    """Each group's timestamps in ticks on one unwrapped axis from ``origin`` (the first sample's):
-    every sample is a non-negative count of ticks after its predecessor (a group's first sample:
-    after the origin), so a wrap adds the span instead of going back."""
-    axes = []
-    for g in groups:
-        raw = np.asarray(g.stamps, dtype=np.int64)
-        steps = np.diff(raw, prepend=origin) % TIMESTAMP_SPAN
-        axes.append(origin + np.cumsum(steps))
-    return axes
+def unwrapped_ticks(stamps: Sequence[int], origin: int) -> np.ndarray:
+    """Timestamps (ticks) on the unwrapped axis from ``origin`` (the first sample's of all
+    groups): each is a non-negative count of ticks after its predecessor (the first: after the
+    origin), so a wrap adds the span instead of going back."""
+    steps = np.mod(np.diff(np.asarray([origin, *stamps], dtype=np.int64)), TIMESTAMP_SPAN)
+    return origin + np.cumsum(steps)
 
 
 @dataclass(frozen=True)
@@ -180,10 +173,11 @@ def write_measurement(path: Path, recorder: DaqRecorder, started: datetime) -> l
     mdf = MDF(version="4.10")
     mdf.header.start_time = started
     summaries = []
-    groups = recorder.groups
-    for group, ticks in zip(groups, unwrapped_ticks(groups, recorder.origin or 0), strict=True):
+    for group in recorder.groups:
+        taken = list(group.samples)
+        ticks = unwrapped_ticks([stamp for stamp, _ in taken], recorder.origin or 0)
         t = ticks * TIMESTAMP_TICK_S
-        columns = list(zip(*group.rows, strict=True)) if group.rows else [()] * len(group.order)
+        columns = list(zip(*(row for _, row in taken), strict=True)) or [()] * len(group.order)
         by_name = dict(zip(group.order, columns, strict=True))
         mdf.append(
             [_signal(m, by_name[m.name], t) for m in group.signals],

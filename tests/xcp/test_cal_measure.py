@@ -24,7 +24,7 @@ from ecu_runtime.cli.main import main
 from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.xcp.daq import TIMESTAMP_TICK_S
 from ecu_runtime.xcp.layout import CalibrationLayout
-from ecu_runtime.xcp.measure import TIMESTAMP_SPAN
+from ecu_runtime.xcp.measure import TIMESTAMP_SPAN, unwrapped_ticks
 from ecu_runtime.xcp.measurements import KNOCK_EVENT, STEP_EVENT, measurement_registry
 from ecu_runtime.xcp.protocol import DEFAULT_EVENTS, EVENT_KNOCK, EVENT_STEP
 
@@ -242,3 +242,9 @@ def test_every_measurement_belongs_to_an_event_channel_of_the_slave():
     assert {m.event for m in registry.measurements} == {event.name for event in DEFAULT_EVENTS}
     by_event = {m.name: m.event for m in registry.measurements}
     assert by_event["afr.alpha_hat"] == STEP_EVENT and by_event["knock_result.cycle"] == KNOCK_EVENT
+
+
+def test_a_group_that_starts_after_the_wrap_lies_after_the_first_sample_of_all():
+    origin = TIMESTAMP_SPAN - 7  # the step list's first sample, 7 µs before the wrap
+    assert unwrapped_ticks([3, 25_003], origin).tolist() == [TIMESTAMP_SPAN + 3, TIMESTAMP_SPAN + 25_003]
+    assert unwrapped_ticks([origin, 18], origin).tolist() == [origin, TIMESTAMP_SPAN + 18]
