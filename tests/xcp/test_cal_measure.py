@@ -176,15 +176,25 @@ def test_all_step_and_knock_signals_are_two_groups_on_one_axis_across_the_timest
     assert t[0] <= knock_t[0] and knock_t[-1] <= t[-1]
 
 
+def ctrl_c_after(ready) -> None:
+    deadline = time.monotonic() + 10
+    while not ready():
+        if time.monotonic() > deadline:
+            return
+        time.sleep(0.005)
+    os.kill(os.getpid(), signal.SIGINT)
+
+
 def test_ctrl_c_ends_the_measurement_with_a_complete_file(stack, tmp_path, key, capsys):
     output = tmp_path / "meas.mf4"
     with firing(stack, 12.0) as (channel, events):
-        interrupt = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+        # once DAQ streams, the command's own SIGINT handler is in place (pytest's would end the run)
+        interrupt = threading.Thread(
+            target=ctrl_c_after, args=(lambda: len(events.fired) >= 10,), daemon=True
+        )
         interrupt.start()
-        try:
-            assert measure(channel, GASOLINE, key, output, "--signals", "afr.alpha_hat", "--json") == 0
-        finally:
-            interrupt.cancel()
+        assert measure(channel, GASOLINE, key, output, "--signals", "afr.alpha_hat", "--json") == 0
+        interrupt.join(timeout=5)
     assert '"interrupted": true' in capsys.readouterr().out
     t, alpha = samples(output, "afr.alpha_hat")
     assert t and alpha == pytest.approx([events.alpha_at(s) for s in t], abs=1e-7)
