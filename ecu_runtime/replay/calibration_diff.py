@@ -96,7 +96,7 @@ def compare_calibrations(new: Trace, baseline: Trace, resolution: Mapping[str, f
 
 
 def run_lengths(trace: Trace) -> list[list[Any]]:
-    """The trace's modes as [mode, start s, duration s] runs."""
+    """The trace's modes as [mode, start s, duration s] runs (to the microsecond: on the period's grid)."""
     names, starts = mode_runs(trace.t, trace.mode)
     if not names:
         return []
