@@ -11,11 +11,12 @@ new one, as `replay` would.
 
 Arguments are plain data, so a task pickles and a worker on another machine needs no file but the
 log: calibrations travel as their validated TOML dicts, a log as a path the worker reaches or as
-its bytes with its name (the name's extension gives its format).
+its bytes (base64) with its name (the name's extension gives its format).
 """
 
 from __future__ import annotations
 
+import base64
 import tempfile
 import time
 from pathlib import Path
@@ -46,8 +47,9 @@ def replay_args(
     input_guard_s: float = DEFAULT_GUARD_S,
     send_bytes: bool = False,
 ) -> dict[str, Any]:
-    """The task arguments for `replay_row`: the log by path, or its bytes read here (`send_bytes`,
-    for workers that do not share the host's files)."""
+    """The task arguments for `replay_row`: the log by path (with its size and time of change, so
+    that a batch's record of it goes stale when the file changes), or its bytes read here in base64
+    (`send_bytes`, for workers that do not share the host's files; JSON carries no bytes)."""
     args: dict[str, Any] = {
         "log": str(log),
         "calibration": to_toml_dict(calibration),
@@ -56,7 +58,10 @@ def replay_args(
         "input_guard_s": input_guard_s,
     }
     if send_bytes:
-        args["log_bytes"] = Path(log).read_bytes()
+        args["log_base64"] = base64.b64encode(Path(log).read_bytes()).decode("ascii")
+    else:
+        stat = Path(log).stat()
+        args |= {"log_size": stat.st_size, "log_mtime_ns": stat.st_mtime_ns}
     return args
 
 
@@ -66,10 +71,10 @@ def replay_row(args: dict[str, Any]) -> dict[str, Any]:
     replayed raises with one line naming it."""
     started = time.perf_counter()
     name = args["log"]
-    if args.get("log_bytes") is None:
+    if args.get("log_base64") is None:
         log, db = read_with_contract(name)
     else:
-        log, db = _read_bytes(name, args["log_bytes"])
+        log, db = _read_bytes(name, base64.b64decode(args["log_base64"]))
     load_s = time.perf_counter() - started
     new = parse_calibration(args["calibration"])
     baseline = (
