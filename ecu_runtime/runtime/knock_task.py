@@ -115,7 +115,11 @@ class KnockTask:
         max_samples = int(sync.get_signal_by_name("SampleCount").maximum)
         self.assembler = WindowAssembler(self._samples_per_frame, max_samples, self._cycle_modulo)
         self._use(settings)
-        self._tx = TxMessage(db.get_message_by_name("ECU_KNOCK"))
+        knock_message = db.get_message_by_name("ECU_KNOCK")
+        self._tx = TxMessage(knock_message)
+        choices = knock_message.get_signal_by_name("BlendClass").choices
+        self._sendable_classes = frozenset(str(name) for name in (choices or {}).values())
+        """The class names ECU_KNOCK's BlendClass carries; another class of the blend map goes as SNA."""
         self._send = send
         self.on_result = on_result
         self._stopwatch = stopwatch
@@ -228,6 +232,7 @@ class KnockTask:
             self.counters.invalid_results += 1
         self.last_result = result
         blend = result.blend_fraction
+        blend_class = result.blend_class
         self._tx.send(
             self._send,
             {
@@ -235,7 +240,7 @@ class KnockTask:
                 "Mfb75Angle": _or_nan(result.mfb75_deg),
                 "KnockIntegral": _or_nan(result.knock_int),
                 "BlendEstimate": math.nan if blend is None else 100.0 * blend,
-                "BlendClass": result.blend_class or "SNA",
+                "BlendClass": blend_class if blend_class in self._sendable_classes and blend_class else "SNA",
                 "KnockValid": int(result.valid),
                 "Mfb75Detected": int(result.mfb75_deg is not None),
             },
