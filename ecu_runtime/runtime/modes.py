@@ -25,7 +25,7 @@ from enum import IntEnum
 
 from ecu_runtime.runtime.sensor_inputs import SensorInputs
 
-ModeState = tuple[float | None, bool, float | None, float]
+ModeState = tuple[float | None, bool, float | None, float, bool]
 
 
 class Mode(IntEnum):
@@ -88,21 +88,25 @@ class ModeManager:
         self._lambda_seen = False
         self._last_speed: float | None = None
         self._air_per_rpm = settings.nominal_air_g_per_s_per_krpm / 1000.0
+        self._air_learned = False
         self._air_ratio_gain = min(1.0, settings.sample_time_s / settings.air_ratio_time_constant_s)
 
     def retune(self, settings: ModeSettings) -> None:
         """New settings while running (a calibration write); the learned air ratio and the start
-        time are kept, so the warm-up timeout and the MAF fallback carry on."""
+        time are kept, so the warm-up timeout and the MAF fallback carry on. Until a ratio has been
+        learned the fallback is the nominal one, so a new nominal ratio takes over at once."""
         self.settings = settings
+        if not self._air_learned:
+            self._air_per_rpm = settings.nominal_air_g_per_s_per_krpm / 1000.0
         self._air_ratio_gain = min(1.0, settings.sample_time_s / settings.air_ratio_time_constant_s)
 
     def state(self) -> ModeState:
-        """What it has learned (start time, λ seen, last speed, air ratio), for `restore`: a
-        replay's checkpoint (`replay.following`)."""
-        return self._started_s, self._lambda_seen, self._last_speed, self._air_per_rpm
+        """What it has learned (start time, λ seen, last speed, air ratio and whether it is learned),
+        for `restore`: a replay's checkpoint (`replay.following`)."""
+        return self._started_s, self._lambda_seen, self._last_speed, self._air_per_rpm, self._air_learned
 
     def restore(self, state: ModeState) -> None:
-        self._started_s, self._lambda_seen, self._last_speed, self._air_per_rpm = state
+        self._started_s, self._lambda_seen, self._last_speed, self._air_per_rpm, self._air_learned = state
 
     def decide(self, inputs: SensorInputs, now_s: float) -> ModeDecision:
         s = self.settings
@@ -143,6 +147,7 @@ class ModeManager:
             if inputs.speed_rpm is not None and inputs.speed_rpm > 0.0:
                 ratio = inputs.air_g_per_s / inputs.speed_rpm
                 self._air_per_rpm += self._air_ratio_gain * (ratio - self._air_per_rpm)
+                self._air_learned = True
             return inputs.air_g_per_s, False
         if speed is None:
             return 0.0, True
