@@ -51,6 +51,13 @@ def adaptation_gains(cal: Calibration) -> AdaptationGains:
     )
 
 
+def restarted_alpha(old: Calibration, new: Calibration) -> float | None:
+    """The α̂ a change from ``old`` to ``new`` restarts the estimate from: a new alpha_initial asks
+    for a fresh start from it; None when it is unchanged and the learned estimate carries on."""
+    alpha = new.adaptation.alpha_initial
+    return alpha if alpha != old.adaptation.alpha_initial else None
+
+
 def build_controller(cal: Calibration, table: GainTable | None = None) -> AfrController:
     """A fresh AFR controller; pass `table` to reuse a gain table designed for the same calibration."""
     p, a, inj = cal.plant, cal.adaptation, cal.injector

@@ -12,7 +12,7 @@ from ecu_runtime.calibration import Calibration
 from ecu_runtime.can.bus import Transmit
 from ecu_runtime.can.codec import TxMessage
 from ecu_runtime.control.afr_controller import ControllerState
-from ecu_runtime.control.from_calibration import build_controller
+from ecu_runtime.control.from_calibration import build_controller, restarted_alpha
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.runtime.from_calibration import mode_settings
 from ecu_runtime.runtime.modes import Mode, ModeDecision, ModeManager, ModeState
@@ -98,6 +98,7 @@ class AfrTask:
         send: Transmit,
     ) -> None:
         """`table`: the gain table designed for `cal` (see `configure`)."""
+        self.calibration = cal
         self.controller = build_controller(cal, table)
         self.modes = ModeManager(mode_settings(cal))
         self.sensors = sensors
@@ -110,10 +111,15 @@ class AfrTask:
         for it on `table` (its gain table: designing one takes far longer than a step, so the
         caller does it off the step, as a calibration write's worker does) takes over the old
         one's (`AfrController.adopt_state`), and the mode manager keeps what it learned
-        (`ModeManager.retune`). Call between two steps only."""
+        (`ModeManager.retune`). A new alpha_initial restarts α̂ from it (`restarted_alpha`): the
+        initial estimate is what a write of it asks for. Call between two steps only."""
         controller = build_controller(cal, table)
         controller.adopt_state(self.controller)
+        restart = restarted_alpha(self.calibration, cal)
+        if restart is not None:
+            controller.adapter.alpha_hat = restart
         self.controller = controller
+        self.calibration = cal
         self.modes.retune(mode_settings(cal))
 
     def state(self) -> AfrTaskState:
