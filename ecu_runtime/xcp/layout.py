@@ -61,6 +61,8 @@ SLOT_ALIGN = 8
 
 READ_ONLY = {
     "plant.sample_time_s": "the executive's period is fixed when the runtime starts",
+    "knock.sample_rate_hz": "the band-pass follows the sample rate each CRANK_SYNC reports; this value "
+    "only designs it ahead, at start-up",
 }
 """Parameters a calibration write may not change, with the reason (reported in the A2L and the log)."""
 
