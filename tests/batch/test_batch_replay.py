@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import argparse
+import csv
 import json
+import re
+import shutil
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 import hil_sim
 from ecu_runtime.batch.replay_task import replay_args, replay_row
 from ecu_runtime.batch.tolerances import TOLERANCES, exceedances, with_overrides
 from ecu_runtime.calibration import Calibration, with_updates
+from ecu_runtime.cli import batch_replay as batch_replay_cmd
 from ecu_runtime.cli.main import main
 from ecu_runtime.simulation.capture import capture_scenario
 
@@ -119,3 +125,85 @@ def test_tolerance_overrides_are_checked_in_one_line() -> None:
     ):
         with pytest.raises(ValueError, match=message):
             with_overrides([text])
+
+
+def batch_replay(argv: list[str]) -> int:
+    """`ecu-runtime batch replay ARGV` as its parser and run function give it."""
+    parser = argparse.ArgumentParser()
+    batch_replay_cmd.register(parser.add_subparsers())
+    args = parser.parse_args(["replay", *argv])
+    return args.run(args)
+
+
+@pytest.fixture
+def calibrations(tmp_path: Path) -> tuple[Path, Path]:
+    """The shipped calibration (the rig's) and one with twice its adaptation gain."""
+    faster = tmp_path / "faster.toml"
+    faster.write_text(SHIPPED.read_text().replace("gain_regular = 0.015", "gain_regular = 0.03"))
+    return faster, SHIPPED
+
+
+def test_the_command_over_a_directory_and_a_glob_on_two_workers_gates_and_resumes(
+    rig_log: Path, tmp_path: Path, calibrations: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    rig, more = tmp_path / "rig", tmp_path / "more"
+    rig.mkdir()
+    more.mkdir()
+    shutil.copy(rig_log, rig / "run1.log")
+    (rig / "notes.txt").write_text("not a log: a directory gives only its logs")
+    shutil.copy(rig_log, more / "run2.log")
+    (more / "garbage.log").write_bytes(bytes(range(256)) * 8)
+    new, baseline = (str(p) for p in calibrations)
+    out = tmp_path / "out"
+    common = ["--calibration", new, "--baseline-calibration", baseline, "--out", str(out)]
+    assert batch_replay([str(rig), str(more / "*.log"), *common, "--workers", "2"]) == 1
+    printed = capsys.readouterr().out
+    lines = printed.splitlines()
+    garbage, run1, run2 = (str(more / "garbage.log"), str(rig / "run1.log"), str(more / "run2.log"))
+    assert lines[0].split()[:3] == ["log", "live", "eq"]
+    verdicts = {line.split()[0]: line.split()[-1] for line in lines[1:4]}
+    assert verdicts == {run1: "pulse_max_abs_diff_ms", run2: "pulse_max_abs_diff_ms", garbage: "error"}
+    beyond = lines[lines.index("beyond tolerances (3 of 3 logs):") + 1 :]
+    assert f"  {run1}: alpha_hat_max_abs_diff = " in beyond[0] and beyond[0].endswith("(limit <= 0.02)")
+    errors = [line for line in beyond if line.startswith(f"  {garbage}: error: ")]
+    assert len(errors) == 1
+    assert errors[0].startswith(f"  {garbage}: error: LogFileError: {garbage}: not a candump log")
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    assert [row["log"] for row in table] == [run1, garbage, run2]  # the arguments' order, a glob's sorted
+    with (out / "results.csv").open() as file:
+        assert [row["log"] for row in csv.DictReader(file)] == [run1, garbage, run2]
+    assert table[0]["diff_alpha_hat_max_abs_diff"] == table[2]["diff_alpha_hat_max_abs_diff"] > 0.02
+    assert table[1]["error"].startswith("LogFileError: ") and table[1]["diff_releases"] is None
+    assert json.loads(table[0]["new_modes"])[0][0] == "INIT"
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["logs"], summary["errors"], summary["passed"]) == (3, 1, False)
+
+    # The same --out again, the two logs alone and looser limits: nothing runs again, exit 0.
+    loose = ["--tolerance", "alpha_hat_max_abs_diff=0.5", "--tolerance", "pulse_max_abs_diff_ms=1"]
+    assert batch_replay([str(rig), str(more / "run2.log"), *common, *loose]) == 0
+    assert "beyond tolerances" not in capsys.readouterr().out
+    assert json.loads((out / "summary.json").read_text())["passed"]
+
+
+@pytest.mark.parametrize(
+    ("logs", "extra", "message"),
+    [
+        (["{tmp}/none"], [], "no such log file or directory: {tmp}/none"),
+        (["{tmp}/empty"], [], "{tmp}/empty: no log in it"),
+        (["{tmp}/*.blf"], [], "no file matches {tmp}/*.blf"),
+        (["{log}"], ["--tolerance", "pulse=1"], "--tolerance pulse=1: expected NAME=VALUE"),
+        (["{log}"], ["--calibration", "{tmp}/bad.toml"], "must be < 3"),
+    ],
+)
+def test_bad_input_is_one_line_before_any_task(
+    rig_log: Path, tmp_path: Path, logs: list[str], extra: list[str], message: str
+) -> None:
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "bad.toml").write_text(
+        SHIPPED.read_text().replace("open_loop_lambda = 1.3", "open_loop_lambda = 9")
+    )
+    fill = {"tmp": str(tmp_path), "log": str(rig_log)}
+    argv = [s.format(**fill) for s in [*logs, "--calibration", str(SHIPPED), "--out", "{tmp}/out", *extra]]
+    with pytest.raises(ValueError, match=re.escape(message.format(**fill))):
+        batch_replay(argv)
+    assert not (tmp_path / "out").exists()
