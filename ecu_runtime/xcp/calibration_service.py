@@ -8,6 +8,11 @@ thread, in order:
    whatever ``speed_design_parameters`` reads), a new speed table is designed by ``designer`` and
    refused unless every breakpoint's LQ-integral loop and estimator are stable; otherwise the
    running table is reused (no design, microseconds);
+   if anything the robust-stability certificate reads changed (``analysis.gate.GATE_PATHS``), the
+   table must pass it at ``adaptation.rate_bound`` (``analysis.gate.certify``, by ``certifier``:
+   in the design process with a :class:`ProcessDesigner`), else the request is refused naming the
+   breakpoint, the LMI and the margin; verdicts are cached by what the certificate depends on, and
+   without the [analysis] extra such a request is refused, never accepted unchecked;
 3. the controller is built; the audit log gets the request's pending line (who, what, old → new,
    the new file's digest), and only then the calibration is written to the store (atomic,
    integrity-checked): a request whose pending line cannot be written is refused, so no change
@@ -37,7 +42,9 @@ from typing import Any
 
 import numpy as np
 
+from ecu_runtime.analysis.gate import GATE_PATHS, GateParameters, GateVerdict, certify, gate_parameters
 from ecu_runtime.calibration import Calibration, CalibrationError, get_parameter, with_updates
+from ecu_runtime.console.commands import missing_extra
 from ecu_runtime.control.design import DesignError
 from ecu_runtime.control.from_calibration import build_controller, speed_design_parameters
 from ecu_runtime.control.gain_table import GainTable, SpeedDesignParameters
@@ -58,6 +65,7 @@ from ecu_runtime.xcp.persistence import (
 log = logging.getLogger(__name__)
 
 Designer = Callable[[SpeedDesignParameters], GainTable]
+Certifier = Callable[[GateParameters, GainTable], GateVerdict]
 
 BACKGROUND_NICE = 10
 """Niceness of the calibration worker and the design process (lower priority than the loop)."""
@@ -124,8 +132,10 @@ def _ready() -> bool:
 
 
 class ProcessDesigner:
-    """Runs :func:`design_checked_table` in a child process, spawned here (not at the first write,
-    so it starts before real-time options are applied to the loop) and reused.
+    """Runs :func:`design_checked_table` and the robust-stability gate (:meth:`certify`) in a child
+    process, spawned here (not at the first write, so it starts before real-time options are applied
+    to the loop) and reused: cvxpy is never imported by, nor runs under the interpreter lock of, the
+    25 ms loop.
 
     The start is not waited for: a spawned interpreter importing NumPy/SciPy takes ~1 s here and
     tens of seconds on an emulated CPU, and the runtime must not wait for it to begin its loop.
@@ -145,6 +155,15 @@ class ProcessDesigner:
             self._started.result(timeout=self.start_timeout_s)
             self._started = None
         return self._pool.submit(design_checked_table, params).result(timeout=self.timeout_s)
+
+    def certify(self, params: GateParameters, table: GainTable) -> GateVerdict:
+        """:func:`analysis.gate.certify` of ``table`` in the child (after any design it runs)."""
+        return self._pool.submit(certify, params, table).result(timeout=self.timeout_s)
+
+    def prepare(self, params: GateParameters) -> None:
+        """Certify ``params`` in the child without waiting: it imports cvxpy and compiles the problems
+        then, not during the first write that needs them (a second or more; a master waits 2 s)."""
+        self._pool.submit(certify, params)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -170,13 +189,21 @@ class CalibrationService:
         store: CalibrationStore | None = None,
         audit: AuditLog | None = None,
         designer: Designer = design_checked_table,
+        certifier: Certifier | None = None,
     ) -> None:
+        """``certifier`` defaults to the designer's own process (:meth:`ProcessDesigner.certify`), else
+        :func:`analysis.gate.certify` on the worker thread."""
         self.reference = reference
         self.layout = layout
         self.mailbox = mailbox
         self.store = store
         self.audit = audit
         self.designer = designer
+        if certifier is None and isinstance(designer, ProcessDesigner):
+            certifier = designer.certify
+            designer.prepare(gate_parameters(working))
+        self.certifier = certifier or certify
+        self._verdicts: dict[tuple[object, ...], GateVerdict] = {}
         self._lock = threading.Lock()
         self._working = working
         self._tables: list[tuple[SpeedDesignParameters, GainTable]] = []
@@ -244,8 +271,11 @@ class CalibrationService:
         try:
             table = self._table_for(new)
             controller = build_controller(new, table)
+            problem = self._gate_problem(new, table) if any(p in GATE_PATHS for p in changes) else None
         except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            return self._refuse(who, changes, Err.OUT_OF_RANGE, f"gain design refused: {exc}")
+            problem = f"gain design refused: {exc}"
+        if problem is not None:
+            return self._refuse(who, changes, Err.OUT_OF_RANGE, problem)
         request = digest = ""
         if self.store is not None:
             digest = calibration_digest(new)
@@ -301,6 +331,21 @@ class CalibrationService:
         self._tables.insert(0, (params, table))
         del self._tables[TABLE_CACHE_SIZE:]
         return table
+
+    def _gate_problem(self, cal: Calibration, table: GainTable) -> str | None:
+        """Why ``cal`` fails the robust-stability gate (one line), or None; verdicts are cached."""
+        params = gate_parameters(cal)
+        verdict = self._verdicts.get(params.key)
+        if verdict is None:
+            try:
+                verdict = self.certifier(params, table)
+            except ModuleNotFoundError as exc:
+                return f"robust-stability gate unavailable: {missing_extra(exc) or exc}"
+            if len(self._verdicts) >= TABLE_CACHE_SIZE:
+                del self._verdicts[next(iter(self._verdicts))]
+            self._verdicts[params.key] = verdict
+            log.info("calibration gate: %s (%.2f s)", verdict.reason, verdict.elapsed_s)
+        return None if verdict.passed else verdict.reason
 
     def _refuse(
         self, who: str, changes: Mapping[str, tuple[Any, Any]], error: Err, reason: str, request: str = ""
