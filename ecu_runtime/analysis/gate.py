@@ -164,23 +164,25 @@ shipped calibration: 1600 rpm's covers 1200–2100 rpm), so the search for the l
 yet certified solves at the breakpoint nearest REACH times its speed first."""
 
 
-@dataclass
-class _Cover:
-    """The breakpoints' vertices, built when first needed, and the certificates' verdicts on them."""
+class BreakpointVertices:
+    """The polytope {A_CL(δ_min), A_CL(δ_max)} of each breakpoint of a table, built when first asked."""
 
-    params: GateParameters
-    table: GainTable
-    vertices: dict[int, list[np.ndarray]] = dataclasses.field(default_factory=dict)
+    def __init__(self, params: GateParameters, table: GainTable) -> None:
+        self.params = params
+        self.sample_time_s = table.sample_time_s
+        self._rows = table.rows
+        self._vertices: dict[int, list[np.ndarray]] = {}
 
     def at(self, index: int) -> list[np.ndarray]:
-        if index not in self.vertices:
-            gains = ScheduledGains.of_row(self.table.rows[index].tolist())
+        """The two vertices at breakpoint `index` (the table's row `index`: its plant and gains)."""
+        if index not in self._vertices:
+            gains = ScheduledGains.of_row(self._rows[index].tolist())
             plant = DiscretePlant(
-                np.array(gains.A), np.array(gains.B).reshape(3, 1), OUTPUT, self.table.sample_time_s
+                np.array(gains.A), np.array(gains.B).reshape(3, 1), OUTPUT, self.sample_time_s
             )
             loop = closed_loop(plant, gains.Kf, gains.Kx, gains.Ke)
-            self.vertices[index] = [loop.at(self.params.delta_min), loop.at(self.params.delta_max)]
-        return self.vertices[index]
+            self._vertices[index] = [loop.at(self.params.delta_min), loop.at(self.params.delta_max)]
+        return self._vertices[index]
 
 
 def certify(params: GateParameters, table: GainTable | None = None) -> GateVerdict:
@@ -200,7 +202,7 @@ def certify(params: GateParameters, table: GainTable | None = None) -> GateVerdi
     speeds = np.array([float(speed) for speed in table.speeds_rpm])
     polytope = rate_polytope(2, params.rate_bound)
     problem, common = _problem(params.rate_bound), _problem(None)
-    cover = _Cover(params, table)
+    cover = BreakpointVertices(params, table)
     margins: dict[int, tuple[float, str]] = {}
     first, reach, solves = 0, REACH, 0
     while first < len(speeds):
