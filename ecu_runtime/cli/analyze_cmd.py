@@ -22,6 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     bound = parser.add_mutually_exclusive_group(required=True)
     bound.add_argument("--rate-bound", type=float, metavar="B", help="test at rate bound b in [0, 1]")
     bound.add_argument("--max-rate-bound", action="store_true", help="largest feasible b by bisection")
+    bound.add_argument(
+        "--gate",
+        action="store_true",
+        help="the test calibration writes must pass: every speed breakpoint at adaptation.rate_bound",
+    )
     parser.add_argument(
         "--speed-varying", action="store_true", help="τ1, τ2 over the calibrated speed range × δ (4 vertices)"
     )
@@ -79,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     from ecu_runtime.calibration import load_calibration
 
     cal = load_calibration(args.calibration)
+    if args.gate:
+        return run_gate(cal, args.json)
     vertices = vertices_for(cal, args.speed_varying, args.form, args.air_error)
     summary = {
         "case": "speed-varying" if args.speed_varying else "fuel-gain",
@@ -101,6 +108,48 @@ def run(args: argparse.Namespace) -> int:
         summary |= {"feasible": result.feasible, "rate_bound": args.rate_bound}
     summary |= result_fields(result)
     return emit(summary, args.json, as_text)
+
+
+def run_gate(cal: Calibration, as_json: bool) -> int:
+    """The robust-stability gate of calibration writes (analysis/gate.py) on `cal`."""
+    import dataclasses
+
+    from ecu_runtime.analysis.gate import certify, gate_parameters
+
+    params = gate_parameters(cal)
+    verdict = certify(params)
+    summary = {
+        "case": "gate",
+        "delta_range": (params.delta_min, params.delta_max),
+        **dataclasses.asdict(verdict),
+        "reason": verdict.reason,
+    }
+    return emit(summary, as_json, gate_text)
+
+
+def gate_text(s: dict) -> str:
+    return "\n".join(
+        [
+            "gate on calibration writes: the fuel-gain polytope at every speed breakpoint of the table",
+            f"δ range from the α limits: [{s['delta_range'][0]:.4f}, {s['delta_range'][1]:.4f}]",
+            ("PASSED" if s["passed"] else "REFUSED") + f": {s['reason']}",
+            f"{s['breakpoints']} breakpoints decided, {s['solves']} full LMI solves, {s['elapsed_s']:.2f} s",
+            *meaning("δ"),
+        ]
+    )
+
+
+def meaning(parameter: str) -> list[str]:
+    """What b and the margin mean, in words, for a user reading the verdict."""
+    from ecu_runtime.analysis.lmi import DEFAULT_MIN_MARGIN
+
+    return [
+        f"b is the largest change of the scheduling parameter ({parameter}) between two samples, as a "
+        "fraction of its range, for which the certificate holds: b = 1 any variation, b = 0 frozen.",
+        "The margin is the smallest eigenvalue of the LMI blocks relative to P's scale: how far the "
+        f"certificate is from failing; solver noise is ~1e-8, so below {DEFAULT_MIN_MARGIN:g} it is not "
+        "trusted.",
+    ]
 
 
 def result_fields(result: LmiResult) -> dict:
@@ -135,4 +184,5 @@ def as_text(s: dict) -> str:
         f"{verdict} at b = {s['rate_bound']}; {s['n_lmis']} LMIs, "
         f"verified margin {s['verified_margin']:.2e}, solver {s['solver_status']}, {s['solve_time_s']:.2f} s"
     )
+    lines += meaning("speed and δ" if s["case"] == "speed-varying" else "δ")
     return "\n".join(lines)

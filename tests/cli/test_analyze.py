@@ -47,3 +47,31 @@ def test_max_rate_bound_reports_one_for_the_shipped_design(capsys):
 def test_rate_bound_outside_unit_interval_is_an_error(capsys):
     assert main(["analyze", "--calibration", str(SHIPPED), "--rate-bound", "1.5"]) == 2
     assert "--rate-bound" in capsys.readouterr().err
+
+
+def test_the_verdict_says_in_words_what_b_and_the_margin_mean(capsys):
+    assert main(["analyze", "--calibration", str(SHIPPED), "--rate-bound", "0"]) == 0
+    text = capsys.readouterr().out
+    assert "FEASIBLE (robustly stable) at b = 0.0" in text
+    assert "b is the largest change of the scheduling parameter (δ) between two samples" in text
+    assert "b = 1 any variation, b = 0 frozen" in text
+    assert "The margin is the smallest eigenvalue of the LMI blocks relative to P's scale" in text
+    assert "below 1e-07 it is not trusted" in text
+
+
+def test_gate_reports_the_shipped_calibration_passing_at_its_rate_bound(capsys):
+    out = analyze(capsys, "--gate")
+    assert out["passed"] is True
+    assert out["rate_bound"] == 1.0
+    assert out["breakpoints"] == 50
+    assert out["reason"].startswith("robust-stability certificate feasible at b = 1: ")
+
+
+def test_gate_names_the_breakpoint_and_lmi_a_wide_alpha_interval_fails(capsys, tmp_path):
+    wide = tmp_path / "wide.toml"
+    wide.write_text(SHIPPED.read_text().replace("alpha_min = 0.6\n", "alpha_min = 0.23\n"))
+    assert main(["analyze", "--calibration", str(wide), "--gate"]) == 0
+    text = capsys.readouterr().out
+    assert "δ range from the α limits: [-0.3960, 3.3478]" in text
+    assert "REFUSED: robust-stability certificate infeasible at b = 1: LMI (3.5" in text
+    assert "b is the largest change of the scheduling parameter (δ)" in text
