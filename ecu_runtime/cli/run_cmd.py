@@ -112,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             fields = {key: state.recovered.get(key) for key in ("outcome", "request", "who", "changes")}
             log_event("calibration_recovered", state.recovered["reason"], logging.WARNING, **fields)
         secret = load_secret(args.xcp_key_file) if args.xcp_key_file else None
+        warn_without_gate(secret)
         cal = state.working  # the last accepted calibration writes, else the file
         check_guard(cal.plant.sample_time_s, args.input_guard_ms / 1e3)
         db = load_contract()
@@ -155,6 +156,20 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     return 0
+
+
+def warn_without_gate(secret: bytes | None) -> None:
+    """One warning at start when calibration writes are possible but the robust-stability gate
+    cannot run here (no [analysis] extra): such writes will be refused, not accepted unchecked."""
+    from ecu_runtime.analysis.gate import missing_analysis_extra
+
+    problem = missing_analysis_extra() if secret is not None else None
+    if problem is not None:
+        log_event(
+            "calibration_gate_unavailable",
+            f"calibration writes the robust-stability gate must check will be refused: {problem}",
+            logging.WARNING,
+        )
 
 
 def _digest(path: str) -> str:

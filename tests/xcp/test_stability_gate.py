@@ -4,6 +4,8 @@ refuses changes nothing and says why; the same write at a rate bound that is pro
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import logging
 import sys
 
 import pytest
@@ -11,6 +13,7 @@ import pytest
 from ecu_runtime.analysis import gate
 from ecu_runtime.analysis.lmi import DEFAULT_MIN_MARGIN
 from ecu_runtime.calibration import with_updates
+from ecu_runtime.cli import run_cmd
 from ecu_runtime.control.from_calibration import speed_design_parameters
 from ecu_runtime.xcp.calibration_service import ProcessDesigner, design_checked_table
 from ecu_runtime.xcp.client import CalibrationClient, ClientError
@@ -113,3 +116,20 @@ def test_the_design_process_certifies_in_the_child_with_the_same_verdict(calibra
     assert not in_child.passed
     assert in_child.reason.startswith(REFUSED_AT_ONE)
     assert dataclasses.replace(gate.certify(params, table), elapsed_s=in_child.elapsed_s) == in_child
+
+
+def test_run_warns_once_at_start_when_writes_are_possible_but_the_gate_cannot_run(monkeypatch, caplog):
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name: None if name == "cvxpy" else find_spec(name)
+    )
+    with caplog.at_level(logging.WARNING):
+        run_cmd.warn_without_gate(None)  # no key: nothing can be written, nothing to say
+        assert caplog.records == []
+        run_cmd.warn_without_gate(SECRET)
+    (record,) = caplog.records
+    assert record.event == "calibration_gate_unavailable"
+    assert record.getMessage() == (
+        "calibration writes the robust-stability gate must check will be refused: "
+        "needs cvxpy: pip install 'ecu-runtime[analysis]'"
+    )
