@@ -133,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
         for exceedance in beyond:
             print(f"  {exceedance.describe()}")
         return EXIT_BEYOND_TOLERANCES
+    print(f"all {len(rows)} logs within tolerances")
     return 0
 
 

@@ -181,7 +181,7 @@ def test_the_command_over_a_directory_and_a_glob_on_two_workers_gates_and_resume
     # The same --out again, the two logs alone and looser limits: nothing runs again, exit 0.
     loose = ["--tolerance", "alpha_hat_max_abs_diff=0.5", "--tolerance", "pulse_max_abs_diff_ms=1"]
     assert batch_replay([str(rig), str(more / "run2.log"), *common, *loose]) == 0
-    assert "beyond tolerances" not in capsys.readouterr().out
+    assert capsys.readouterr().out.splitlines()[-1] == "all 2 logs within tolerances"
     assert json.loads((out / "summary.json").read_text())["passed"]
 
 
