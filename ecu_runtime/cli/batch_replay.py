@@ -47,8 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "replay",
         help="a new calibration replayed over rig logs, against the live ECU and a baseline (a CI gate)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Replay each log under --calibration as `ecu-runtime replay` does and, with"
+        " --baseline-calibration, under the baseline too; compare each with the logged live ECU and"
+        " the baseline's replay. Writes results.parquet, results.csv and summary.json into --out and"
+        " prints a table. Exit status 1 when a log is beyond a tolerance or cannot be replayed (each"
+        " listed), 0 when all are within them, 2 on bad input.",
     )
     parser.add_argument(
         "logs",
@@ -57,16 +60,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="log files, directories (the files in them of a format `replay` reads: .log, .asc, .blf,"
         " .csv, .trc, .mf4, each also .gz) or glob patterns (quoted; ** recurses)",
     )
-    parser.add_argument("--calibration", required=True, type=Path, help="the new calibration (TOML)")
     parser.add_argument(
-        "--baseline-calibration", type=Path, help="the calibration to compare with (the one the logs ran)"
+        "--calibration", required=True, type=Path, metavar="NEW", help="the new calibration (TOML)"
     )
-    parser.add_argument("--out", required=True, type=Path, help="results directory (resumed if it exists)")
+    parser.add_argument(
+        "--baseline-calibration",
+        type=Path,
+        metavar="OLD",
+        help="the calibration to compare with (the one the logs were recorded with)",
+    )
+    parser.add_argument(
+        "--out", required=True, type=Path, metavar="DIR", help="results directory (resumed if it exists)"
+    )
     parser.add_argument(
         "--scheduler", metavar="ADDRESS", help="an existing Dask cluster, e.g. tcp://host:8786"
     )
     parser.add_argument(
-        "--workers", type=int, help="worker processes of the embedded cluster (default: cores)"
+        "--workers", type=int, metavar="N", help="worker processes of the embedded cluster (default: cores)"
     )
     parser.add_argument(
         "--tolerance",
