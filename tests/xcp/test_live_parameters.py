@@ -1,12 +1,13 @@
 """Every writable calibration parameter acts at the next release, or is read-only.
 
-Each case runs two identical ECUs in lockstep with the virtual engine (same scenario, same seed),
-both with XCP attached. At the case's moment the calibration client writes one parameter over XCP
-(pyxcp, a real DOWNLOAD through the slave) to the first ECU only. Until then both send the same
-frames; the write must be handed over at the very next release, and the first output that shows
-the parameter (INJECTOR_CMD, ECU_STATUS, ECU_KNOCK decoded with the DBC, or the measurement memory
-an UPLOAD or DAQ list reads) must differ from the twin's. A hand-over that dropped the parameter's
-section leaves the two ECUs identical, and the case fails.
+Each case runs an ECU in lockstep with the virtual engine against its twin, the same calibration
+on the same scenario and seed (one twin per base serves the module), both with XCP attached. At
+the case's moment the calibration client writes one parameter over XCP (pyxcp, a real DOWNLOAD
+through the slave) to the ECU only. Until then both send the same frames; the write must be handed
+over at the very next release, and the first output that shows the parameter (INJECTOR_CMD,
+ECU_STATUS, ECU_KNOCK decoded with the DBC, or the measurement memory an UPLOAD or DAQ list reads)
+must differ from the twin's. A hand-over that dropped the parameter's section leaves the two
+identical, and the case fails.
 
 ``LIVE`` is the audit: every writable path of the memory layout (point indices folded to ``[]``)
 with what it is written to, when, and the output that shows it. A new parameter fails
@@ -66,7 +67,7 @@ RULE_TABLE_OFFSET = {
 
 @dataclass(frozen=True)
 class Base:
-    """What the two ECUs run: a shipped calibration with some keys set, a scenario with faults."""
+    """What an ECU and its twin run: a shipped calibration with some keys set, a scenario with faults."""
 
     calibration: str
     scenario: str
@@ -99,6 +100,9 @@ DIESEL_RULE_TABLES = Base(
     },
 )
 
+WRITE_TIMEOUT_S = 60.0
+"""How long the client waits for a write's answer: one the robust-stability gate checks runs its
+LMIs first, seconds on a loaded machine."""
 LEAN_S = 1.5
 """OPEN_LOOP since 1.025 s in fuel-switch-step (the λ sensor warm-up ends), α̂ adapting."""
 REGEN_S = 6.0
@@ -350,21 +354,49 @@ class Ecu:
 
 
 @contextmanager
-def twin_ecus(base: Base) -> Iterator[tuple[Ecu, Ecu]]:
+def live_ecu(base: Base) -> Iterator[Ecu]:
     cal = base_calibration(base)
     scenario = hil_sim.load_scenario(base.scenario)
     faults = tuple(Fault(kind=kind, start_s=start, end_s=end) for kind, start, end in base.faults)
     scenario = scenario.model_copy(update={"faults": faults})
+    with (
+        lockstep_world(cal, scenario, listeners=1) as world,
+        can.Bus(interface="virtual", channel=unique_channel("live")) as bus,
+    ):
+        xcp = attach_xcp(world.runtime, cal, cal, bus, SECRET, None, None)
+        try:
+            yield Ecu(world, xcp)
+        finally:
+            xcp.close()
+
+
+class Twin:
+    """The outputs of an ECU nothing is written to, release by release, run as far as asked: the
+    virtual engine and the runtime are deterministic, so they are those of the written ECU until
+    the write."""
+
+    def __init__(self, ecu: Ecu) -> None:
+        self.ecu = ecu
+        self.outputs: list[list[tuple[str, dict[str, Any]]]] = []
+
+    def __getitem__(self, release: int) -> list[tuple[str, dict[str, Any]]]:
+        while len(self.outputs) <= release:
+            self.outputs.append(self.ecu.release())
+        return self.outputs[release]
+
+
+@pytest.fixture(scope="module")
+def twin_of() -> Iterator[Callable[[Base], Twin]]:
+    """One twin per base for the whole module (each case runs only the ECU it writes to)."""
     with ExitStack() as stack:
-        ecus = []
-        for _ in range(2):
-            world = stack.enter_context(lockstep_world(cal, scenario, listeners=1))
-            bus = can.Bus(interface="virtual", channel=unique_channel("live"))
-            stack.callback(bus.shutdown)
-            xcp = attach_xcp(world.runtime, cal, cal, bus, SECRET, None, None)
-            stack.callback(xcp.close)
-            ecus.append(Ecu(world, xcp))
-        yield ecus[0], ecus[1]
+        twins: dict[str, Twin] = {}
+
+        def twin(base: Base) -> Twin:
+            if repr(base) not in twins:
+                twins[repr(base)] = Twin(stack.enter_context(live_ecu(base)))
+            return twins[repr(base)]
+
+        yield twin
 
 
 def same(a: Any, b: Any) -> bool:
@@ -392,7 +424,9 @@ def write_over_xcp(ecu: Ecu, values: dict[str, Any]) -> None:
     channel = unique_channel("live-xcp")
     with served(ecu.xcp.slave, channel):
         identity = ecu.xcp.slave.identity
-        with CalibrationClient(ecu.xcp.layout, identity, "virtual", channel, secret=SECRET) as client:
+        with CalibrationClient(
+            ecu.xcp.layout, identity, "virtual", channel, secret=SECRET, timeout_s=WRITE_TIMEOUT_S
+        ) as client:
             client.write(values)
     layout, working = ecu.xcp.layout, ecu.xcp.service.working
     accepted = {path: plain_value(layout.by_path[path].value_in(working)) for path in values}
@@ -407,28 +441,29 @@ def faults(ecu: Ecu) -> int:
 
 
 @pytest.mark.parametrize("key", sorted(LIVE))
-def test_a_write_acts_at_the_next_release(key):
+def test_a_write_acts_at_the_next_release(key, twin_of):
     live = LIVE[key]
     message, signal = live.shows.split(".", 1)
-    with twin_ecus(live.base) as (written, twin):
+    twin = twin_of(live.base)
+    with live_ecu(live.base) as written:
         period = written.world.runtime.executive.period_s
-        for _ in range(round(live.at_s / period)):
-            assert same_outputs(written.release(), twin.release())
+        write_release = round(live.at_s / period)
+        for k in range(write_release):
+            assert same_outputs(written.release(), twin[k])
         write_over_xcp(written, written_values(written.xcp.layout, written.xcp.service.working, key, live))
         assert written.xcp.input_stage.applied == 0
-        mine, theirs = written.release(), twin.release()
-        assert written.xcp.input_stage.applied == 1, "the change was not handed over at the next release"
-        for _ in range(round(4.0 / period)):
+        for k in range(write_release, write_release + round(4.0 / period)):
+            mine, theirs = written.release(), twin[k]
+            assert written.xcp.input_stage.applied == 1, "the change was not handed over at the next release"
             shown = [(a, b) for (name, a), (_, b) in zip(mine, theirs, strict=False) if name == message]
             if shown and live.when(written.world.runtime.afr.status):
                 a, b = shown[0]
                 assert not same(a[signal], b[signal]), f"{key}: {live.shows} stayed {a[signal]!r}"
                 break
             assert same_outputs(mine, theirs)
-            mine, theirs = written.release(), twin.release()
         else:
             pytest.fail(f"no {live.shows} within 4 s of the write")
-        assert faults(written) == faults(twin) == 0
+        assert faults(written) == faults(twin.ecu) == 0
 
 
 def test_every_writable_parameter_is_audited():
@@ -437,7 +472,7 @@ def test_every_writable_parameter_is_audited():
 
 
 def test_a_regen_lambda_write_reaches_the_mode_decision():
-    with twin_ecus(E85) as (written, _):
+    with live_ecu(E85) as written:
         for _ in range(round(LEAN_S / written.world.runtime.executive.period_s)):
             written.release()
         write_over_xcp(written, {"references.regen_lambda": 0.95})
