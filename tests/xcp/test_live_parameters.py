@@ -161,6 +161,11 @@ class Live:
     when: Callable[[AfrStatus], bool] = always
 
 
+def knock(change: Callable[[Any], Any], signal: str, base: Base = DIESEL) -> Live:
+    """A knock parameter: written on the diesel at ``KNOCK_S``, shown by the next ECU_KNOCK's ``signal``."""
+    return Live(change, f"ECU_KNOCK.{signal}", KNOCK_S, base)
+
+
 LIVE: dict[str, Live] = {
     # plant: a new τ or speed grid is a new gain table; the estimator's and the regressor's
     # lags change at once, so λ̂ and α̂'s next update do.
@@ -212,94 +217,52 @@ LIVE: dict[str, Live] = {
         to(0.05), "INJECTOR_CMD.FuelMass", base=MAF_LOST_AT_3_S, when=maf_invalid
     ),
     # knock: the detector is rebuilt from the section at the hand-over.
-    "knock.band_low_hz": Live(to(6000.0), "ECU_KNOCK.KnockIntegral", KNOCK_S, DIESEL),
-    "knock.band_high_hz": Live(to(9000.0), "ECU_KNOCK.KnockIntegral", KNOCK_S, DIESEL),
-    "knock.filter_order": Live(to(1), "ECU_KNOCK.KnockIntegral", KNOCK_S, DIESEL),
-    "knock.window_start_deg": Live(to(-2), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL),
-    "knock.window_end_deg": Live(to(25), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL),
-    "knock.knock_int_end_deg": Live(to(10.0), "ECU_KNOCK.KnockIntegral", KNOCK_S, DIESEL),
-    "knock.mfb75_method": Live(to("rule"), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL),
-    "knock.load_imep_bar": Live(to(9.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL),
-    "knock.main_timing_deg_btdc": Live(to(4.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL),
-    "knock.pilot_pulse_ms": Live(to(0.3), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL),
-    "knock.blend_smoothing": Live(to("ewma"), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL),
-    "knock.blend_smoothing_cycles": Live(to(1), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL),
-    "knock.threshold": Live(times(3.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE),
-    "knock.ratio": Live(to(4.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE),
-    "knock.offset_deg": Live(plus(3.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE),
-    "knock.mfb75_resolution": Live(to("interpolated"), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE),
-    "knock.threshold.speed_rpm": Live(
-        to([1450.0, 2000.0]), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE_TABLES
-    ),
-    "knock.threshold.load_imep_bar": Live(
-        to([4.9, 6.0]), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE_TABLES
-    ),
-    "knock.threshold.values": Live(times(3.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE_TABLES),
-    "knock.offset_deg.speed_rpm": Live(
-        to([1450.0, 2000.0]), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE_TABLES
-    ),
-    "knock.offset_deg.load_imep_bar": Live(
-        to([4.9, 6.0]), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE_TABLES
-    ),
-    "knock.offset_deg.values": Live(plus(3.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_RULE_TABLES),
-    "knock.blend_map.classes": Live(to([0.0, 0.2, 1.0]), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN),
-    "knock.blend_map.speed_scale_rpm": Live(times(0.1), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN),
-    "knock.blend_map.main_timing_scale_deg": Live(
-        times(0.1), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.pilot_pulse_scale_ms": Live(
-        times(0.1), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.points[].speed_rpm": Live(
-        plus(60.0), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.points[].main_timing_deg_btdc": Live(
-        plus(1.0), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.points[].pilot_pulse_ms": Live(
-        plus(0.05), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.points[].knock_int": Live(
-        times(1.5), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.points[].mfb75_deg": Live(plus(3.0), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN),
-    "knock.blend_map.points[].knock_int_spread": Live(
-        times(3.0), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.blend_map.points[].mfb75_spread_deg": Live(
-        times(3.0), "ECU_KNOCK.BlendEstimate", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.fractions": Live(
-        to([0.1, 0.3, 0.5, 0.9]), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.min_window_integral": Live(to(1e5), "ECU_KNOCK.Mfb75Detected", KNOCK_S, DIESEL_BETWEEN),
-    "knock.cumulative.speed_scale_rpm": Live(times(0.1), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN),
-    "knock.cumulative.load_scale_bar": Live(times(0.1), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN),
-    "knock.cumulative.main_timing_scale_deg": Live(
-        times(0.1), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.pilot_pulse_scale_ms": Live(
-        times(0.1), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.points[].speed_rpm": Live(plus(60.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN),
-    "knock.cumulative.points[].load_imep_bar": Live(
-        plus(3.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.points[].main_timing_deg_btdc": Live(
-        plus(1.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.points[].pilot_pulse_ms": Live(
-        plus(0.05), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.points[].intercept_deg": Live(
-        plus(2.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.points[].crossing_gains": Live(
-        times(1.2), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
-    "knock.cumulative.points[].log_integral_gain_deg": Live(
-        times(2.0), "ECU_KNOCK.Mfb75Angle", KNOCK_S, DIESEL_BETWEEN
-    ),
+    "knock.band_low_hz": knock(to(6000.0), "KnockIntegral"),
+    "knock.band_high_hz": knock(to(9000.0), "KnockIntegral"),
+    "knock.filter_order": knock(to(1), "KnockIntegral"),
+    "knock.window_start_deg": knock(to(-2), "Mfb75Angle"),
+    "knock.window_end_deg": knock(to(25), "Mfb75Angle"),
+    "knock.knock_int_end_deg": knock(to(10.0), "KnockIntegral"),
+    "knock.mfb75_method": knock(to("rule"), "Mfb75Angle"),
+    "knock.load_imep_bar": knock(to(9.0), "Mfb75Angle"),
+    "knock.main_timing_deg_btdc": knock(to(4.0), "Mfb75Angle"),
+    "knock.pilot_pulse_ms": knock(to(0.3), "Mfb75Angle"),
+    "knock.blend_smoothing": knock(to("ewma"), "BlendEstimate"),
+    "knock.blend_smoothing_cycles": knock(to(1), "BlendEstimate"),
+    "knock.threshold": knock(times(3.0), "Mfb75Angle", DIESEL_RULE),
+    "knock.ratio": knock(to(4.0), "Mfb75Angle", DIESEL_RULE),
+    "knock.offset_deg": knock(plus(3.0), "Mfb75Angle", DIESEL_RULE),
+    "knock.mfb75_resolution": knock(to("interpolated"), "Mfb75Angle", DIESEL_RULE),
+    "knock.threshold.speed_rpm": knock(to([1450.0, 2000.0]), "Mfb75Angle", DIESEL_RULE_TABLES),
+    "knock.threshold.load_imep_bar": knock(to([4.9, 6.0]), "Mfb75Angle", DIESEL_RULE_TABLES),
+    "knock.threshold.values": knock(times(3.0), "Mfb75Angle", DIESEL_RULE_TABLES),
+    "knock.offset_deg.speed_rpm": knock(to([1450.0, 2000.0]), "Mfb75Angle", DIESEL_RULE_TABLES),
+    "knock.offset_deg.load_imep_bar": knock(to([4.9, 6.0]), "Mfb75Angle", DIESEL_RULE_TABLES),
+    "knock.offset_deg.values": knock(plus(3.0), "Mfb75Angle", DIESEL_RULE_TABLES),
+    "knock.blend_map.classes": knock(to([0.0, 0.2, 1.0]), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.speed_scale_rpm": knock(times(0.1), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.main_timing_scale_deg": knock(times(0.1), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.pilot_pulse_scale_ms": knock(times(0.1), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].speed_rpm": knock(plus(60.0), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].main_timing_deg_btdc": knock(plus(1.0), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].pilot_pulse_ms": knock(plus(0.05), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].knock_int": knock(times(1.5), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].mfb75_deg": knock(plus(3.0), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].knock_int_spread": knock(times(3.0), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.blend_map.points[].mfb75_spread_deg": knock(times(3.0), "BlendEstimate", DIESEL_BETWEEN),
+    "knock.cumulative.fractions": knock(to([0.1, 0.3, 0.5, 0.9]), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.min_window_integral": knock(to(1e5), "Mfb75Detected", DIESEL_BETWEEN),
+    "knock.cumulative.speed_scale_rpm": knock(times(0.1), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.load_scale_bar": knock(times(0.1), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.main_timing_scale_deg": knock(times(0.1), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.pilot_pulse_scale_ms": knock(times(0.1), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].speed_rpm": knock(plus(60.0), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].load_imep_bar": knock(plus(3.0), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].main_timing_deg_btdc": knock(plus(1.0), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].pilot_pulse_ms": knock(plus(0.05), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].intercept_deg": knock(plus(2.0), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].crossing_gains": knock(times(1.2), "Mfb75Angle", DIESEL_BETWEEN),
+    "knock.cumulative.points[].log_integral_gain_deg": knock(times(2.0), "Mfb75Angle", DIESEL_BETWEEN),
 }
 
 COVERED_ELSEWHERE = {
