@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ecu_runtime import limit_blas_threads
 from ecu_runtime.analysis.gate import GATE_PATHS, GateParameters, GateVerdict, certify, gate_parameters
 from ecu_runtime.calibration import Calibration, CalibrationError, get_parameter, with_updates
 from ecu_runtime.console.commands import missing_extra
@@ -127,6 +128,13 @@ def run_in_background() -> None:
         os.setpriority(os.PRIO_PROCESS, 0, BACKGROUND_NICE)
 
 
+def _design_process() -> None:
+    """The design process runs in the background with one BLAS thread: its matrices are at most
+    14×14, and pools of spinning BLAS threads would take the loop's CPU (`limit_blas_threads`)."""
+    run_in_background()
+    limit_blas_threads()
+
+
 def _ready() -> bool:
     return True
 
@@ -146,7 +154,7 @@ class ProcessDesigner:
         self.timeout_s = timeout_s
         self.start_timeout_s = start_timeout_s
         self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=run_in_background
+            max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=_design_process
         )
         self._started: concurrent.futures.Future[bool] | None = self._pool.submit(_ready)
 
