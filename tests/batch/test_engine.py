@@ -3,6 +3,7 @@ killed in the middle of the batch, resume after a torn or lost row, and an --out
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -124,9 +125,27 @@ def test_a_task_result_that_is_not_a_plain_dict_is_its_rows_error(tmp_path):
     assert execute(f"{TASKS}:executions", {})["error"].startswith("TypeError: ")
 
 
-def start(command: list[str]) -> subprocess.Popen:
+def start(command: list[str], log: Path) -> subprocess.Popen:
+    """A process in a session of its own, so that its children go down with it."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    with log.open("w") as stderr:
+        return subprocess.Popen(
+            command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True
+        )
+
+
+def stop(processes: list[subprocess.Popen], address: str | None) -> None:
+    """Shut the cluster down through its scheduler; what is left after a few seconds is killed
+    with its children (a nanny whose worker was killed can linger)."""
+    if address is not None:
+        with contextlib.suppress(OSError), Client(address, timeout="5s") as client:
+            client.shutdown()
+    for process in processes:
+        try:
+            process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
 
 
 def test_an_existing_cluster_of_a_dask_scheduler_and_two_dask_workers(tmp_path):
@@ -143,7 +162,8 @@ def test_an_existing_cluster_of_a_dask_scheduler_and_two_dask_workers(tmp_path):
         "--dashboard-address",
         "127.0.0.1:0",
     ]
-    processes = [start([*scheduler, "--scheduler-file", str(scheduler_file)])]
+    processes = [start([*scheduler, "--scheduler-file", str(scheduler_file)], tmp_path / "scheduler.err")]
+    address = None
     try:
         deadline = time.monotonic() + 60
         while not scheduler_file.exists() and time.monotonic() < deadline:
@@ -151,7 +171,7 @@ def test_an_existing_cluster_of_a_dask_scheduler_and_two_dask_workers(tmp_path):
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         worker = [dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard"]
-        processes += [start(worker), start(worker)]
+        processes += [start(worker, tmp_path / f"worker-{n}.err") for n in (1, 2)]
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=60)
         markers = tmp_path / "markers"
@@ -160,11 +180,4 @@ def test_an_existing_cluster_of_a_dask_scheduler_and_two_dask_workers(tmp_path):
         rows = run_batch(tasks, tmp_path / "out", scheduler=address, progress=False)
         assert_mixed_batch_done(rows, tasks, tmp_path / "out", markers)
     finally:
-        for process in reversed(processes):
-            process.send_signal(signal.SIGTERM)
-        for process in reversed(processes):
-            try:
-                process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        stop(processes, address)
