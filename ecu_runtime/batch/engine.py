@@ -130,7 +130,10 @@ class RowStore:
         self._file: IO[str] = self.path.open("a" if resume else "w", encoding="utf-8")
 
     def _claim(self, tasks: Sequence[Task]) -> None:
-        """Refuse an --out that holds another batch, then record these tasks in its manifest."""
+        """Refuse an --out that holds another batch, then record these tasks in its manifest.
+
+        The same batch is one that shares runs with it, each with the same function and args:
+        more seeds or values extend it; another scenario, calibration or grid is another batch."""
         wanted = {t.key: {"function": t.function, "args_sha256": args_digest(t)} for t in tasks}
         manifest = self.out / MANIFEST
         if self.out.exists() and not self.out.is_dir():
@@ -138,6 +141,11 @@ class RowStore:
         recorded: dict[str, Any] = {}
         if manifest.is_file():
             recorded = json.loads(manifest.read_text(encoding="utf-8"))["tasks"]
+            if not recorded.keys() & wanted.keys():
+                raise BatchError(
+                    f"{self.out}: holds another batch (none of its {len(recorded)} runs is one of "
+                    "these); choose a new --out"
+                )
             differ = [key for key in wanted if key in recorded and recorded[key] != wanted[key]]
             if differ:
                 raise BatchError(

@@ -92,8 +92,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = hil_sim.load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.model_copy(update={"seed": args.seed})
-    default = DEFAULT_DIESEL_CALIBRATION if scenario.diesel is not None else DEFAULT_CALIBRATION
-    calibration = Path(args.calibration or default)
+    calibration = Path(args.calibration or default_calibration(scenario))
     cal = apply_overrides(load_calibration(calibration), args)
     inputs = [p for p in (calibration, Path(args.scenario)) if p.is_file()]
     with output_dir(args.out, "sim", OUTPUTS, inputs, args.force) as out:
@@ -113,6 +112,11 @@ def run(args: argparse.Namespace) -> int:
                 summary["outputs"]["trace"] = str(out.final("trace.mf4"))
             out.path("metrics.json").write_text(json.dumps(to_jsonable(summary), indent=2))
     return emit(summary, args.json, render, written=[] if out is None else out.committed)
+
+
+def default_calibration(scenario: hil_sim.Scenario) -> Path:
+    """The shipped calibration of the scenario's engine: the diesel one for a [diesel] engine."""
+    return DEFAULT_DIESEL_CALIBRATION if scenario.diesel is not None else DEFAULT_CALIBRATION
 
 
 def _write_trace(result: SimulationResult, out: OutputDir) -> None:

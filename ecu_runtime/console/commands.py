@@ -58,10 +58,20 @@ COMMANDS = (
         True,
     ),
     Command("schema", "print the JSON Schema of the calibration", "ecu_runtime.cli.schema_cmd"),
+    Command("batch", "many sim or replay runs at once on a Dask cluster", "ecu_runtime.cli.batch_cmd"),
 )
 BY_NAME = {command.name: command for command in COMMANDS}
 
-EXTRAS = {"cvxpy": "analysis", "clarabel": "analysis", "matplotlib": "sim", "pyxcp": "cal", "asammdf": "mdf"}
+EXTRAS = {
+    "cvxpy": "analysis",
+    "clarabel": "analysis",
+    "matplotlib": "sim",
+    "pyxcp": "cal",
+    "asammdf": "mdf",
+    "dask": "batch",
+    "distributed": "batch",
+    "pyarrow": "batch",
+}
 """The optional dependencies, by the extra of the distribution that installs them."""
 
 

@@ -104,6 +104,8 @@ def test_an_out_of_another_batch_or_with_other_files_is_refused(tmp_path):
         BatchError, match=r"out: holds another batch \(1 run\(s\) with other parameters, e.g. run-1\)"
     ):
         run_batch([double(1, tmp_path)], out, scheduler="tcp://127.0.0.1:9")
+    with pytest.raises(BatchError, match=r"out: holds another batch \(none of its 1 runs is one of these\)"):
+        run_batch([double(2, tmp_path)], out, scheduler="tcp://127.0.0.1:9")
     other = tmp_path / "other"
     other.mkdir()
     (other / "notes.txt").write_text("mine")
