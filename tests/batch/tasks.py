@@ -40,3 +40,10 @@ def kill_worker_once(args: dict) -> dict:
         return double(args)
     os.kill(os.getpid(), signal.SIGKILL)
     raise AssertionError("unreachable: the process is gone")
+
+
+def kill_worker(args: dict) -> dict:
+    """Kills every worker process that runs it."""
+    _mark(args)
+    os.kill(os.getpid(), signal.SIGKILL)
+    raise AssertionError("unreachable: the process is gone")

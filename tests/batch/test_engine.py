@@ -4,6 +4,7 @@ killed in the middle of the batch, resume after a torn or lost row, and an --out
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import signal
@@ -15,7 +16,16 @@ from pathlib import Path
 import pytest
 from distributed import Client
 
-from ecu_runtime.batch.engine import MANIFEST, ROWS, BatchError, Task, execute, run_batch
+from ecu_runtime.batch.engine import (
+    ALLOWED_WORKER_DEATHS,
+    MANIFEST,
+    ROWS,
+    BatchError,
+    Progress,
+    Task,
+    execute,
+    run_batch,
+)
 from tests.batch.tasks import executions
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,7 +48,9 @@ def stored_rows(out: Path) -> list[dict]:
     return [json.loads(line) for line in (out / ROWS).read_text().splitlines()]
 
 
-def assert_mixed_batch_done(rows: list[dict], tasks: list[Task], out: Path, markers: Path) -> None:
+def assert_mixed_batch_done(
+    rows: list[dict], tasks: list[Task], out: Path, markers: Path, extra: int = 0
+) -> None:
     assert [row["key"] for row in rows] == [task.key for task in tasks]
     by_key = {row["key"]: row for row in rows}
     assert by_key["fails"]["error"] == "ValueError: run 90 fails on two lines"
@@ -47,20 +59,32 @@ def assert_mixed_batch_done(rows: list[dict], tasks: list[Task], out: Path, mark
     assert executions(markers, 91) >= 2  # killed, then run again (Dask may recompute a lost result)
     for n in range(8):
         assert by_key[f"run-{n}"]["error"] is None and by_key[f"run-{n}"]["double"] == 2 * n
-    lines = stored_rows(out)
-    assert len(lines) == len(tasks) and len({row["key"] for row in lines}) == len(tasks)
+    lines = stored_rows(out)  # `extra`: rows of other tasks of the batch
+    assert len(lines) == len(tasks) + extra and len({row["key"] for row in lines}) == len(tasks) + extra
 
 
 def test_embedded_cluster_survives_a_killed_worker_and_a_raising_task(tmp_path, capfd):
     markers = tmp_path / "markers"
     markers.mkdir()
     tasks = mixed_batch(markers)
-    rows = run_batch(tasks, tmp_path / "out", workers=2, progress=False)
-    assert_mixed_batch_done(rows, tasks, tmp_path / "out", markers)
-    assert len({row["worker"] for row in rows}) >= 2
+    always = Task("kills-always", f"{TASKS}:kill_worker", {"n": 92, "markers": str(markers)})
+    rows = run_batch([*tasks, always], tmp_path / "out", workers=2, progress=False)
+    assert rows[-1]["error"].startswith("KilledWorker: ")  # given up after the allowed deaths
+    assert executions(markers, 92) == ALLOWED_WORKER_DEATHS + 1
+    assert_mixed_batch_done(rows[:-1], tasks, tmp_path / "out", markers, extra=1)
+    assert len({row["worker"] for row in rows[:-1]}) >= 2
     err = capfd.readouterr().err
     assert "dask: 2 workers at tcp://127.0.0.1:" in err
-    assert "batch: 10/10 runs (100 %)" in err and "batch: 1/10 runs (10 %)" in err
+    assert "batch: 11/11 runs (100 %)" in err and "batch: 2/11 runs (18 %)" in err
+
+
+def test_progress_is_a_bar_on_a_terminal_and_a_line_per_tenth_otherwise():
+    lines, bar = io.StringIO(), io.StringIO()
+    for meter in (Progress(20, 0, False, lines), Progress(4, 2, True, bar)):
+        while meter.done < meter.total:
+            meter.advance()
+    assert lines.getvalue().splitlines() == [f"batch: {2 * n}/20 runs ({10 * n} %)" for n in range(1, 11)]
+    assert bar.getvalue() == f"\r[{'#' * 22}{'.' * 8}] 3/4\r[{'#' * 30}] 4/4\n"
 
 
 def test_resume_runs_only_what_is_missing_or_failed(tmp_path, shared_cluster):
