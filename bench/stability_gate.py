@@ -12,8 +12,10 @@ a sensor feed thread), `--seconds` per run, without writes and with writes of lq
 calibration service, each a new value, so each one redesigns the table and runs the gate in the
 design process, the next 250 ms after the last one's answer: the checks run back to back but for
 those pauses. The same writes with the gate answered from a stored verdict (as for a cached one)
-separate the gate's cost from the design's. Interleaved for `--rounds`: release lateness
-p50/p99/max and step execution. Requirement: lateness p99 unchanged.
+separate the gate's cost from the design's; the run without writes while the design process
+certifies the shipped calibration back to back (asked from a thread of the bench) is the gate's
+cost alone. Interleaved for `--rounds`: release lateness p50/p99/max and step execution.
+Requirement: lateness p99 unchanged.
 
 Run: python bench/stability_gate.py [--runs N] [--seconds S] [--rounds R]
 """
@@ -24,6 +26,7 @@ import argparse
 import logging
 import os
 import statistics
+import threading
 import time
 from pathlib import Path
 
@@ -33,6 +36,7 @@ from ecu_runtime import limit_blas_threads
 from ecu_runtime.analysis.gate import GateParameters, GateVerdict, gate_parameters
 from ecu_runtime.calibration import Calibration, load_calibration, with_updates
 from ecu_runtime.control.gain_table import GainTable
+from ecu_runtime.runtime.timing import TimingSummary
 from ecu_runtime.xcp.calibration_service import ProcessDesigner, design_checked_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,6 +106,25 @@ class CountingDesigner(ProcessDesigner):
         return super().certify(params, table)
 
 
+def with_checks_back_to_back(designer: CountingDesigner, cal: Calibration, seconds: float) -> TimingSummary:
+    """`designs_run` without writes while a thread has the design process certify `cal` back to back."""
+    params = gate_parameters(cal)
+    table = design_checked_table(params.design)  # not sent: the design process certifies its own
+    stop = threading.Event()
+
+    def checking() -> None:
+        while not stop.is_set():
+            designer.certify(params, table)
+
+    thread = threading.Thread(target=checking, daemon=True)
+    thread.start()
+    try:
+        return designs_run(cal, seconds, None)
+    finally:
+        stop.set()
+        thread.join()
+
+
 def part_2(cal: Calibration, seconds: float, rounds: int) -> None:
     print(f"\nPart 2: the runtime in real time, {seconds:.0f} s per run")
     designer = CountingDesigner()
@@ -111,6 +134,9 @@ def part_2(cal: Calibration, seconds: float, rounds: int) -> None:
         for round_number in range(1, rounds + 1):
             print(f"round {round_number}, load average {load()}")
             print_timing("no writes", designs_run(cal, seconds, None))
+            before = designer.checks
+            timing = with_checks_back_to_back(designer, cal, seconds)
+            print_timing(f"no writes, gate checks back to back: {designer.checks - before}", timing)
             for checking, name in ((False, "design only (verdict stored)"), (True, "design + gate check")):
                 designer.checking, before = checking, designer.checks
                 timing = designs_run(cal, seconds, designer)

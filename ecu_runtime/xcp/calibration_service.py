@@ -162,19 +162,36 @@ class ProcessDesigner:
         if self._started is not None:
             self._started.result(timeout=self.start_timeout_s)
             self._started = None
-        return self._pool.submit(design_checked_table, params).result(timeout=self.timeout_s)
+        return self._pool.submit(_design_and_keep, params).result(timeout=self.timeout_s)
 
     def certify(self, params: GateParameters, table: GainTable) -> GateVerdict:
-        """:func:`analysis.gate.certify` of ``table`` in the child (after any design it runs)."""
-        return self._pool.submit(certify, params, table).result(timeout=self.timeout_s)
+        """:func:`analysis.gate.certify` in the child of the table designed for ``params.design``:
+        the one it designed last if that is it (it is after a design), so ``table`` (the same) is not
+        pickled under the loop's interpreter lock to be sent there, else designed again there."""
+        return self._pool.submit(_certify_designed, params).result(timeout=self.timeout_s)
 
     def prepare(self, params: GateParameters) -> None:
         """Certify ``params`` in the child without waiting: it imports cvxpy and compiles the problems
         then, not during the first write that needs them (a second or more; a master waits 2 s)."""
-        self._pool.submit(certify, params)
+        self._pool.submit(_certify_designed, params)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+_designed: list[tuple[SpeedDesignParameters, GainTable]] = []
+"""In the design process: the last table it designed and its parameters."""
+
+
+def _design_and_keep(params: SpeedDesignParameters) -> GainTable:
+    table = design_checked_table(params)
+    _designed[:] = [(params, table)]
+    return table
+
+
+def _certify_designed(params: GateParameters) -> GateVerdict:
+    kept = [table for design, table in _designed if same_design(design, params.design)]
+    return certify(params, kept[0] if kept else None)
 
 
 def same_design(a: SpeedDesignParameters, b: SpeedDesignParameters) -> bool:
