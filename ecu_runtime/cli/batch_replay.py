@@ -44,6 +44,9 @@ standing for the rig (the baseline's, else the new one's)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """`replay` under the `batch` command's subcommands (`cli.batch_cmd`, whose cluster options it shares)."""
+    from ecu_runtime.cli.batch_cmd import add_cluster_arguments
+
     parser = sub.add_parser(
         "replay",
         help="a new calibration replayed over rig logs, against the live ECU and a baseline (a CI gate)",
@@ -70,15 +73,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the calibration to compare with (the one the logs were recorded with)",
     )
     parser.add_argument(
-        "--out", required=True, type=Path, metavar="DIR", help="results directory (resumed if it exists)"
-    )
-    parser.add_argument(
-        "--scheduler", metavar="ADDRESS", help="an existing Dask cluster, e.g. tcp://host:8786"
-    )
-    parser.add_argument(
-        "--workers", type=int, metavar="N", help="worker processes of the embedded cluster (default: cores)"
-    )
-    parser.add_argument(
         "--tolerance",
         action="append",
         default=[],
@@ -102,12 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="send each log's bytes with its task (workers that do not share this machine's files)",
     )
-    parser.add_argument(
-        "--resume",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="skip the logs already replayed in --out (default); errored ones run again",
-    )
+    add_cluster_arguments(parser)
     parser.set_defaults(run=run)
 
 

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
-import re
 import shutil
 from pathlib import Path
 
@@ -16,7 +14,6 @@ import hil_sim
 from ecu_runtime.batch.replay_task import replay_args, replay_row
 from ecu_runtime.batch.tolerances import TOLERANCES, exceedances, with_overrides
 from ecu_runtime.calibration import Calibration, with_updates
-from ecu_runtime.cli import batch_replay as batch_replay_cmd
 from ecu_runtime.cli.main import main
 from ecu_runtime.simulation.capture import capture_scenario
 
@@ -128,11 +125,7 @@ def test_tolerance_overrides_are_checked_in_one_line() -> None:
 
 
 def batch_replay(argv: list[str]) -> int:
-    """`ecu-runtime batch replay ARGV` as its parser and run function give it."""
-    parser = argparse.ArgumentParser()
-    batch_replay_cmd.register(parser.add_subparsers())
-    args = parser.parse_args(["replay", *argv])
-    return args.run(args)
+    return main(["batch", "replay", *argv])
 
 
 @pytest.fixture
@@ -195,8 +188,13 @@ def test_the_command_over_a_directory_and_a_glob_on_two_workers_gates_and_resume
         (["{log}"], ["--calibration", "{tmp}/bad.toml"], "must be < 3"),
     ],
 )
-def test_bad_input_is_one_line_before_any_task(
-    rig_log: Path, tmp_path: Path, logs: list[str], extra: list[str], message: str
+def test_bad_input_is_one_line_and_exit_status_2_before_any_task(
+    rig_log: Path,
+    tmp_path: Path,
+    logs: list[str],
+    extra: list[str],
+    message: str,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     (tmp_path / "empty").mkdir()
     (tmp_path / "bad.toml").write_text(
@@ -204,6 +202,7 @@ def test_bad_input_is_one_line_before_any_task(
     )
     fill = {"tmp": str(tmp_path), "log": str(rig_log)}
     argv = [s.format(**fill) for s in [*logs, "--calibration", str(SHIPPED), "--out", "{tmp}/out", *extra]]
-    with pytest.raises(ValueError, match=re.escape(message.format(**fill))):
-        batch_replay(argv)
+    assert batch_replay(argv) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("ecu-runtime batch: error: ") and message.format(**fill) in line
     assert not (tmp_path / "out").exists()
