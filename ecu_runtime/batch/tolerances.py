@@ -38,8 +38,8 @@ TOLERANCES = (
         ("baseline_live_commands_equal_pct", "new_live_commands_equal_pct"),
         100 * REPRODUCED_COMMAND_AGREEMENT,
         "min",
-        "what `ecu-runtime replay` requires to call the live ECU reproduced; a log of `run` on"
-        " SocketCAN replays at 100 %",
+        "what `ecu-runtime replay` requires to call the live ECU reproduced; in the VM suite a log"
+        " of `run` on SocketCAN replays at 100 % on a quiet host, 99.9 % on a starved one",
     ),
     Tolerance(
         "live_alpha_hat_max_abs_diff",
