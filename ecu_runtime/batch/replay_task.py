@@ -100,7 +100,9 @@ def replay_row(args: dict[str, Any]) -> dict[str, Any]:
     }
     if baseline is not None:
         base = replay_offline(baseline, log, db, live=live, input_guard_s=guard_s)
-        base_summary = offline_summary(log, base, str(baseline.adaptation.scheme), load_s, 0.0, choice)
+        base_summary = offline_summary(
+            log, base, str(baseline.adaptation.scheme), load_s, time.perf_counter() - started, choice
+        )
         row |= _live_columns("baseline", base_summary)
         row |= diff_columns(compare_calibrations(replayed.trace, base.trace, command_resolution(db)))
     return row
