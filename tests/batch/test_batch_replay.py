@@ -206,3 +206,23 @@ def test_bad_input_is_one_line_and_exit_status_2_before_any_task(
     (line,) = capsys.readouterr().err.splitlines()
     assert line.startswith("ecu-runtime batch: error: ") and message.format(**fill) in line
     assert not (tmp_path / "out").exists()
+
+
+def test_logs_sent_to_an_existing_cluster_give_the_rows_of_logs_by_path(
+    rig_log: Path,
+    tmp_path: Path,
+    calibrations: tuple[Path, Path],
+    shared_cluster: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    new, baseline = (str(p) for p in calibrations)
+    common = [str(rig_log), "--calibration", new, "--baseline-calibration", baseline]
+    cluster = ["--scheduler", shared_cluster]
+    assert batch_replay([*common, "--out", str(tmp_path / "sent"), "--send-logs", *cluster]) == 1
+    assert batch_replay([*common, "--out", str(tmp_path / "paths"), *cluster]) == 1
+    capsys.readouterr()
+    sent, by_path = (pq.read_table(tmp_path / d / "results.parquet").to_pylist() for d in ("sent", "paths"))
+    engine_columns = ("worker", "seconds")
+    assert [{k: v for k, v in row.items() if k not in engine_columns} for row in sent] == [
+        {k: v for k, v in row.items() if k not in engine_columns} for row in by_path
+    ]
