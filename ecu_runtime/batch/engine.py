@@ -212,6 +212,14 @@ class Progress:
         print(text, end=end, file=self.stream, flush=True)
 
 
+def check_cluster_arguments(scheduler: str | None, workers: int | None) -> None:
+    """Refused before anything is written to the batch's directory."""
+    if scheduler is not None and workers is not None:
+        raise BatchError("--workers sizes the embedded cluster; an existing cluster has its own workers")
+    if workers is not None and workers < 1:
+        raise BatchError(f"--workers {workers}: needs at least one worker")
+
+
 @contextlib.contextmanager
 def connected(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """A client of the cluster at `scheduler`, or of an embedded LocalCluster on 127.0.0.1 with
@@ -219,16 +227,13 @@ def connected(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     a run holds the GIL for its whole loop."""
     from distributed import Client, LocalCluster  # noqa: PLC0415 - the [batch] extra, when a batch runs
 
+    check_cluster_arguments(scheduler, workers)
     if scheduler is not None:
-        if workers is not None:
-            raise BatchError("--workers sizes the embedded cluster; an existing cluster has its own workers")
         with Client(scheduler, timeout=CONNECT_TIMEOUT) as client:
             yield client
         return
     import dask  # noqa: PLC0415
 
-    if workers is not None and workers < 1:
-        raise BatchError(f"--workers {workers}: needs at least one worker")
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS}):
         cluster = LocalCluster(
             n_workers=workers or os.cpu_count() or 1,
@@ -272,6 +277,7 @@ def run_batch(
     if len(set(keys)) != len(keys):
         twice = next(key for key in keys if keys.count(key) > 1)
         raise BatchError(f"task key {twice!r} appears more than once; keys must be unique")
+    check_cluster_arguments(scheduler, workers)
     stream = sys.stderr
     store = RowStore(out, tasks, resume)
     try:

@@ -141,6 +141,9 @@ def test_an_out_of_another_batch_or_with_other_files_is_refused(tmp_path):
         run_batch([Task("x", "m:f", {"path": tmp_path})], tmp_path / "new")
     with pytest.raises(BatchError, match="--workers sizes the embedded cluster"):
         run_batch([double(1, tmp_path)], tmp_path / "new", scheduler="tcp://127.0.0.1:9", workers=2)
+    with pytest.raises(BatchError, match="--workers 0: needs at least one worker"):
+        run_batch([double(1, tmp_path)], tmp_path / "new", workers=0)
+    assert not (tmp_path / "new").exists()  # refused before the batch's directory is made
 
 
 def test_a_task_result_that_is_not_a_plain_dict_is_its_rows_error(tmp_path):
