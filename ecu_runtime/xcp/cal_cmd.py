@@ -192,9 +192,10 @@ def _measure(
 def _measure_text(result: dict[str, Any]) -> str:
     parts = []
     for g in result["groups"]:
-        text = f"{g['event']}: {g['samples']} samples of {g['signals']} signals"
+        signals = f"{g['signals']} signal" + ("s" if g["signals"] != 1 else "")
+        text = f"{g['event']}: {g['samples']} samples of {signals}"
         if g["gaps"]:
-            text += f", {g['gaps']} gaps ({g['lost']} samples lost)"
+            text += f", {g['gaps']} gaps ({g['missing']} periods without a sample)"
         elif g["gaps"] is not None:
             text += ", no gap"
         parts.append(text)

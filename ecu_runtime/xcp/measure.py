@@ -34,7 +34,8 @@ TIMESTAMP_SPAN = 1 << (8 * TIMESTAMP_SIZE)
 PYXCP_TYPES = {"FLOAT32_IEEE": "F32", "FLOAT64_IEEE": "F64", "UBYTE": "U8", "ULONG": "U32", "SLONG": "I32"}
 NUMPY_TYPES = {"F32": np.float32, "F64": np.float64, "U8": np.uint8, "U32": np.uint32, "I32": np.int32}
 GAP_FACTOR = 1.5
-"""A step between two samples longer than this many event periods is a gap (samples lost)."""
+"""A step between two samples longer than this many event periods is a gap: releases the ECU
+skipped (overruns, which ``runtime.deadline_misses`` counts) or samples lost on the way."""
 CLOSE_MATCHES = 3
 
 
@@ -154,8 +155,8 @@ class GroupSummary:
     samples: int
     gaps: int | None
     """Steps longer than GAP_FACTOR periods (None: an event without a period)."""
-    lost: int | None
-    """Samples the gaps stand for."""
+    missing: int | None
+    """Periods without a sample in the gaps."""
 
 
 def summarize(group: Group, ticks: np.ndarray) -> GroupSummary:
@@ -164,8 +165,8 @@ def summarize(group: Group, ticks: np.ndarray) -> GroupSummary:
     period = group.event.cycle_ms * 1e-3 / TIMESTAMP_TICK_S
     steps = np.diff(ticks) / period
     long = steps[steps > GAP_FACTOR]
-    lost = int(np.rint(long).sum() - len(long))
-    return GroupSummary(group.event.name, len(group.signals), len(ticks), len(long), lost)
+    missing = int(np.rint(long).sum() - len(long))
+    return GroupSummary(group.event.name, len(group.signals), len(ticks), len(long), missing)
 
 
 def write_measurement(path: Path, recorder: DaqRecorder, started: datetime) -> list[GroupSummary]:

@@ -415,7 +415,6 @@ def test_cal_measure_records_step_and_knock_signals_on_the_ecus_clock(run: Sessi
     assert len(steps_ms) >= 40 and all(s > 0 for s in steps_ms)
     assert all(abs(s - 25 * round(s / 25)) < 0.002 for s in steps_ms), steps_ms
     assert sorted(steps_ms)[len(steps_ms) // 2] == pytest.approx(25.0, abs=0.002)
-    assert set(mode["texts"]) == {"OPEN_LOOP"} and set(mode["values"]) == {OPEN_LOOP}
     # each knock sample is the result the ECU sent in ECU_KNOCK for the same combustion cycle
     since, until = float(measured["started"]), float(measured["stopped"])
     sent = {v["CycleCounter"]: (t, v) for t, v in run.of("ECU_KNOCK", since, until)}
@@ -429,6 +428,11 @@ def test_cal_measure_records_step_and_knock_signals_on_the_ecus_clock(run: Sessi
     first, last = sent[cycle["values"][0] % 4096][0], sent[cycle["values"][-1] % 4096][0]
     reported = [v["AlphaHat"] for _, v in run.of("ECU_STATUS", first, last)]
     assert reported and all(min(abs(r - a) for a in alpha["values"]) <= ALPHA_HAT_LSB for r in reported)
+    # the modes as the A2L's verbal table names them, each one INJECTOR_CMD carried meanwhile (a
+    # starved guest drops to LIMP and back now and then)
+    names = {code: str(name) for code, name in INJECTOR_CMD.get_signal_by_name("Mode").choices.items()}
+    assert mode["texts"] == [names[code] for code in mode["values"]]
+    assert set(mode["values"]) <= {v["Mode"] for _, v in run.of("INJECTOR_CMD", first, last)}
 
 
 def test_the_accepted_value_is_persisted_across_a_restart(run: Session) -> None:

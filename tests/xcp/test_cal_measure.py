@@ -102,8 +102,12 @@ class EventFiring:
     """The ECU's events on the slave from a thread: a 25 ms step from ``start_s``, a knock cycle
     after every third, α̂ of step k = 1 - 0.001 k; until ``stop`` (or ``stop_after`` steps)."""
 
-    def __init__(self, stack: Stack, transport, start_s: float, stop_after: int | None = None) -> None:
+    def __init__(
+        self, stack: Stack, transport, start_s: float, stop_after: int | None, skipped: frozenset[int]
+    ) -> None:
         self.stack, self.transport, self.start_s, self.stop_after = stack, transport, start_s, stop_after
+        self.skipped = skipped
+        """Releases the ECU skips (overruns): no step, no sample."""
         self.fired: list[float] = []
         """α̂ of each step."""
         self.knocks: list[float] = []
@@ -123,6 +127,8 @@ class EventFiring:
             alpha = 1.0 - 0.001 * k
             self.stack.afr.status = afr_status(alpha_hat=alpha, mode=Mode.REGEN)
             self.fired.append(alpha)
+            if k in self.skipped:
+                continue
             self.transport.on_event(EVENT_STEP, now_s)
             if k % 3 == 2:
                 self.knocks.append(now_s)
@@ -131,10 +137,12 @@ class EventFiring:
 
 
 @contextmanager
-def firing(stack: Stack, start_s: float, stop_after: int | None = None) -> Iterator[tuple[str, EventFiring]]:
+def firing(
+    stack: Stack, start_s: float, stop_after: int | None = None, skipped: frozenset[int] = frozenset()
+) -> Iterator[tuple[str, EventFiring]]:
     channel = unique_channel("measure")
     with served(stack.slave, channel) as transport:
-        events = EventFiring(stack, transport, start_s, stop_after)
+        events = EventFiring(stack, transport, start_s, stop_after, skipped)
         events.thread.start()
         try:
             yield channel, events
@@ -258,3 +266,15 @@ def test_a_group_that_starts_after_the_wrap_lies_after_the_first_sample_of_all()
     origin = TIMESTAMP_SPAN - 7  # the step list's first sample, 7 µs before the wrap
     assert unwrapped_ticks([3, 25_003], origin).tolist() == [TIMESTAMP_SPAN + 3, TIMESTAMP_SPAN + 25_003]
     assert unwrapped_ticks([origin, 18], origin).tolist() == [origin, TIMESTAMP_SPAN + 18]
+
+
+def test_releases_the_ecu_skipped_are_counted_as_gaps(stack, tmp_path, key, capsys):
+    output = tmp_path / "meas.mf4"
+    with firing(stack, 12.0, skipped=frozenset({10, 20, 21})) as (channel, _):
+        assert measure(channel, GASOLINE, key, output, "--signals", "afr.alpha_hat", "--duration", "0.5") == 0
+    t, _ = samples(output, "afr.alpha_hat")
+    text = capsys.readouterr().out
+    gaps = "2 gaps (3 periods without a sample)"
+    assert text == f"measured to {output}: task_25ms: {len(t)} samples of 1 signal, {gaps}\n"
+    steps = [round((b - a) / PERIOD_S) for a, b in itertools.pairwise(t)]
+    assert sorted(steps)[-2:] == [2, 3] and set(steps) == {1, 2, 3}
