@@ -175,14 +175,15 @@ MEASURE_S = 3.0
 
 
 def measure_process(work: Path, calibration: Path, key: Path) -> dict[str, object]:
-    """`ecu-runtime cal measure` for MEASURE_S, the file it wrote read back with asammdf."""
+    """`ecu-runtime cal measure` for MEASURE_S, the file it wrote read back with asammdf. The
+    faulthandler names where it was if it crashes (it once ended by SIGSEGV in the emulated guest)."""
     output = work / "meas.mf4"
     started = time.time()
     done = subprocess.run(
-        [sys.executable, "-m", "ecu_runtime.cli.main", "cal", "measure", "--interface", "socketcan",
-         "--channel", CHANNEL, "--calibration", str(calibration), "--key-file", str(key),
-         "--timeout", "5", "--signals", ",".join(MEASURED), "--duration", str(MEASURE_S),
-         "-o", str(output), "--json"],
+        [sys.executable, "-X", "faulthandler", "-m", "ecu_runtime.cli.main", "cal", "measure",
+         "--interface", "socketcan", "--channel", CHANNEL, "--calibration", str(calibration),
+         "--key-file", str(key), "--timeout", "5", "--signals", ",".join(MEASURED),
+         "--duration", str(MEASURE_S), "-o", str(output), "--json"],
         check=False, cwd=ROOT, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     result: dict[str, object] = {"returncode": done.returncode, "stderr": done.stderr[-2000:]}
