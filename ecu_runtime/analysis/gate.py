@@ -63,9 +63,26 @@ GATE_PATHS: tuple[str, ...] = (
     "adaptation.rate_bound",
 )
 """Every calibration parameter `gate_parameters` reads (tested against it): a write that changes
-none of them keeps the running calibration's certificate. The adaptation gains and schedule are
-not among them: they appear in no A_CL(δ); how fast they let α̂ (so δ) move is what rate_bound
-states."""
+none of them keeps the running calibration's certificate. The adaptation gains appear in no
+A_CL(δ): how fast they let α̂, and so δ, move must stay within rate_bound (`adaptation_rate`)."""
+
+RATE_PATHS: tuple[str, ...] = (
+    "plant.stoich_afr_base",
+    "plant.stoich_afr_blend",
+    "lqg.u_max",
+    "references.open_loop_lambda",
+    "adaptation.scheme",
+    "adaptation.gain_regular",
+    "adaptation.gain_open_loop",
+    "adaptation.gain_regen",
+    "adaptation.schedule_gain",
+    "adaptation.normalisation",
+    "adaptation.alpha_min",
+    "adaptation.alpha_max",
+    "adaptation.rate_bound",
+)
+"""Every calibration parameter `adaptation_rate` reads (tested against it): where the adaptation
+gains enter the certificate. Checked in the ECU's own process: it needs no solver."""
 
 ANALYSIS_MODULES = ("cvxpy", "clarabel")
 """What `certify` imports: the [analysis] extra."""
@@ -130,6 +147,56 @@ def gate_parameters(cal: Calibration) -> GateParameters:
     p, a = cal.plant, cal.adaptation
     delta_min, delta_max = alpha_delta_range(p.stoich_afr_base, p.stoich_afr_blend, a.alpha_min, a.alpha_max)
     return GateParameters(speed_design_parameters(cal), delta_min, delta_max, a.rate_bound)
+
+
+@dataclass(frozen=True)
+class AdaptationRate:
+    """How fast the adaptive law (3.15)–(3.16) can move δ: what `rate_bound` must cover."""
+
+    gain: float
+    """The largest Γ the scheme uses (in the schedule, the largest entry)."""
+    alpha_step: float
+    """A bound on |α̂(k) − α̂(k−1)|."""
+    rate: float
+    """A bound on |δ(k) − δ(k−1)| as a fraction of δ's range: the b the gains need."""
+
+    def refusal(self, rate_bound: float) -> str | None:
+        """Why a calibration with these gains fails at `rate_bound` (one line), or None. At b = 1
+        the certificate holds for any variation of δ within its range, whatever the gains."""
+        if self.rate <= rate_bound or rate_bound >= 1.0:
+            return None
+        return (
+            f"adaptation too fast for the robust-stability certificate: Γ = {self.gain:g} moves δ by up to "
+            f"{self.rate:.3g} of its range per sample, more than adaptation.rate_bound = {rate_bound:g}"
+        )
+
+
+def adaptation_rate(cal: Calibration) -> AdaptationRate:
+    """The largest change of δ = α/α̂ − 1 between two samples that the adaptive law allows.
+
+    One step moves α̂ by Γ ε z = Γ (x3 − α̂ z) z / (1 + N z²) (3.15)–(3.16). In the regression
+    (3.13) x3 = α z, so |Δα̂| = Γ |α − α̂| z² / (1 + N z²), which grows with z. The regressor is
+    σ_DS times the commanded fuel/air ratio through unit-gain lags, and the command is Φ/(α̂ σ_DS)
+    (3.3), so z ≤ Φ_max/alpha_min, with Φ_max the larger of lqg.u_max (the tracker's limit) and the
+    open-loop reference's Φ; |α − α̂| is at most the distance between the fuels' α and the α̂
+    limits, and the projection keeps |Δα̂| ≤ alpha_max − alpha_min. Then |Δδ| = α |Δα̂| /(α̂ α̂') ≤
+    α_hi |Δα̂| / alpha_min². Sensor noise on x3 is not in this bound (it adds Γ |n| z/(1 + N z²)).
+    """
+    p, a = cal.plant, cal.adaptation
+    ratio = p.stoich_afr_blend / p.stoich_afr_base
+    alpha_lo, alpha_hi = min(ratio, 1.0), max(ratio, 1.0)
+    gains = {
+        "regular": (a.gain_regular,),
+        "semi-active": (a.gain_regen,),
+        "dual-gain": (a.gain_open_loop, a.gain_regen),
+        "scheduled": tuple(a.schedule_gain),
+    }[str(a.scheme)]
+    gain = max(gains)
+    alpha_error = max(alpha_hi - a.alpha_min, a.alpha_max - alpha_lo)
+    z_max = max(cal.lqg.u_max, 1.0 / cal.references.open_loop_lambda) / a.alpha_min
+    step = min(gain * alpha_error * z_max**2 / (1.0 + a.normalisation * z_max**2), a.alpha_max - a.alpha_min)
+    delta_min, delta_max = alpha_delta_range(p.stoich_afr_base, p.stoich_afr_blend, a.alpha_min, a.alpha_max)
+    return AdaptationRate(gain, step, alpha_hi * step / a.alpha_min**2 / (delta_max - delta_min))
 
 
 def missing_analysis_extra() -> str | None:

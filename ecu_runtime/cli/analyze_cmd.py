@@ -114,15 +114,19 @@ def run_gate(cal: Calibration, as_json: bool) -> int:
     """The robust-stability gate of calibration writes (analysis/gate.py) on `cal`."""
     import dataclasses
 
-    from ecu_runtime.analysis.gate import certify, gate_parameters
+    from ecu_runtime.analysis.gate import adaptation_rate, certify, gate_parameters
 
     params = gate_parameters(cal)
+    rate = adaptation_rate(cal)
+    too_fast = rate.refusal(params.rate_bound)
     verdict = certify(params)
     summary = {
         "case": "gate",
         "delta_range": (params.delta_min, params.delta_max),
+        "adaptation_rate": dataclasses.asdict(rate),
         **dataclasses.asdict(verdict),
-        "reason": verdict.reason,
+        "passed": verdict.passed and too_fast is None,
+        "reason": too_fast or verdict.reason,
     }
     return emit(summary, as_json, gate_text)
 
@@ -132,6 +136,9 @@ def gate_text(s: dict) -> str:
         [
             "gate on calibration writes: the fuel-gain polytope at every speed breakpoint of the table",
             f"δ range from the α limits: [{s['delta_range'][0]:.4f}, {s['delta_range'][1]:.4f}]",
+            f"the adaptation (Γ up to {s['adaptation_rate']['gain']:g}) moves δ by at most "
+            f"{s['adaptation_rate']['rate']:.3g} of its range per sample; the certificate must hold at "
+            f"b = {s['rate_bound']:g} and b must cover that",
             ("PASSED" if s["passed"] else "REFUSED") + f": {s['reason']}",
             f"{s['breakpoints']} breakpoints decided, {s['solves']} full LMI solves, {s['elapsed_s']:.2f} s",
             *meaning("δ"),

@@ -12,7 +12,10 @@ thread, in order:
    table must pass it at ``adaptation.rate_bound`` (``analysis.gate.certify``, by ``certifier``:
    in the design process with a :class:`ProcessDesigner`), else the request is refused naming the
    breakpoint, the LMI and the margin; verdicts are cached by what the certificate depends on, and
-   without the [analysis] extra such a request is refused, never accepted unchecked;
+   without the [analysis] extra such a request is refused, never accepted unchecked; before it,
+   a request that changes what ``analysis.gate.adaptation_rate`` reads (the adaptation gains,
+   normalisation and α limits, ``lqg.u_max``, the open-loop reference) is refused if the gains can
+   move δ faster than ``adaptation.rate_bound`` (no solver: checked on this thread);
 3. the controller is built; the audit log gets the request's pending line (who, what, old → new,
    the new file's digest), and only then the calibration is written to the store (atomic,
    integrity-checked): a request whose pending line cannot be written is refused, so no change
@@ -43,7 +46,15 @@ from typing import Any
 import numpy as np
 
 from ecu_runtime import limit_blas_threads
-from ecu_runtime.analysis.gate import GATE_PATHS, GateParameters, GateVerdict, certify, gate_parameters
+from ecu_runtime.analysis.gate import (
+    GATE_PATHS,
+    RATE_PATHS,
+    GateParameters,
+    GateVerdict,
+    adaptation_rate,
+    certify,
+    gate_parameters,
+)
 from ecu_runtime.calibration import Calibration, CalibrationError, get_parameter, with_updates
 from ecu_runtime.console.commands import missing_extra
 from ecu_runtime.control.design import DesignError
@@ -296,7 +307,7 @@ class CalibrationService:
         try:
             table = self._table_for(new)
             controller = build_controller(new, table)
-            problem = self._gate_problem(new, table) if any(p in GATE_PATHS for p in changes) else None
+            problem = self._gate_problem(new, table, changes)
         except (DesignError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             problem = f"gain design refused: {exc}"
         if problem is not None:
@@ -357,8 +368,16 @@ class CalibrationService:
         del self._tables[TABLE_CACHE_SIZE:]
         return table
 
-    def _gate_problem(self, cal: Calibration, table: GainTable) -> str | None:
-        """Why ``cal`` fails the robust-stability gate (one line), or None; verdicts are cached."""
+    def _gate_problem(self, cal: Calibration, table: GainTable, changes: Mapping[str, object]) -> str | None:
+        """Why ``cal`` fails the robust-stability gate (one line), or None: the adaptation's rate
+        (no solver: checked here) if ``changes`` touch what it reads, then the certificate if they
+        touch what it reads (verdicts cached)."""
+        if any(path in RATE_PATHS for path in changes):
+            too_fast = adaptation_rate(cal).refusal(cal.adaptation.rate_bound)
+            if too_fast is not None:
+                return too_fast
+        if not any(path in GATE_PATHS for path in changes):
+            return None
         params = gate_parameters(cal)
         verdict = self._verdicts.get(params.key)
         if verdict is None:

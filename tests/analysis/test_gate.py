@@ -6,12 +6,15 @@ import importlib.util
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ecu_runtime.analysis import gate, lmi
 from ecu_runtime.analysis.closed_loop import delta_range
 from ecu_runtime.analysis.rate_polytope import rate_polytope
 from ecu_runtime.analysis.robust import spectral_radii
 from ecu_runtime.calibration import Calibration, CalibrationError, get_parameter, with_updates
+from ecu_runtime.control.adaptation import FuelGainAdapter
 from ecu_runtime.control.gain_table import GainTable
 
 from .test_lmi import SWITCHING_UNSTABLE
@@ -64,6 +67,85 @@ def test_the_gate_reads_exactly_the_paths_it_lists(calibration):
             changing.add(path)
     assert changing == set(gate.GATE_PATHS)
     assert not set(untested) & set(gate.GATE_PATHS)
+
+
+def test_the_rate_check_reads_exactly_the_paths_it_lists(calibration):
+    """Under every scheme (each reads its own gains) and where each value is the one that counts
+    (the largest gain, the richest Φ), together: exactly RATE_PATHS."""
+    changing, untested = set(), set()
+    bases = [
+        {"adaptation.scheme": "regular"},
+        {"adaptation.scheme": "semi-active"},
+        {"adaptation.scheme": "dual-gain", "adaptation.gain_open_loop": 0.02},  # the larger gain
+        {"adaptation.scheme": "scheduled"},
+        {"references.open_loop_lambda": 0.7},  # a richer Φ than the tracker's limit
+    ]
+    for updates in bases:
+        base = with_updates(calibration, updates)
+        rate = gate.adaptation_rate(base)
+        for path in leaf_paths(base):
+            valid = []
+            current = get_parameter(base, path)
+            flat = isinstance(current, tuple) and all(isinstance(v, float) for v in current)
+            scaled = [tuple(v * f for v in current) for f in (1.01, 0.99)] if flat else []  # every entry
+            for value in scaled or nudged(current):
+                try:
+                    valid.append(with_updates(base, {path: value}))
+                except CalibrationError:
+                    continue
+            if not valid:
+                untested.add(path)
+            elif any(gate.adaptation_rate(cal) != rate or cal.adaptation.rate_bound != 1.0 for cal in valid):
+                changing.add(path)
+    assert changing == set(gate.RATE_PATHS)
+    assert not untested & set(gate.RATE_PATHS)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    alpha_hat=st.floats(0.0, 1.0),
+    alpha=st.floats(0.0, 1.0),
+    command=st.floats(0.0, 1.0),
+    scheme=st.sampled_from(["regular", "dual-gain", "scheduled"]),
+)
+def test_no_step_of_the_adaptive_law_moves_delta_faster_than_the_rate_says(
+    calibration, alpha_hat, alpha, command, scheme
+):
+    """One step of the runtime's own FuelGainAdapter, the regressor z = Φ/α̂ as the fuel command
+    makes it (lags of unit gain, here settled), x3 = α z: |Δδ| within the bound."""
+    cal = with_updates(calibration, {"adaptation.scheme": scheme})
+    p, a = cal.plant, cal.adaptation
+    ratio = p.stoich_afr_blend / p.stoich_afr_base
+    alpha_true = min(ratio, 1.0) + alpha * abs(1.0 - ratio)
+    start = a.alpha_min + alpha_hat * (a.alpha_max - a.alpha_min)
+    phi = cal.lqg.u_min + command * (max(cal.lqg.u_max, 1 / cal.references.open_loop_lambda) - cal.lqg.u_min)
+    adapter = FuelGainAdapter(start, a.alpha_min, a.alpha_max, a.normalisation, p.stoich_afr_base, 0.0, 0.025)
+    fuel_air = phi / (start * p.stoich_afr_base)
+    adapter.reset_regressor(fuel_air)  # settled: z = σ_DS × fuel/air = Φ/α̂
+    gain = gate.adaptation_rate(cal).gain
+    identity, zero = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.0, 0.0)
+    after = adapter.step(alpha_true * adapter.z, fuel_air, gain, identity, zero)
+    delta_min, delta_max = gate.alpha_delta_range(
+        p.stoich_afr_base, p.stoich_afr_blend, a.alpha_min, a.alpha_max
+    )
+    moved = abs(alpha_true / after - alpha_true / start) / (delta_max - delta_min)
+    bound = gate.adaptation_rate(cal)
+    assert abs(after - start) <= bound.alpha_step * (1 + 1e-12)
+    assert moved <= bound.rate * (1 + 1e-12)
+
+
+def test_gains_faster_than_the_rate_bound_are_refused_with_a_reason(calibration):
+    rate = gate.adaptation_rate(calibration)
+    assert rate.gain == calibration.adaptation.gain_regular
+    assert 0.05 < rate.rate < 0.1  # the shipped Γ moves δ by at most 8.8 % of its range a sample
+    assert rate.refusal(1.0) is None and rate.refusal(0.5) is None
+    reason = rate.refusal(0.05)
+    assert reason == (
+        f"adaptation too fast for the robust-stability certificate: Γ = 0.015 moves δ by up to "
+        f"{rate.rate:.3g} of its range per sample, more than adaptation.rate_bound = 0.05"
+    )
+    slower = gate.adaptation_rate(with_updates(calibration, {"adaptation.gain_regular": 0.0075}))
+    assert slower.rate == pytest.approx(rate.rate / 2)
 
 
 def test_the_delta_range_is_the_papers_when_the_alpha_limits_are_the_fuels(calibration):

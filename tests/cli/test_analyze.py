@@ -65,6 +65,16 @@ def test_gate_reports_the_shipped_calibration_passing_at_its_rate_bound(capsys):
     assert out["rate_bound"] == 1.0
     assert out["breakpoints"] == 50
     assert out["reason"].startswith("robust-stability certificate feasible at b = 1: ")
+    assert 0.08 < out["adaptation_rate"]["rate"] < 0.09 and out["adaptation_rate"]["gain"] == 0.015
+
+
+def test_gate_refuses_gains_faster_than_the_rate_bound(capsys, tmp_path):
+    slow_bound = tmp_path / "slow.toml"
+    slow_bound.write_text(SHIPPED.read_text().replace("[adaptation]\n", "[adaptation]\nrate_bound = 0.05\n"))
+    assert main(["analyze", "--calibration", str(slow_bound), "--gate"]) == 0
+    text = capsys.readouterr().out
+    assert "moves δ by at most 0.0882 of its range per sample" in text
+    assert "REFUSED: adaptation too fast for the robust-stability certificate: Γ = 0.015 " in text
 
 
 def test_gate_names_the_breakpoint_and_lmi_a_wide_alpha_interval_fails(capsys, tmp_path):

@@ -68,12 +68,28 @@ def test_a_write_only_the_certificate_refuses_changes_nothing_and_says_which_lmi
 
 def test_the_same_write_at_a_rate_bound_the_certificate_proves_is_accepted(stack):
     channel = unique_channel()
+    slow = {"adaptation.gain_regular": 0.001}  # α̂ down to 0.23 makes the shipped Γ too fast for b = 0.5
     with served(stack.slave, channel), client(stack, channel) as ecu:
-        ecu.write({**WIDE_ALPHA, "adaptation.rate_bound": 0.5})
+        ecu.write({**WIDE_ALPHA, "adaptation.rate_bound": 0.5, **slow})
     assert stack.service.working.adaptation.alpha_min == 0.23
     assert stack.service.working.adaptation.rate_bound == 0.5
     assert stack.mailbox.take_pending().calibration.adaptation.alpha_min == 0.23
     assert [entry["outcome"] for entry in stack.audit.entries()] == ["accepted"]
+
+
+def test_gains_faster_than_the_rate_bound_are_refused_before_any_solve(stack, calibration):
+    counted = stack.service.certifier = Counting(stack.service.certifier)
+    channel = unique_channel()
+    with served(stack.slave, channel), client(stack, channel) as ecu:
+        with pytest.raises(ClientError, match="ERR_OUT_OF_RANGE"):
+            ecu.write({"adaptation.rate_bound": 0.05})  # the shipped Γ moves δ up to 8.8 % a sample
+        reason = ecu.last_refusal()
+        ecu.write({"adaptation.rate_bound": 0.05, "adaptation.gain_regular": 0.005})  # 2.9 %: proven
+    assert reason == gate.adaptation_rate(calibration).refusal(0.05)
+    assert reason.startswith("adaptation too fast for the robust-stability certificate: Γ = 0.015 ")
+    assert counted.calls == 1  # only the accepted write reached the LMI test
+    assert stack.service.working.adaptation.rate_bound == 0.05
+    assert [entry["outcome"] for entry in stack.audit.entries()] == ["refused", "accepted"]
 
 
 def test_only_writes_of_what_the_certificate_reads_run_it_and_a_verdict_is_reused(stack):
