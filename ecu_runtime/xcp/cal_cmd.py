@@ -27,6 +27,8 @@ if TYPE_CHECKING:
     from ecu_runtime.xcp.protocol import SlaveIdentity
 
 EXIT_ERROR = 2
+ANSWER_TIMEOUT_S = 2.0
+"""How long a command other than a write waits for its answer, unless --timeout says otherwise."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -62,7 +64,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         )
         action.add_argument("--key-file", help="hex secret for seed & key (required by set)")
         action.add_argument("--bitrate", type=int, help="bitrate for interfaces that set it (not socketcan)")
-        action.add_argument("--timeout", type=float, default=2.0, help="answer timeout, s (2)")
+        action.add_argument(
+            "--timeout",
+            type=float,
+            help="answer timeout, s (default 2; a write's answer waits 30: it follows the ECU's redesign "
+            "and stability check)",
+        )
         action.add_argument("--json", action="store_true", help="one JSON object on stdout")
         add_can_id_arguments(action)
     parser.set_defaults(run=run)
@@ -96,8 +103,9 @@ def run(args: argparse.Namespace) -> int:
         args.channel,
         XcpCanIds(args.can_id_master, args.can_id_slave),
         secret,
-        args.timeout,
+        args.timeout or ANSWER_TIMEOUT_S,
         args.bitrate,
+        write_timeout_s=args.timeout,
     )
     try:
         with client:
@@ -152,9 +160,10 @@ def _measure(
         return _fail("measure needs --key-file (DAQ is locked after CONNECT)")
     recorder = DaqRecorder(groups)
     ids = XcpCanIds(args.can_id_master, args.can_id_slave)
+    timeout = args.timeout or ANSWER_TIMEOUT_S
     secret = load_secret(args.key_file)
     client = CalibrationClient(
-        layout, identity, args.interface, args.channel, ids, secret, args.timeout, args.bitrate, recorder
+        layout, identity, args.interface, args.channel, ids, secret, timeout, args.bitrate, recorder
     )
     started = datetime.now(UTC)
     stop = StopRequest()
@@ -163,7 +172,7 @@ def _measure(
             with client._errors("DAQ setup"):
                 recorder.arm()
             try:
-                wait_while_streaming(recorder, stop, args.duration, args.timeout)
+                wait_while_streaming(recorder, stop, args.duration, timeout)
             except MeasureError:
                 with contextlib.suppress(ClientError), client._errors("DAQ stop"):
                     recorder.stop()  # the ECU is silent: its silence is the error to report

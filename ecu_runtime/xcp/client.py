@@ -89,6 +89,12 @@ def plan_blocks(layout: CalibrationLayout, values: Mapping[str, Any], current: b
     return blocks
 
 
+WRITE_TIMEOUT_S = 30.0
+"""How long a write waits for its answer by default: the ECU answers a DOWNLOAD when the change
+is validated, redesigned and certified (docs/xcp.md, "Writes"), which takes up to a few seconds
+and, in a design process still starting on a slow machine, longer; other commands answer at once."""
+
+
 def pyxcp_config(
     interface: str,
     channel: str,
@@ -131,10 +137,12 @@ class CalibrationClient(AbstractContextManager["CalibrationClient"]):
         timeout_s: float = 2.0,
         bitrate: int | None = None,
         policy: Any = None,
+        write_timeout_s: float | None = None,
     ) -> None:
         self.layout = layout
         self.identity = identity
         self._config = pyxcp_config(interface, channel, ids, secret, timeout_s, bitrate)
+        self.write_timeout_s = max(timeout_s, WRITE_TIMEOUT_S) if write_timeout_s is None else write_timeout_s
         self._secret = secret
         self._policy = policy
         self._master: Any = None
@@ -214,9 +222,15 @@ class CalibrationClient(AbstractContextManager["CalibrationClient"]):
         """
         image = current if current is not None else self.read_image()
         blocks = plan_blocks(self.layout, values, image)
-        for block in blocks:
-            with _ErrorTranslation(", ".join(block.paths), self.last_refusal):
-                self._master.push(block.address, 0, block.data)
+        transport = self._master.transport
+        answer_ns = transport.timeout
+        transport.timeout = int(self.write_timeout_s * 1e9)  # pyxcp counts in ns
+        try:
+            for block in blocks:
+                with _ErrorTranslation(", ".join(block.paths), self.last_refusal):
+                    self._master.push(block.address, 0, block.data)
+        finally:
+            transport.timeout = answer_ns
         return blocks
 
     def last_refusal(self) -> str:

@@ -23,7 +23,7 @@ from ecu_runtime.runtime.modes import Mode
 from ecu_runtime.runtime.timing import DeadlineMonitor
 from ecu_runtime.xcp.calibration_service import CalibrationService
 from ecu_runtime.xcp.can_transport import XcpCanTransport
-from ecu_runtime.xcp.client import pyxcp_config
+from ecu_runtime.xcp.client import WRITE_TIMEOUT_S, pyxcp_config
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.mailbox import CalibrationMailbox
 from ecu_runtime.xcp.measurements import MeasurementRegistry, measurement_registry
@@ -130,7 +130,8 @@ def served(slave: XcpSlave, channel: str) -> Iterator[XcpCanTransport]:
 
 @contextmanager
 def master(channel: str, secret: bytes | None = SECRET, policy: object = None) -> Iterator[Master]:
-    with Master("can", config=pyxcp_config("virtual", channel, secret=secret), policy=policy) as x:
+    config = pyxcp_config("virtual", channel, secret=secret, timeout_s=WRITE_TIMEOUT_S)  # writes redesign
+    with Master("can", config=config, policy=policy) as x:
         yield x
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import struct
+import threading
+import time
 from concurrent.futures import Future
 
 import pytest
@@ -13,9 +15,10 @@ from pya2l import model
 from ecu_runtime.calibration import with_updates
 from ecu_runtime.cli.main import main
 from ecu_runtime.xcp import a2l_cmd, cal_cmd
-from ecu_runtime.xcp.client import ClientError, plan_blocks
+from ecu_runtime.xcp.client import CalibrationClient, ClientError, plan_blocks
 from ecu_runtime.xcp.layout import CalibrationLayout
 from ecu_runtime.xcp.persistence import toml_text
+from ecu_runtime.xcp.protocol import slave_identity
 
 from .conftest import parse_a2l
 from .helpers import SECRET, make_stack, served, unique_channel
@@ -152,6 +155,34 @@ def test_a_write_left_unanswered_is_the_error_reported_not_the_disconnect_after_
     err = capsys.readouterr().err
     assert "references.open_loop_lambda: no answer from the ECU" in err
     assert "DISCONNECT" not in err  # refused with ERR_CMD_BUSY while the write is pending
+
+
+def test_a_write_waits_for_an_answer_longer_than_other_commands(ecu, key_file, capsys, monkeypatch):
+    """A DOWNLOAD is answered after the redesign and the stability check: 1 s here, past the 0.5 s
+    every other command gets (a write's own timeout is 30 s unless --timeout is given)."""
+    stack, bus = ecu
+    original = stack.service.submit_updates
+
+    def answered_after_a_second(updates, who):
+        done = Future()
+
+        def later():
+            time.sleep(1.0)
+            done.set_result(original(updates, who).result())
+
+        threading.Thread(target=later, daemon=True).start()
+        return done
+
+    monkeypatch.setattr(stack.service, "submit_updates", answered_after_a_second)
+    identity = slave_identity(stack.layout, stack.registry)
+    channel = bus[-1]
+    with CalibrationClient(
+        stack.layout, identity, "virtual", channel, secret=SECRET, timeout_s=0.5
+    ) as ecu_client:
+        ecu_client.write({"references.open_loop_lambda": 1.25})
+        assert ecu_client.master.transport.timeout == int(0.5e9)  # back to the other commands' timeout
+    assert stack.service.working.references.open_loop_lambda == 1.25
+    assert cli(["cal", "set", "references.open_loop_lambda=1.2", "--key-file", str(key_file), *bus]) == 0
 
 
 def test_cal_set_refuses_on_the_host_with_the_models_line_and_writes_nothing(ecu, key_file, capsys):
