@@ -210,7 +210,7 @@ class DaqEngine:
             for index, entries in enumerate(daq_list.odts):
                 dto = bytearray((daq_list.first_pid + index,))
                 if index == 0 and daq_list.timestamp:
-                    dto += struct.pack("<I", int(now_s / TIMESTAMP_TICK_S) & 0xFFFFFFFF)
+                    dto += struct.pack("<I", round(now_s / TIMESTAMP_TICK_S) & 0xFFFFFFFF)
                 for entry in entries:
                     if entry.size:
                         dto += read(entry.address, entry.size)

@@ -175,8 +175,8 @@ def test_all_step_and_knock_signals_are_two_groups_on_one_axis_across_the_timest
         assert mdf.get("afr.mode", raw=False).samples.tolist()[:1] == [b"REGEN"]
     t, alpha = samples(output, "afr.alpha_hat")
     assert len(t) >= 40 and t[0] < WRAP_S < t[-1]
-    # 25 ms apart on the ECU's clock (the slave truncates its step times to whole µs: ±1 µs)
-    assert all(abs(round(1e6 * (b - a)) - 25_000) <= 1 for a, b in itertools.pairwise(t))
+    # 25 ms apart on the ECU's clock (the slave rounds its step times to whole µs)
+    assert [round(1e6 * (b - a)) for a, b in itertools.pairwise(t)] == [25_000] * (len(t) - 1)
     assert alpha == pytest.approx([events.alpha_at(s) for s in t], abs=1e-7)
     knock_t, _ = samples(output, "knock_result.cycle")
     first = events.knocks.index(min(events.knocks, key=lambda s: abs(s - knock_t[0])))
