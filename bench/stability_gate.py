@@ -15,9 +15,10 @@ those pauses. The same writes with the gate answered from a stored verdict (as f
 separate the gate's cost from the design's; the run without writes while the design process
 certifies the shipped calibration back to back (asked from a thread of the bench) is the gate's
 cost alone. Interleaved for `--rounds`: release lateness p50/p99/max and step execution.
-Requirement: lateness p99 unchanged.
+Requirement: lateness p99 unchanged. `--rt-priority N` runs the loop under SCHED_FIFO, as
+`ecu-runtime run --rt-priority N` does (the design process, spawned before, stays an ordinary task).
 
-Run: python bench/stability_gate.py [--runs N] [--seconds S] [--rounds R]
+Run: python bench/stability_gate.py [--runs N] [--seconds S] [--rounds R] [--rt-priority N]
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from ecu_runtime.analysis.gate import GateParameters, GateVerdict, gate_paramete
 from ecu_runtime.calibration import Calibration, load_calibration, with_updates
 from ecu_runtime.control.gain_table import GainTable
 from ecu_runtime.runtime.timing import TimingSummary
+from ecu_runtime.service.realtime_setup import apply_fifo_priority
 from ecu_runtime.xcp.calibration_service import ProcessDesigner, design_checked_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,12 +127,14 @@ def with_checks_back_to_back(designer: CountingDesigner, cal: Calibration, secon
         thread.join()
 
 
-def part_2(cal: Calibration, seconds: float, rounds: int) -> None:
+def part_2(cal: Calibration, seconds: float, rounds: int, rt_priority: int | None) -> None:
     print(f"\nPart 2: the runtime in real time, {seconds:.0f} s per run")
     designer = CountingDesigner()
     params = gate_parameters(cal)
     try:
         designer.stored = designer.certify(params, designer(params.design))  # spawn, import, compile
+        if rt_priority is not None:  # after the spawn, as `run` applies it
+            print(f"loop: {apply_fifo_priority(rt_priority).detail}")
         for round_number in range(1, rounds + 1):
             print(f"round {round_number}, load average {load()}")
             print_timing("no writes", designs_run(cal, seconds, None))
@@ -155,11 +159,12 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5, help="checks per figure of part 1 (cold: children)")
     parser.add_argument("--seconds", type=float, default=20.0, help="length of each real-time run")
     parser.add_argument("--rounds", type=int, default=2, help="repeat the part 2 runs (interleaved)")
+    parser.add_argument("--rt-priority", type=int, metavar="N", help="the loop under SCHED_FIFO N in part 2")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
     cal = load_calibration(args.calibration)
     part_1(cal, args.runs)
-    part_2(cal, args.seconds, args.rounds)
+    part_2(cal, args.seconds, args.rounds, args.rt_priority)
 
 
 if __name__ == "__main__":
