@@ -128,10 +128,9 @@ def test_batch_sim_rows_and_summary_equal_the_single_sim_runs(tmp_path, capsys):
         met = next(t for t in entry["targets"] if t["target"] == "alpha_reach_time_s <= 7")
         assert met["met"] == sum(singles[gain, s]["alpha_reach_time_s"] <= 7 for s in (6, 7))
 
-    # the same command again: every run is in --out, nothing runs (no cluster is started)
-    assert (
-        main([*line, "--set", "adaptation.gain_regular=0.01,0.02", "--scheduler", "tcp://127.0.0.1:9"]) == 0
-    )
+    # the same batch again: every run is in --out, nothing runs (the scheduler named is never reached)
+    again = [*line[:-2], "--set", "adaptation.gain_regular=0.01,0.02", "--scheduler", "tcp://127.0.0.1:9"]
+    assert main(again) == 0
     assert "4 of 4 runs already in" in capsys.readouterr().err
     # another batch into the same --out: refused in one line
     assert main([*line, "--set", "adaptation.gain_regular=0.03"]) == 2
