@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from ecu_runtime.console.commands import add_command_parser
 from ecu_runtime.runtime.input_latch import DEFAULT_GUARD_S
-from ecu_runtime.service.logs import FORMATTERS, configure_logging, log_event
+from ecu_runtime.service.logs import FORMATTERS, log_event, routed_logging
 from ecu_runtime.service.realtime_setup import GcPolicy
 
 if TYPE_CHECKING:
@@ -85,6 +85,12 @@ def start_errors() -> tuple[type[Exception], ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    with routed_logging(args.log_format):
+        return serve(args)
+
+
+def serve(args: argparse.Namespace) -> int:
+    """`run`: the service until stopped, its logs on stderr."""
     from ecu_runtime.calibration import load_calibration
     from ecu_runtime.can.bus import BusConfig
     from ecu_runtime.can.contract import load_contract
@@ -99,7 +105,6 @@ def run(args: argparse.Namespace) -> int:
     from ecu_runtime.xcp.security import load_secret
 
     refused = start_errors()
-    configure_logging(args.log_format)
     if args.duration is not None and args.duration <= 0:
         log_event("error", "--duration must be > 0", logging.ERROR)
         return EXIT_ERROR

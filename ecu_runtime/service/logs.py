@@ -11,6 +11,8 @@ import enum
 import json
 import logging
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from typing import Any, TextIO
 
@@ -87,6 +89,23 @@ def configure_logging(log_format: str, stream: TextIO | None = None) -> logging.
     root.addHandler(handler)
     root.setLevel(logging.INFO)
     return handler
+
+
+@contextmanager
+def routed_logging(log_format: str, stream: TextIO | None = None) -> Iterator[logging.Handler]:
+    """`configure_logging` for as long as a command runs: afterwards the root logger has its own
+    handlers and level again, so a caller in the same process (a test, a program calling `main`)
+    is not left logging to a stream that may be closed by then."""
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    handler = configure_logging(log_format, stream)
+    try:
+        yield handler
+    finally:
+        root.removeHandler(handler)
+        for old in handlers:
+            root.addHandler(old)
+        root.setLevel(level)
 
 
 def log_event(event: str, msg: str = "", level: int = logging.INFO, **fields: Any) -> None:

@@ -10,7 +10,13 @@ import sys
 import numpy as np
 import pytest
 
-from ecu_runtime.service.logs import JsonFormatter, TextFormatter, configure_logging, log_event
+from ecu_runtime.service.logs import (
+    JsonFormatter,
+    TextFormatter,
+    configure_logging,
+    log_event,
+    routed_logging,
+)
 from ecu_runtime.service.realtime_setup import OptionReport
 
 
@@ -62,6 +68,28 @@ def test_configured_root_logger_formats_other_modules_too():
     first, second = (json.loads(line) for line in stream.getvalue().splitlines())
     assert first["event"] == "log" and first["msg"] == "task AfrTask failed"
     assert second["event"] == "running" and second["period_ms"] == 25.0
+
+
+def test_a_command_run_in_process_leaves_the_callers_logging_as_it_was():
+    """`run` called through `main` (a test, a program) routes the logs only while it runs: a
+    handler left on a stream closed since made every later log record a '--- Logging error ---'."""
+    root = logging.getLogger()
+    mine = logging.StreamHandler(io.StringIO())
+    saved = (list(root.handlers), root.level)
+    root.addHandler(mine)
+    root.setLevel(logging.WARNING)
+    stream = io.StringIO()
+    try:
+        with routed_logging("json", stream) as handler:
+            assert root.handlers == [handler]
+            log_event("running", period_ms=25.0)
+        assert root.handlers == [*saved[0], mine] and root.level == logging.WARNING
+        logging.getLogger("ecu_runtime").warning("after the command")
+    finally:
+        root.handlers[:] = saved[0]
+        root.setLevel(saved[1])
+    assert [json.loads(line)["event"] for line in stream.getvalue().splitlines()] == ["running"]
+    assert mine.stream.getvalue() == "after the command\n"
 
 
 def test_unknown_log_format_is_refused():
