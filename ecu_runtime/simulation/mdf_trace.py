@@ -23,6 +23,7 @@ from asammdf import Signal
 
 from ecu_runtime.can.contract import load_contract
 from ecu_runtime.control.adaptation import Scheme
+from ecu_runtime.mdf_text import value_to_text
 from ecu_runtime.replay.frame_table import FrameTable
 from ecu_runtime.replay.frames import decode_columns
 from ecu_runtime.replay.mdf_log import BlockMF4Writer
@@ -82,15 +83,6 @@ KNOCK_COLUMNS = (
 )
 MODE_TEXTS = {int(mode): mode.name for mode in Mode}
 SCHEME_TEXTS = dict(enumerate(scheme.value for scheme in Scheme))
-
-
-def value_to_text(texts: dict[int, str]) -> dict[str, object]:
-    """asammdf's value-to-text conversion of `texts`, as the dict its Signal takes."""
-    conversion: dict[str, object] = {}
-    for i, (value, text) in enumerate(texts.items()):
-        conversion[f"val_{i}"] = value
-        conversion[f"text_{i}"] = text.encode()
-    return conversion
 
 
 def has_truth(trace: Trace) -> bool:

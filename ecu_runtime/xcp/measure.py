@@ -24,7 +24,7 @@ from asammdf import MDF, Signal
 from pyxcp.daq_stim import DaqList, DaqOnlinePolicy
 from pyxcp.transport.base import FrameCategory
 
-from ecu_runtime.simulation.mdf_trace import value_to_text
+from ecu_runtime.mdf_text import value_to_text
 from ecu_runtime.xcp.daq import TIMESTAMP_SIZE, TIMESTAMP_TICK_S
 from ecu_runtime.xcp.measurements import Measurement, MeasurementRegistry
 from ecu_runtime.xcp.protocol import DEFAULT_EVENTS, EventChannel
