@@ -171,6 +171,8 @@ class RowStore:
                 row = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise BatchError(f"{self.path}:{number}: not a row ({exc.msg}); remove the line") from None
+            if not isinstance(row, dict) or not isinstance(row.get("key"), str) or "error" not in row:
+                raise BatchError(f"{self.path}:{number}: not a row (no key and error); remove the line")
             rows[row["key"]] = row
         return rows
 

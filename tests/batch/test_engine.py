@@ -7,6 +7,7 @@ import contextlib
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -22,6 +23,7 @@ from ecu_runtime.batch.engine import (
     ROWS,
     BatchError,
     Progress,
+    RowStore,
     Task,
     execute,
     run_batch,
@@ -144,6 +146,18 @@ def test_an_out_of_another_batch_or_with_other_files_is_refused(tmp_path):
     with pytest.raises(BatchError, match="--workers 0: needs at least one worker"):
         run_batch([double(1, tmp_path)], tmp_path / "new", workers=0)
     assert not (tmp_path / "new").exists()  # refused before the batch's directory is made
+
+
+@pytest.mark.parametrize(
+    ("line", "why"),
+    [(b"{not json", "not a row (Expecting property name"), (b'{"n": 1}', "not a row (no key and error)")],
+)
+def test_a_rows_file_with_a_line_that_is_no_row_is_refused_in_one_line(tmp_path, line, why):
+    out = tmp_path / "out"
+    RowStore(out, [double(1, tmp_path)], resume=False).close()  # the batch's manifest, as a run leaves it
+    (out / ROWS).write_bytes(line + b"\n" + b'{"key": "run-1", "error": "OSError: x"}\n')
+    with pytest.raises(BatchError, match=rf"rows\.jsonl:1: {re.escape(why)}.*; remove the line"):
+        run_batch([double(1, tmp_path)], out, scheduler="tcp://127.0.0.1:9")
 
 
 def test_a_task_result_that_is_not_a_plain_dict_is_its_rows_error(tmp_path):
