@@ -19,10 +19,10 @@ from replay_speed import make_log
 
 from ecu_runtime import limit_blas_threads
 from ecu_runtime.calibration import load_calibration
+from ecu_runtime.cli.replay_cmd import write_trace
 from ecu_runtime.cli.sim_cmd import DEFAULT_CALIBRATION
 from ecu_runtime.replay.log_reader import read_with_contract
 from ecu_runtime.replay.offline import replay_offline
-from ecu_runtime.simulation.mdf_trace import write_trace_mdf
 
 
 def timed_replay(cal_path: Path, log_path: Path, mdf: Path | None) -> tuple[float, float]:
@@ -34,8 +34,7 @@ def timed_replay(cal_path: Path, log_path: Path, mdf: Path | None) -> tuple[floa
     mdf_s = 0.0
     if mdf is not None:
         mdf_started = time.perf_counter()
-        scheme = str(cal.adaptation.scheme)  # as `replay --out` writes it
-        write_trace_mdf(mdf, result.trace, scheme, frames=log.table, sent=result.output_frames, db=db)
+        write_trace(mdf, result, str(cal.adaptation.scheme), log, db)  # what `replay --out` writes
         mdf_s = time.perf_counter() - mdf_started
     return time.perf_counter() - started, mdf_s
 

@@ -134,7 +134,7 @@ def _run_offline(args: argparse.Namespace) -> int:
             write_log(out.path(frames_name), result.output_frames.messages())
             title = f"replay of {args.log.name}, {summary['scheme']} scheme"
             plot_run(result.trace, title, out.path("afr.png"), live_ecu(result))
-            _write_trace(out.path("trace.mf4"), result, summary["scheme"], log, db)
+            write_trace(out.path("trace.mf4"), result, summary["scheme"], log, db)
             summary["outputs"] = {
                 "frames": str(out.final(frames_name)),
                 "plots": [str(out.final("afr.png"))],
@@ -152,7 +152,7 @@ def _run_offline(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_trace(
+def write_trace(
     path: Path, result: ReplayResult, scheme: str, log: LogContents, db: cantools.database.Database
 ) -> None:
     """The replay's trace.mf4: its step record and its own ECU_STATUS beside the log's bus."""
